@@ -1,0 +1,22 @@
+"""bsrtrack: ADRC trajectory tracking for a biomimetic spherical underwater robot.
+
+Implements "Trajectory Tracking Control for a Biomimetic Spherical Robot
+Based on ADRC": the 3-DOF model (eq. 1-4), the H-configuration thrust
+allocator (eq. 5-8), the three-ADRC tracking framework (eq. 9-18) and the
+closed-loop simulations of Section IV, on numba-compiled kernels.
+"""
+
+from .controller import ADRCConfig, ADRCController, ChannelGains
+from .errors import BsrtrackError, ConfigError
+from .model import BSRParams
+from .scenario import Scenario, list_scenarios, load_scenario
+from .simulation import SimulationResult, simulate
+from .thrusters import ThrusterParams
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "ADRCConfig", "ADRCController", "BSRParams", "BsrtrackError", "ChannelGains",
+    "ConfigError", "Scenario", "SimulationResult", "ThrusterParams", "list_scenarios",
+    "load_scenario", "simulate", "__version__",
+]

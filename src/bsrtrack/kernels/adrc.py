@@ -1,0 +1,112 @@
+"""ADRC building blocks: fhan, fal, tracking differentiator, linear ESO.
+
+References
+----------
+J. Han, "From PID to active disturbance rejection control", IEEE Trans.
+Ind. Electron. 56(3), 2009 (fhan, fal, TD, nonlinear feedback).
+Z. Gao, "Scaling and bandwidth-parameterization based controller tuning",
+ACC 2003 (linear ESO, beta = (3 wo, 3 wo^2, wo^3)).
+R. Miklosovic, A. Radke, Z. Gao, "Discrete implementation and
+generalization of the extended state observer", ACC 2006 (ZOH current
+estimator).
+"""
+
+import math
+
+from numba import njit
+
+from .common import sign
+
+ESO_EULER = 0
+ESO_ZOH = 1
+LAW_PD = 0
+LAW_FAL = 1
+
+
+@njit(cache=True)
+def fhan(x1, x2, r0, h0):
+    """Han's time-optimal synthesis function (Han 2009, eq. 19), d = r0 h0^2.
+
+    In its linear zone ``fhan = -(x1 + 2 h0 x2) / h0^2``.
+    """
+    d = r0 * h0 * h0
+    a0 = h0 * x2
+    y = x1 + a0
+    a1 = math.sqrt(d * (d + 8.0 * abs(y)))
+    a2 = a0 + sign(y) * (a1 - d) / 2.0
+    sy = (sign(y + d) - sign(y - d)) / 2.0
+    a = (a0 + y - a2) * sy + a2
+    sa = (sign(a + d) - sign(a - d)) / 2.0
+    return -r0 * (a / d - sign(a)) * sa - r0 * sign(a)
+
+
+@njit(cache=True)
+def fal(e, alpha, delta):
+    """Han's power function: ``e / delta^(1-alpha)`` inside ``|e| <= delta``,
+    ``|e|^alpha sign(e)`` outside."""
+    if abs(e) <= delta:
+        return e / delta ** (1.0 - alpha)
+    return abs(e) ** alpha * sign(e)
+
+
+@njit(cache=True)
+def td_update(v1, v2, v, r0, h0, h, v_max):
+    """One step of the discrete tracking differentiator.
+
+    ``v1 += h v2`` and ``v2 += h fhan(v1 - v, v2, r0, h0)``, both from the
+    old state; ``v2`` is then bounded to ``[-v_max, v_max]`` when
+    ``v_max > 0``.  Returns ``(v1, v2)``.
+    """
+    f = fhan(v1 - v, v2, r0, h0)
+    v1n = v1 + h * v2
+    v2n = v2 + h * f
+    if v_max > 0.0:
+        v2n = min(max(v2n, -v_max), v_max)
+    return v1n, v2n
+
+
+@njit(cache=True)
+def eso_update(z1, z2, z3, y, u, b0, wo, h, method):
+    """One step of the linear (bandwidth-parameterised) ESO.
+
+    Observes ``y'' = f + b0 u`` with ``z = (y, y', f)``, from measurement
+    ``y`` at this step and the input ``u`` applied over the last step.
+
+    method ``ESO_EULER``: explicit Euler of the continuous observer with
+    ``beta = (3 wo, 3 wo^2, wo^3)``.
+    method ``ESO_ZOH``: current estimator of the ZOH-discretised model
+    (Miklosovic and Gao 2006): predict, then correct with gains that put the
+    triple pole of the error dynamics at ``exp(-wo h)``.
+
+    Returns ``(z1, z2, z3)``.
+    """
+    if method == ESO_ZOH:
+        beta = math.exp(-wo * h)
+        om = 1.0 - beta
+        l1 = 1.0 - beta * beta * beta
+        l2 = 1.5 / h * om * om * (1.0 + beta)
+        l3 = om * om * om / (h * h)
+        acc = z3 + b0 * u
+        p1 = z1 + h * z2 + 0.5 * h * h * acc
+        p2 = z2 + h * acc
+        e = y - p1
+        return p1 + l1 * e, p2 + l2 * e, z3 + l3 * e
+    e = y - z1
+    return (
+        z1 + h * (z2 + 3.0 * wo * e),
+        z2 + h * (z3 + 3.0 * wo * wo * e + b0 * u),
+        z3 + h * (wo * wo * wo * e),
+    )
+
+
+@njit(cache=True)
+def feedback(e1, e2, kp, kd, law, a1, a2, delta):
+    """Virtual control ``u0`` from the state errors.
+
+    ``LAW_PD``: the linear PD of eq. (13), ``kp e1 + kd e2``.
+    ``LAW_FAL``: Han's nonlinear combination
+    ``kp fal(e1, a1, delta) + kd fal(e2, a2, delta)``.
+    """
+    if law == LAW_FAL:
+        return kp * fal(e1, a1, delta) + kd * fal(e2, a2, delta)
+    return kp * e1 + kd * e2

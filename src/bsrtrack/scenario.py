@@ -1,0 +1,278 @@
+"""Scenarios: everything one simulation needs, loaded from TOML files.
+
+A scenario file has the sections ``[simulation]``, ``[plant]``,
+``[thrusters]``, ``[disturbance]``, ``[trajectory]`` (with ``kind``),
+``[initial]`` and ``[controller]`` (with ``[controller.x]``,
+``[controller.y]``, ``[controller.yaw]``), each mapping onto a frozen
+dataclass.  Missing keys take the defaults (the paper's values); unknown
+keys and bad values raise `ConfigError` naming the key.
+"""
+
+import dataclasses
+import math
+import tomllib
+import typing
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+
+from ._validate import choice, finite, positive
+from .controller import ADRCConfig
+from .disturbances import UniformDisturbance
+from .errors import ConfigError
+from .model import BSRParams
+from .thrusters import ThrusterParams
+from .trajectories import TRAJECTORIES, Straight
+
+__all__ = ["Scenario", "SimulationConfig", "InitialState", "load_scenario",
+           "list_scenarios", "apply_overrides", "scenario_from_dict"]
+
+
+@dataclass(frozen=True)
+class SimulationConfig:
+    """How to run: rate, length, integration, seed and metric windows.
+
+    Attributes
+    ----------
+    duration : float
+        Simulated time [s].
+    control_rate : float
+        Controller rate [Hz]; the control period is ``1 / control_rate``.
+    substeps : int
+        RK4 steps of the plant per control period.
+    seed : int
+        Disturbance seed.
+    steady_window : float
+        Final part of the run the ``*_ss`` metrics average over [s].
+    converged_tol : float
+        A run converged when e_d stays below this over the steady window [m].
+    settle_tol : float
+        Threshold of the settling time metric [m].
+    """
+
+    duration: float = 150.0
+    control_rate: float = 50.0
+    substeps: int = 2
+    seed: int = 0
+    steady_window: float = 30.0
+    converged_tol: float = 0.15
+    settle_tol: float = 0.1
+
+    def __post_init__(self):
+        positive(self, "duration", "control_rate", "steady_window", "converged_tol",
+                 "settle_tol")
+        for name in ("substeps", "seed"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or value < (1 if name == "substeps" else 0):
+                raise ConfigError(
+                    f"simulation.{name} must be an integer >= "
+                    f"{1 if name == 'substeps' else 0}, got {value!r}")
+
+    @property
+    def period(self):
+        """Control period h [s]."""
+        return 1.0 / self.control_rate
+
+    @property
+    def n_steps(self):
+        """Number of control periods."""
+        return int(round(self.duration * self.control_rate))
+
+
+@dataclass(frozen=True)
+class InitialState:
+    """Initial pose ``(x, y, psi)`` [m, m, rad] and body velocity ``(u, v, r)``."""
+
+    pose: tuple = (-1.0, -2.0, math.pi / 4)
+    velocity: tuple = (0.0, 0.0, 0.0)
+
+    def __post_init__(self):
+        finite(self, "pose", "velocity")
+        for name in ("pose", "velocity"):
+            if len(getattr(self, name)) != 3:
+                raise ConfigError(f"initial.{name} must have 3 numbers, got "
+                                  f"{getattr(self, name)!r}")
+
+    def as_array(self):
+        import numpy as np
+        return np.array(self.pose + self.velocity, dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One simulation: plant, thrusters, disturbance, reference, controller, run."""
+
+    name: str = "custom"
+    description: str = ""
+    reading: str = ""
+    simulation: SimulationConfig = field(default_factory=SimulationConfig)
+    plant: BSRParams = field(default_factory=BSRParams)
+    thrusters: ThrusterParams = field(default_factory=ThrusterParams)
+    disturbance: UniformDisturbance = field(default_factory=UniformDisturbance)
+    trajectory: typing.Any = field(default_factory=Straight)
+    initial: InitialState = field(default_factory=InitialState)
+    controller: ADRCConfig = field(default_factory=ADRCConfig)
+
+    def to_dict(self):
+        """Plain nested dict (the trajectory with its ``kind``), TOML/JSON-ready."""
+        out = dataclasses.asdict(self)
+        kind = next(k for k, cls in TRAJECTORIES.items() if isinstance(self.trajectory, cls))
+        out["trajectory"] = {"kind": kind, **out["trajectory"]}
+        return out
+
+
+# --- building dataclasses from dicts, with errors that name the key ---------
+
+def _type_name(tp):
+    return {float: "a number", int: "an integer", str: "a string", tuple: "a list of numbers"}.get(tp, str(tp))
+
+
+def _coerce(value, tp, path):
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{path} must be a number, got {value!r}")
+        return float(value)
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{path} must be an integer, got {value!r}")
+        return value
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{path} must be a string, got {value!r}")
+        return value
+    if tp is tuple:
+        if not isinstance(value, (list, tuple)) or not all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+            raise ConfigError(f"{path} must be a list of numbers, got {value!r}")
+        return tuple(float(v) for v in value)
+    raise TypeError(tp)
+
+
+def _build(cls, data, path):
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path or 'scenario'} must be a table, got {data!r}")
+    hints = typing.get_type_hints(cls)
+    fields = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - fields)
+    if unknown:
+        raise ConfigError(
+            f"unknown key {(path + '.' if path else '') + unknown[0]!s}; "
+            f"valid keys{' of ' + path if path else ''}: {', '.join(sorted(fields))}")
+    kwargs = {}
+    for name, value in data.items():
+        key = f"{path}.{name}" if path else name
+        tp = hints[name]
+        if name == "trajectory" and cls is Scenario:
+            kwargs[name] = _build_trajectory(value, key)
+        elif dataclasses.is_dataclass(tp):
+            kwargs[name] = _build(tp, value, key)
+        else:
+            kwargs[name] = _coerce(value, tp, key)
+    try:
+        return cls(**kwargs)
+    except ConfigError as exc:
+        # Name the section as it is spelt in the file.
+        msg = str(exc)
+        prefix = cls.__name__ + "."
+        if path and msg.startswith(prefix):
+            msg = f"{path}.{msg[len(prefix):]}"
+        raise ConfigError(msg) from None
+
+
+def _build_trajectory(data, path):
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path} must be a table, got {data!r}")
+    data = dict(data)
+    kind = data.pop("kind", "straight")
+    if kind not in TRAJECTORIES:
+        raise ConfigError(f"{path}.kind must be one of {', '.join(map(repr, TRAJECTORIES))}, "
+                          f"got {kind!r}")
+    return _build(TRAJECTORIES[kind], data, path)
+
+
+def scenario_from_dict(data):
+    """Build a `Scenario` from a nested dict (as read from TOML)."""
+    return _build(Scenario, data, "")
+
+
+# --- files, names and overrides ----------------------------------------------
+
+def _builtin_dir():
+    return resources.files("bsrtrack") / "scenarios"
+
+
+def list_scenarios():
+    """Names of the scenarios shipped with the package, sorted."""
+    return sorted(p.name[:-5] for p in _builtin_dir().iterdir() if p.name.endswith(".toml"))
+
+
+def _read_toml(text, source):
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{source}: malformed TOML: {exc}") from None
+
+
+def _parse_value(text):
+    """An override value: TOML syntax (numbers, strings, lists, booleans),
+    or a bare word taken as a string."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def apply_overrides(data, overrides):
+    """Apply ``KEY=VALUE`` strings (dotted keys) to a nested dict; returns a copy."""
+    import copy
+    data = copy.deepcopy(data)
+    for item in overrides or ():
+        if "=" not in item:
+            raise ConfigError(f"override {item!r} must look like KEY=VALUE, "
+                              "e.g. controller.yaw.kp=0.09")
+        key, text = item.split("=", 1)
+        parts = key.strip().split(".")
+        if not all(parts):
+            raise ConfigError(f"override key {key!r} is not a dotted name")
+        node = data
+        for part in parts[:-1]:
+            child = node.setdefault(part, {})
+            if not isinstance(child, dict):
+                raise ConfigError(f"override {key!r}: {part!r} is not a section")
+            node = child
+        node[parts[-1]] = _parse_value(text.strip())
+    return data
+
+
+def load_scenario(name_or_path, overrides=None):
+    """Load a shipped scenario by name, or a TOML file by path.
+
+    Parameters
+    ----------
+    name_or_path : str or Path
+        A name from `list_scenarios` (e.g. ``"paper-circle"``) or a path to
+        a ``.toml`` file.
+    overrides : list of str, optional
+        ``KEY=VALUE`` strings, e.g. ``["controller.yaw.kp=0.09"]``.
+
+    Returns
+    -------
+    Scenario
+    """
+    name = str(name_or_path)
+    path = Path(name)
+    if path.suffix == ".toml" or path.exists():
+        if not path.is_file():
+            raise ConfigError(f"scenario file {name!r} does not exist")
+        text = path.read_text(encoding="utf-8")
+        default_name = path.stem
+    else:
+        builtin = _builtin_dir() / f"{name}.toml"
+        if not builtin.is_file():
+            raise ConfigError(f"unknown scenario {name!r}; known: {', '.join(list_scenarios())} "
+                              "(or give a path to a .toml file)")
+        text = builtin.read_text(encoding="utf-8")
+        default_name = name
+    data = _read_toml(text, name)
+    data.setdefault("name", default_name)
+    return scenario_from_dict(apply_overrides(data, overrides))

@@ -1,0 +1,167 @@
+"""The closed-loop simulator: ``simulate(scenario) -> SimulationResult``."""
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .kernels import loop as L
+from .scenario import Scenario
+
+__all__ = ["simulate", "SimulationResult", "SUMMARY_KEYS", "scenario_vectors"]
+
+#: The metrics written to summary.json for each scenario.
+SUMMARY_KEYS = ("ed_ss", "etheta_ss_mean", "etheta_ss_max", "surge_ss", "v_ref",
+                "converged", "saturated_fraction", "duration")
+
+
+@dataclass(frozen=True)
+class LoopVectors:
+    """A scenario flattened into the kernel vectors of ``run_closed_loop``."""
+
+    x0: np.ndarray
+    plant: np.ndarray
+    thrusters: np.ndarray
+    disturbance: np.ndarray
+    trajectory: np.ndarray
+    controller: np.ndarray
+    sim: np.ndarray
+    seed: int
+
+
+def scenario_vectors(scenario, record_every=1):
+    """Flatten `Scenario` into `LoopVectors` (shared by `simulate` and batches)."""
+    s = scenario.simulation
+    n = s.n_steps
+    ss_steps = int(round(s.steady_window * s.control_rate))
+    sp = np.zeros(L.N_SIM)
+    sp[L.SP_H] = s.period
+    sp[L.SP_SUBSTEPS] = s.substeps
+    sp[L.SP_N_STEPS] = n
+    sp[L.SP_SS_START] = max(n - ss_steps, 0)
+    sp[L.SP_REC_EVERY] = record_every
+    sp[L.SP_SETTLE_TOL] = s.settle_tol
+    sp[L.SP_DIV_POS] = 1e3  # [m]: far outside any workspace
+    sp[L.SP_DIV_VEL] = 1e2  # [m/s, rad/s]
+    return LoopVectors(
+        x0=scenario.initial.as_array(), plant=scenario.plant.as_array(),
+        thrusters=scenario.thrusters.as_array(), disturbance=scenario.disturbance.as_array(),
+        trajectory=scenario.trajectory.as_array(),
+        controller=scenario.controller.as_array(s.period), sim=sp, seed=s.seed)
+
+
+def metrics_dict(met, scenario, success):
+    """Named metrics from the kernel's metric vector."""
+    out = {name: float(v) for name, v in zip(L.METRIC_NAMES, met)}
+    out["converged"] = bool(success and out["ed_ss_max"] < scenario.simulation.converged_tol)
+    out["duration"] = out["steps_done"] * scenario.simulation.period
+    return out
+
+
+class SimulationResult:
+    """Traces and metrics of one closed-loop run.
+
+    Signals are columns of ``trace``, one row per control period, named in
+    ``names`` (``bsrtrack.kernels.loop.TRACE_NAMES``): time ``t`` [s], the
+    state ``x, y, psi, u, v, r``, the reference ``xr, yr, psi_r, vxr, vyr``
+    and yaw reference ``psi_d``, TD outputs ``td_*``, ESO estimates
+    ``eso_*``, demanded and applied wrench ``tau_u_dem, tau_r_dem, tau_u,
+    tau_r``, propeller forces ``f1..f4``, allocator ``scale``, disturbance
+    ``tau_d*`` and the errors ``e_d`` [m] and ``e_theta`` [rad].  Access one
+    with ``result["x"]`` or ``result.x``.
+
+    Attributes
+    ----------
+    scenario : Scenario
+    trace : ndarray, shape (n, len(names))
+    metrics : dict
+    success : bool
+        False when the run diverged.
+    message : str
+    """
+
+    names = L.TRACE_NAMES
+
+    def __init__(self, scenario, trace, metrics, success, message):
+        self.scenario = scenario
+        self.trace = trace
+        self.metrics = metrics
+        self.success = success
+        self.message = message
+        self._index = {n: i for i, n in enumerate(self.names)}
+
+    def __getitem__(self, name):
+        try:
+            return self.trace[:, self._index[name]]
+        except KeyError:
+            raise KeyError(f"no signal {name!r}; signals: {', '.join(self.names)}") from None
+
+    def __getattr__(self, name):
+        if name.startswith("_") or name not in L.TRACE_NAMES:
+            raise AttributeError(name)
+        return self[name]
+
+    def summary(self):
+        """The summary.json entry: ``SUMMARY_KEYS`` of ``metrics``."""
+        return {k: self.metrics[k] for k in SUMMARY_KEYS}
+
+    def to_pandas(self):
+        """The trace as a `pandas.DataFrame` indexed by time (needs pandas)."""
+        try:
+            import pandas as pd
+        except ImportError:
+            raise ImportError("to_pandas() needs pandas: pip install pandas") from None
+        return pd.DataFrame(self.trace, columns=self.names).set_index("t")
+
+    def plot(self, ax=None):
+        """Trajectory against reference (Figs. 6 and 8); returns the axes."""
+        from .plots import plot_trajectory
+        return plot_trajectory(self, ax=ax)
+
+    def __repr__(self):
+        m = self.metrics
+        return (f"<SimulationResult {self.scenario.name!r}: {self.message}; "
+                f"ed_ss={m['ed_ss']:.4f} m, surge_ss={m['surge_ss']:.4f} m/s>")
+
+
+def simulate(scenario, *, seed=None, record_every=1):
+    """Run one closed-loop simulation.
+
+    The controller runs every ``1 / control_rate`` s on the ideal camera's
+    pose, its propeller forces are held over the period (zero-order hold)
+    while RK4 integrates the plant in ``substeps`` steps, and the
+    disturbance is redrawn every ``disturbance.hold`` periods.
+
+    Parameters
+    ----------
+    scenario : Scenario or str
+        A scenario, or a name/path for `bsrtrack.load_scenario`.
+    seed : int, optional
+        Overrides ``scenario.simulation.seed``.
+    record_every : int
+        Record every n-th control period (0: metrics only).
+
+    Returns
+    -------
+    SimulationResult
+    """
+    if not isinstance(scenario, Scenario):
+        from .scenario import load_scenario
+        scenario = load_scenario(scenario)
+    v = scenario_vectors(scenario, record_every)
+    n = scenario.simulation.n_steps
+    n_rec = -(-n // record_every) if record_every > 0 else 0
+    rec = np.full((n_rec, L.N_TRACE), np.nan)
+    met = np.zeros(L.N_MET)
+    seed = v.seed if seed is None else int(seed)
+    ok = L.run_closed_loop(v.x0, v.plant, v.thrusters, v.disturbance, v.trajectory,
+                           v.controller, v.sim, seed, rec, met)
+    metrics = metrics_dict(met, scenario, ok)
+    if ok:
+        message = "completed"
+        rows = rec
+    else:
+        t_div = met[L.M_DIVERGED_T]
+        message = f"diverged at t = {t_div:.2f} s (non-finite or absurd state)"
+        rows = rec[: int(math.ceil(metrics["steps_done"] / max(record_every, 1)))]
+    return SimulationResult(scenario, rows, metrics, ok, message)

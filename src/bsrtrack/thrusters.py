@@ -1,0 +1,109 @@
+"""Thrust allocation for four fixed propellers in H configuration (eq. 5-8)."""
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from ._validate import finite, positive
+from .errors import ConfigError
+from .kernels.thrust import allocate_kernel, wrench_kernel
+
+__all__ = ["ThrusterParams", "Allocation", "allocate", "allocate_report", "wrench"]
+
+
+@dataclass(frozen=True)
+class ThrusterParams:
+    """Propeller geometry and force bounds.
+
+    Attributes
+    ----------
+    a : float
+        Yaw moment arm ``l sin(alpha)`` [m]; the paper gives 2a = 0.055 m.
+    f_static : float
+        Force every propeller gives at rest [N] (eq. 6).
+    f_min, f_max : float
+        Bounds on each propeller force [N] (eq. 7); need
+        ``f_min < f_static < f_max``.
+    """
+
+    a: float = 0.0275
+    f_static: float = 1.0
+    f_min: float = 0.0
+    f_max: float = 2.0
+
+    def __post_init__(self):
+        positive(self, "a")
+        finite(self, "f_static", "f_min", "f_max")
+        if not self.f_min < self.f_static < self.f_max:
+            raise ConfigError(
+                "ThrusterParams needs f_min < f_static < f_max, got "
+                f"f_min={self.f_min}, f_static={self.f_static}, f_max={self.f_max}")
+
+    def as_array(self):
+        """Kernel vector ``[a, f_static, f_min, f_max]``."""
+        return np.array([self.a, self.f_static, self.f_min, self.f_max])
+
+    @property
+    def surge_limit(self):
+        """Largest surge force [N] with no yaw moment: ``4 min(f_max - f_s, f_s - f_min)``."""
+        return 4.0 * min(self.f_max - self.f_static, self.f_static - self.f_min)
+
+    @property
+    def yaw_limit(self):
+        """Largest yaw moment [N m] with no surge force: ``a`` times ``surge_limit``."""
+        return self.a * self.surge_limit
+
+
+class Allocation(NamedTuple):
+    """Result of ``allocate_report``."""
+
+    forces: np.ndarray  #: [f1, f2, f3, f4] [N]
+    scale: float  #: factor applied to the demand (1.0: feasible)
+    tau_u: float  #: delivered surge force [N]
+    tau_r: float  #: delivered yaw moment [N m]
+
+    @property
+    def saturated(self):
+        """True when the demand had to be scaled down."""
+        return self.scale < 1.0
+
+
+def allocate_report(tau_u, tau_r, params=ThrusterParams()):
+    """Allocate a demand and report whether and how much it was scaled.
+
+    See `allocate`.
+    """
+    forces = np.empty(4)
+    scale = allocate_kernel(float(tau_u), float(tau_r), params.as_array(), forces)
+    tu, tr = wrench_kernel(forces, params.a)
+    return Allocation(forces, scale, tu, tr)
+
+
+def allocate(tau_u, tau_r, a=0.0275, f_static=1.0, f_min=0.0, f_max=2.0):
+    """Propeller forces ``[f1, f2, f3, f4]`` [N] for a demanded wrench (eq. 6-8).
+
+    A demand outside the feasible set ``|tau_u| + |tau_r/a| <= 4c``, with
+    ``c = min(f_max - f_static, f_static - f_min)``, is scaled
+    proportionally (direction kept) onto its boundary.  With the paper's
+    bounds ``c = f_static`` and this is eq. (8).
+
+    Parameters
+    ----------
+    tau_u : float
+        Demanded surge force [N].
+    tau_r : float
+        Demanded yaw moment [N m].
+    a, f_static, f_min, f_max : float
+        See `ThrusterParams`.
+
+    Returns
+    -------
+    ndarray, shape (4,)
+    """
+    return allocate_report(tau_u, tau_r, ThrusterParams(a, f_static, f_min, f_max)).forces
+
+
+def wrench(forces, a=0.0275):
+    """Surge force [N] and yaw moment [N m] of four propeller forces, eq. (5)."""
+    return wrench_kernel(np.asarray(forces, dtype=np.float64), float(a))
