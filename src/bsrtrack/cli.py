@@ -1,0 +1,118 @@
+"""Command line: ``bsrtrack list | run | reproduce``.
+
+Every user error (unknown scenario, malformed file, bad value, existing
+results) prints one line and exits with status 2.
+"""
+
+import argparse
+import io
+import sys
+import time
+
+from .errors import BsrtrackError
+
+EXIT_USAGE = 2
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):
+        raise BsrtrackError(f"{message} (see `{self.prog} --help`)")
+
+
+def _progress(text):
+    print(text, flush=True)
+
+
+def _compile_notice():
+    # The first run in a fresh install compiles the kernels (cached after).
+    print("preparing compiled kernels (first run after install: ~10-20 s)...",
+          file=sys.stderr, flush=True)
+
+
+def cmd_list(args):
+    from .scenario import list_scenarios, load_scenario
+    for name in list_scenarios():
+        print(f"{name:28s} {load_scenario(name).description}")
+    return 0
+
+
+def cmd_run(args):
+    import numpy as np
+
+    from .io import atomic_write_json, atomic_write_text, prepare_out_dir
+    from .scenario import load_scenario
+    from .simulation import simulate
+
+    scenario = load_scenario(args.scenario, args.set)
+    out = prepare_out_dir(args.out or f"bsrtrack-results/{scenario.name}", args.overwrite,
+                          "summary.json")
+    _compile_notice()
+    t0 = time.perf_counter()
+    res = simulate(scenario, seed=args.seed)
+    _progress(f"{scenario.name}: {res.message} in {time.perf_counter() - t0:.2f} s")
+    buf = io.StringIO()
+    np.savetxt(buf, res.trace, delimiter=",", header=",".join(res.names), comments="",
+               fmt="%.9g")
+    atomic_write_text(out / "trace.csv", buf.getvalue())
+    atomic_write_json(out / "scenario.json", scenario.to_dict())
+    if not args.no_figures:
+        from .plots import save_figures
+        save_figures(res, out)
+    atomic_write_json(out / "summary.json", {"scenarios": {scenario.name: res.summary()},
+                                             "metrics": res.metrics, "success": res.success,
+                                             "message": res.message})
+    for k, v in res.summary().items():
+        print(f"  {k:20s} {v}")
+    print(f"wrote {out}")
+    return 0 if res.success else 1
+
+
+def cmd_reproduce(args):
+    from .experiments.reproduce import reproduce
+    _compile_notice()
+    reproduce(args.out, overwrite=args.overwrite, figures=not args.no_figures,
+              progress=_progress)
+    return 0
+
+
+def build_parser():
+    p = _Parser(prog="bsrtrack", description="ADRC trajectory tracking for a biomimetic "
+                                             "spherical underwater robot.")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    s = sub.add_parser("list", help="list the shipped scenarios")
+    s.set_defaults(fn=cmd_list)
+
+    s = sub.add_parser("run", help="simulate one scenario (name or .toml path)")
+    s.add_argument("scenario", help="scenario name (see `bsrtrack list`) or TOML file")
+    s.add_argument("--out", help="output folder (default bsrtrack-results/NAME)")
+    s.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scenario value, e.g. controller.yaw.kp=0.09 (repeatable)")
+    s.add_argument("--seed", type=int, help="disturbance seed (overrides simulation.seed)")
+    s.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    s.add_argument("--overwrite", action="store_true", help="replace earlier results in --out")
+    s.set_defaults(fn=cmd_run)
+
+    s = sub.add_parser("reproduce", help="run the paper's simulations and write the report")
+    s.add_argument("--out", default="bsrtrack-results/reproduce", help="output folder")
+    s.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    s.add_argument("--overwrite", action="store_true", help="replace earlier results in --out")
+    s.set_defaults(fn=cmd_reproduce)
+    return p
+
+
+def main(argv=None):
+    """Entry point; returns the exit status."""
+    try:
+        args = build_parser().parse_args(argv)
+        return args.fn(args)
+    except BsrtrackError as exc:
+        print(f"bsrtrack: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("bsrtrack: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Experiments built on the simulator: reproduction of the paper."""
