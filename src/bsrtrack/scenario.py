@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 
-from ._validate import choice, finite, positive
+from ._validate import finite, positive
 from .controller import ADRCConfig
 from .disturbances import UniformDisturbance
 from .errors import ConfigError
@@ -122,10 +122,6 @@ class Scenario:
 
 
 # --- building dataclasses from dicts, with errors that name the key ---------
-
-def _type_name(tp):
-    return {float: "a number", int: "an integer", str: "a string", tuple: "a list of numbers"}.get(tp, str(tp))
-
 
 def _coerce(value, tp, path):
     if tp is float:

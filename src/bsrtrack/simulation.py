@@ -52,8 +52,10 @@ def scenario_vectors(scenario, record_every=1):
 
 def metrics_dict(met, scenario, success):
     """Named metrics from the kernel's metric vector."""
-    out = {name: float(v) for name, v in zip(L.METRIC_NAMES, met)}
-    out["converged"] = bool(success and out["ed_ss_max"] < scenario.simulation.converged_tol)
+    # Non-finite values (no steady window, no divergence) become None (JSON null).
+    out = {name: float(v) if math.isfinite(v) else None for name, v in zip(L.METRIC_NAMES, met)}
+    out["converged"] = bool(success and out["ed_ss_max"] is not None
+                            and out["ed_ss_max"] < scenario.simulation.converged_tol)
     out["duration"] = out["steps_done"] * scenario.simulation.period
     return out
 

@@ -10,7 +10,6 @@ backed by a measured run.
 import statistics
 import time
 from datetime import datetime, timezone
-from pathlib import Path
 
 from .. import __version__
 from ..io import atomic_write_json, atomic_write_text, prepare_out_dir
@@ -137,7 +136,7 @@ def _rel(ours, paper):
 
 
 def _f(x, nd=4):
-    return "n/a" if x != x else f"{x:.{nd}f}"
+    return "n/a" if x is None or x != x else f"{x:.{nd}f}"
 
 
 def render_report(results, alternatives, seeds, figures, elapsed):
