@@ -20,7 +20,9 @@ def _axes(ax, nrows=1, figsize=(6.0, 4.0)):
     if ax is not None:
         return ax.figure, ax
     plt = _plt()
-    fig, axs = plt.subplots(nrows, 1, figsize=figsize, sharex=nrows > 1, layout="constrained")
+    # Fixed margins: a layout engine would double the cost of every savefig.
+    fig, axs = plt.subplots(nrows, 1, figsize=figsize, sharex=nrows > 1)
+    fig.subplots_adjust(left=0.13, right=0.97, top=0.92, bottom=0.12, hspace=0.12)
     return fig, axs
 
 
@@ -35,7 +37,7 @@ def plot_trajectory(res, ax=None):
     ax.set_ylabel("y [m]")
     ax.set_aspect("equal", adjustable="datalim")
     ax.grid(True, lw=0.3)
-    ax.legend(loc="best")
+    ax.legend(loc="upper right")
     ax.set_title(res.scenario.name)
     return ax
 
@@ -66,7 +68,7 @@ def plot_surge(res, ax=None):
     ax.set_xlabel("t [s]")
     ax.set_ylabel("speed [m/s]")
     ax.grid(True, lw=0.3)
-    ax.legend(loc="best")
+    ax.legend(loc="upper right")
     ax.set_title(f"{res.scenario.name}: surge speed")
     return ax
 
@@ -75,11 +77,12 @@ def plot_yaw(res, ax=None):
     """Heading and yaw rate, with the yaw reference and path heading."""
     fig, axs = _axes(ax, nrows=2, figsize=(6.5, 4.5))
     t = res["t"]
+    # psi is continuous (the plant state); unwrap the references to match.
     axs[0].plot(t, res["psi"], "r-", lw=0.9, label="psi")
-    axs[0].plot(t, res["psi_d"], "g-", lw=0.6, label="yaw reference")
-    axs[0].plot(t, res["psi_r"], "b--", lw=0.8, label="path heading")
+    axs[0].plot(t, np.unwrap(res["psi_d"]), "g-", lw=0.6, label="yaw reference")
+    axs[0].plot(t, np.unwrap(res["psi_r"]), "b--", lw=0.8, label="path heading")
     axs[0].set_ylabel("angle [rad]")
-    axs[0].legend(loc="best", fontsize=8)
+    axs[0].legend(loc="upper right", fontsize=8)
     axs[1].plot(t, res["r"], "k-", lw=0.8)
     axs[1].set_ylabel("r [rad/s]")
     axs[1].set_xlabel("t [s]")
@@ -100,7 +103,7 @@ def plot_forces(res, ax=None):
     ax.set_xlabel("t [s]")
     ax.set_ylabel("force [N]")
     ax.grid(True, lw=0.3)
-    ax.legend(loc="best", ncol=4, fontsize=8)
+    ax.legend(loc="upper right", ncol=4, fontsize=8)
     ax.set_title(f"{res.scenario.name}: propeller forces "
                  f"(saturated {100 * res.metrics['saturated_fraction']:.1f}% of steps)")
     return ax
