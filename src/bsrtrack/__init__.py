@@ -6,6 +6,7 @@ allocator (eq. 5-8), the three-ADRC tracking framework (eq. 9-18) and the
 closed-loop simulations of Section IV, on numba-compiled kernels.
 """
 
+from .batch import BatchResult, simulate_batch
 from .controller import ADRCConfig, ADRCController, ChannelGains
 from .errors import BsrtrackError, ConfigError
 from .model import BSRParams
@@ -16,7 +17,7 @@ from .thrusters import ThrusterParams
 __version__ = "0.1.0"
 
 __all__ = [
-    "ADRCConfig", "ADRCController", "BSRParams", "BsrtrackError", "ChannelGains",
+    "ADRCConfig", "ADRCController", "BatchResult", "BSRParams", "BsrtrackError", "ChannelGains",
     "ConfigError", "Scenario", "SimulationResult", "ThrusterParams", "list_scenarios",
-    "load_scenario", "simulate", "__version__",
+    "load_scenario", "simulate", "simulate_batch", "__version__",
 ]

@@ -82,7 +82,7 @@ class ChannelGains:
         return np.array([
             to_radians(self.r0, u), self.h0, self.h, to_radians(self.v_max, u),
             self.kp, self.kd, self.wo, to_radians(self.b0, u), _LAWS[self.feedback],
-            self.a1, self.a2, to_radians(self.delta, u),
+            self.a1, self.a2, to_radians(self.delta, u), 0.0, 0.0, 0.0,  # ESO gains
         ])
 
 
@@ -140,6 +140,7 @@ class ADRCConfig:
         cp[K.G_YAW_MODE] = _YAW_MODES[self.yaw_reference]
         cp[K.G_LOS_GAIN] = self.los_gain
         cp[K.G_TD_INIT] = _TD_INITS[self.td_init]
+        K.fill_eso_gains(cp)
         return cp
 
 

@@ -67,6 +67,5 @@ def rhs(x, tau, params=BSRParams()):
 def rk4(x, tau, dt, params=BSRParams()):
     """One classical RK4 step of ``dt`` [s] with ``tau`` held; returns the new state."""
     xn = np.array(x, dtype=np.float64)
-    rk4_step(xn, np.asarray(tau, dtype=np.float64), params.as_array(), float(dt),
-             np.empty((5, 6)))
+    rk4_step(xn, np.asarray(tau, dtype=np.float64), params.as_array(), float(dt))
     return xn

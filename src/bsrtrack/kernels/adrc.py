@@ -66,37 +66,49 @@ def td_update(v1, v2, v, r0, h0, h, v_max):
 
 
 @njit(cache=True)
-def eso_update(z1, z2, z3, y, u, b0, wo, h, method):
-    """One step of the linear (bandwidth-parameterised) ESO.
+def eso_gains(wo, h, method):
+    """Observer gains ``(l1, l2, l3)`` of `eso_correct`.
 
-    Observes ``y'' = f + b0 u`` with ``z = (y, y', f)``, from measurement
-    ``y`` at this step and the input ``u`` applied over the last step.
-
-    method ``ESO_EULER``: explicit Euler of the continuous observer with
-    ``beta = (3 wo, 3 wo^2, wo^3)``.
-    method ``ESO_ZOH``: current estimator of the ZOH-discretised model
-    (Miklosovic and Gao 2006): predict, then correct with gains that put the
-    triple pole of the error dynamics at ``exp(-wo h)``.
-
-    Returns ``(z1, z2, z3)``.
+    ``ESO_EULER``: ``h beta`` with Gao's ``beta = (3 wo, 3 wo^2, wo^3)``, so
+    the update is explicit Euler of the continuous observer (poles at
+    ``1 - wo h``).
+    ``ESO_ZOH``: the current estimator of the ZOH-discretised model
+    (Miklosovic and Gao 2006), ``(1 - b^3, 3/(2h) (1-b)^2 (1+b), (1-b)^3/h^2)``
+    with ``b = exp(-wo h)``: a triple pole of the error dynamics at ``b``.
     """
     if method == ESO_ZOH:
         beta = math.exp(-wo * h)
         om = 1.0 - beta
-        l1 = 1.0 - beta * beta * beta
-        l2 = 1.5 / h * om * om * (1.0 + beta)
-        l3 = om * om * om / (h * h)
+        return 1.0 - beta * beta * beta, 1.5 / h * om * om * (1.0 + beta), om * om * om / (h * h)
+    return 3.0 * wo * h, 3.0 * wo * wo * h, wo * wo * wo * h
+
+
+@njit(cache=True)
+def eso_correct(z1, z2, z3, y, u, b0, h, method, l1, l2, l3):
+    """One ESO step with precomputed gains (see `eso_update`)."""
+    if method == ESO_ZOH:
+        # Predict with the ZOH model of y'' = z3 + b0 u, then correct.
         acc = z3 + b0 * u
         p1 = z1 + h * z2 + 0.5 * h * h * acc
         p2 = z2 + h * acc
         e = y - p1
         return p1 + l1 * e, p2 + l2 * e, z3 + l3 * e
     e = y - z1
-    return (
-        z1 + h * (z2 + 3.0 * wo * e),
-        z2 + h * (z3 + 3.0 * wo * wo * e + b0 * u),
-        z3 + h * (wo * wo * wo * e),
-    )
+    return z1 + h * z2 + l1 * e, z2 + h * (z3 + b0 * u) + l2 * e, z3 + l3 * e
+
+
+@njit(cache=True)
+def eso_update(z1, z2, z3, y, u, b0, wo, h, method):
+    """One step of the linear (bandwidth-parameterised) ESO.
+
+    Observes ``y'' = f + b0 u`` with ``z = (y, y', f)``, from measurement
+    ``y`` at this step and the input ``u`` applied over the last step;
+    ``method`` is ``ESO_EULER`` or ``ESO_ZOH`` (see `eso_gains`).
+
+    Returns ``(z1, z2, z3)``.
+    """
+    l1, l2, l3 = eso_gains(wo, h, method)
+    return eso_correct(z1, z2, z3, y, u, b0, h, method, l1, l2, l3)
 
 
 @njit(cache=True)

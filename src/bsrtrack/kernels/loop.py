@@ -119,7 +119,6 @@ def run_closed_loop(x0, p, q, dp, tp, cp, sp, seed, rec, met):
     tau = np.zeros(3)
     tau_d = np.zeros(3)
     f_prev = np.zeros(4)
-    work = np.zeros((5, 6))
 
     sum_ed_ss = sum_eth_ss = sum_u_ss = sum_vref_ss = 0.0
     max_ed_ss = max_eth_ss = max_eth = 0.0
@@ -177,7 +176,7 @@ def run_closed_loop(x0, p, q, dp, tp, cp, sp, seed, rec, met):
                     tau_d, ed, eth)
 
         for _ in range(n_sub):
-            rk4_step(x, tau, p, dt, work)
+            rk4_step(x, tau, p, dt)
         k_done = k + 1
         if not (abs(x[0]) < div_pos and abs(x[1]) < div_pos
                 and abs(x[3]) < div_vel and abs(x[4]) < div_vel

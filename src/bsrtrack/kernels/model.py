@@ -14,50 +14,60 @@ N_PLANT = 6
 
 
 @njit(cache=True)
-def bsr_rhs(x, tau, p, out):
-    """State derivative of the BSR, eq. (3)-(4).
+def bsr_deriv(psi, u, v, r, tau_u, tau_v, tau_r, p):
+    """State derivative of the BSR, eq. (3)-(4), on scalars.
 
     Parameters
     ----------
-    x : ndarray, shape (6,)
-        State ``[x, y, psi, u, v, r]`` [m, m, rad, m/s, m/s, rad/s].
-    tau : ndarray, shape (3,)
-        Generalised force ``[tau_u, tau_v, tau_r]`` [N, N, N m], control
-        plus disturbance (``tau + tau_d`` of eq. 4).
+    psi, u, v, r : float
+        Heading [rad] and body velocities [m/s, m/s, rad/s] (the derivative
+        does not depend on x, y).
+    tau_u, tau_v, tau_r : float
+        Generalised force, control plus disturbance (``tau + tau_d`` of
+        eq. 4) [N, N, N m].
     p : ndarray, shape (6,)
         Plant parameters ``[m11, m22, m33, d11, d22, d33]``.
-    out : ndarray, shape (6,)
-        Receives ``dx/dt``.
+
+    Returns
+    -------
+    tuple of 6 floats
+        ``(x', y', psi', u', v', r')``.
     """
-    psi, u, v, r = x[2], x[3], x[4], x[5]
     c, s = math.cos(psi), math.sin(psi)
-    # Kinematics: nu = J(psi) eta_dot, so eta_dot = J(psi)^T nu.
-    out[0] = c * u - s * v
-    out[1] = s * u + c * v
-    out[2] = r
-    # M nu_dot = tau + tau_d - C(nu) nu - D nu.
-    out[3] = (tau[0] + p[M22] * v * r - p[D11] * u) / p[M11]
-    out[4] = (tau[1] - p[M11] * u * r - p[D22] * v) / p[M22]
-    out[5] = (tau[2] - (p[M22] - p[M11]) * u * v - p[D33] * r) / p[M33]
+    m11, m22 = p[M11], p[M22]
+    return (
+        # Kinematics: nu = J(psi) eta_dot, so eta_dot = J(psi)^T nu.
+        c * u - s * v,
+        s * u + c * v,
+        r,
+        # M nu_dot = tau + tau_d - C(nu) nu - D nu.
+        (tau_u + m22 * v * r - p[D11] * u) / m11,
+        (tau_v - m11 * u * r - p[D22] * v) / m22,
+        (tau_r - (m22 - m11) * u * v - p[D33] * r) / p[M33],
+    )
 
 
 @njit(cache=True)
-def rk4_step(x, tau, p, dt, work):
-    """Advance ``x`` in place by one classical Runge-Kutta step of ``dt`` [s].
+def bsr_rhs(x, tau, p, out):
+    """Array form of `bsr_deriv`: ``x = [x, y, psi, u, v, r]``, ``tau`` (3,), ``out`` (6,)."""
+    d = bsr_deriv(x[2], x[3], x[4], x[5], tau[0], tau[1], tau[2], p)
+    for i in range(6):
+        out[i] = d[i]
 
-    ``tau`` is held constant over the step (zero-order hold).  ``work`` is
-    scratch space of shape (5, 6).
+
+@njit(cache=True)
+def rk4_step(x, tau, p, dt):
+    """Advance ``x`` (6,) in place by one classical Runge-Kutta step of ``dt`` [s].
+
+    ``tau`` is held constant over the step (zero-order hold).  The stages
+    live in registers: x and y do not enter the derivative.
     """
-    k1, k2, k3, k4, xs = work[0], work[1], work[2], work[3], work[4]
-    bsr_rhs(x, tau, p, k1)
+    tu, tv, tr = tau[0], tau[1], tau[2]
+    psi, u, v, r = x[2], x[3], x[4], x[5]
+    h2 = 0.5 * dt
+    a = bsr_deriv(psi, u, v, r, tu, tv, tr, p)
+    b = bsr_deriv(psi + h2 * a[2], u + h2 * a[3], v + h2 * a[4], r + h2 * a[5], tu, tv, tr, p)
+    c = bsr_deriv(psi + h2 * b[2], u + h2 * b[3], v + h2 * b[4], r + h2 * b[5], tu, tv, tr, p)
+    d = bsr_deriv(psi + dt * c[2], u + dt * c[3], v + dt * c[4], r + dt * c[5], tu, tv, tr, p)
     for i in range(6):
-        xs[i] = x[i] + 0.5 * dt * k1[i]
-    bsr_rhs(xs, tau, p, k2)
-    for i in range(6):
-        xs[i] = x[i] + 0.5 * dt * k2[i]
-    bsr_rhs(xs, tau, p, k3)
-    for i in range(6):
-        xs[i] = x[i] + dt * k3[i]
-    bsr_rhs(xs, tau, p, k4)
-    for i in range(6):
-        x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+        x[i] += dt / 6.0 * (a[i] + 2.0 * b[i] + 2.0 * c[i] + d[i])

@@ -10,13 +10,13 @@ import math
 
 from numba import njit
 
-from .adrc import eso_update, feedback, td_update
+from .adrc import eso_correct, eso_gains, feedback, td_update
 from .common import wrap_angle
 from .thrust import A_ARM, allocate_kernel, wrench_kernel
 
-# Channel block fields.
-R0, H0, TD_H, VMAX, KP, KD, WO, B0, LAW, A1, A2, DELTA = range(12)
-N_CHANNEL = 12
+# Channel block fields; L1-L3 are the ESO gains, filled by `fill_eso_gains`.
+R0, H0, TD_H, VMAX, KP, KD, WO, B0, LAW, A1, A2, DELTA, L1, L2, L3 = range(15)
+N_CHANNEL = 15
 CH_X, CH_Y, CH_YAW = 0, N_CHANNEL, 2 * N_CHANNEL
 # Global options.
 G_H = 3 * N_CHANNEL  # control period [s]
@@ -42,6 +42,13 @@ N_CTRL_STATE = 22
 O_F1 = 0  # four propeller forces O_F1 .. O_F1 + 3 [N]
 O_TAU_U_DEM, O_TAU_R_DEM, O_TAU_U, O_TAU_R, O_SCALE, O_PSI_D = 4, 5, 6, 7, 8, 9
 N_CTRL_OUT = 10
+
+
+@njit(cache=True)
+def fill_eso_gains(cp):
+    """Compute each channel's ESO gains from its ``WO``, the period and the method."""
+    for c in (CH_X, CH_Y, CH_YAW):
+        cp[c + L1], cp[c + L2], cp[c + L3] = eso_gains(cp[c + WO], cp[G_H], cp[G_ESO_METHOD])
 
 
 @njit(cache=True)
@@ -99,9 +106,9 @@ def _channel(st, s, cp, c, y, v, u_prev, wrap_error):
     """TD + ESO + feedback of one channel; returns its control (eq. 11)."""
     h = cp[G_H]
     b0 = cp[c + B0]
-    z1, z2, z3 = eso_update(
-        st[s + Z1], st[s + Z2], st[s + Z3], y, u_prev, b0, cp[c + WO], h,
-        cp[G_ESO_METHOD],
+    z1, z2, z3 = eso_correct(
+        st[s + Z1], st[s + Z2], st[s + Z3], y, u_prev, b0, h, cp[G_ESO_METHOD],
+        cp[c + L1], cp[c + L2], cp[c + L3],
     )
     v1, v2 = td_update(
         st[s + V1], st[s + V2], v, cp[c + R0], cp[c + H0], cp[c + TD_H], cp[c + VMAX]
