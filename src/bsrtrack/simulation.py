@@ -153,7 +153,7 @@ def simulate(scenario, *, seed=None, record_every=1):
     v = scenario_vectors(scenario, record_every)
     n = scenario.simulation.n_steps
     n_rec = -(-n // record_every) if record_every > 0 else 0
-    rec = np.full((n_rec, L.N_TRACE), np.nan)
+    rec = np.empty((n_rec, L.N_TRACE))
     met = np.zeros(L.N_MET)
     seed = v.seed if seed is None else int(seed)
     ok = L.run_closed_loop(v.x0, v.plant, v.thrusters, v.disturbance, v.trajectory,

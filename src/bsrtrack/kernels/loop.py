@@ -18,7 +18,7 @@ from .model import rk4_step
 from .thrust import F_STATIC
 from .tracking import (
     N_CTRL_OUT, N_CTRL_STATE, O_F1, O_PSI_D, O_SCALE, O_TAU_R, O_TAU_R_DEM,
-    O_TAU_U, O_TAU_U_DEM, S_PSI_UNWRAP, SX, SY, SYAW, V1, V2, Z1, Z2, Z3,
+    O_TAU_U, O_TAU_U_DEM, S_PSI_UNWRAP, SX, V1, V2, Z1, Z2, Z3,
     adrc_reset, adrc_step,
 )
 from .trajectory import reference_at
@@ -56,25 +56,29 @@ N_TRACE = len(TRACE_NAMES)
 
 
 @njit(cache=True)
-def _record(row, t, x, xr, yr, psi_r, vxr, vyr, st, out, tau_d, ed, eth):
-    row[0] = t
-    row[1:7] = x
-    row[7], row[8], row[9], row[10], row[11] = xr, yr, psi_r, vxr, vyr
-    row[12] = out[O_PSI_D]
-    j = 13
-    for s in (SX, SY, SYAW):
-        row[j], row[j + 1] = st[s + V1], st[s + V2]
-        j += 2
-    for s in (SX, SY, SYAW):
-        row[j], row[j + 1], row[j + 2] = st[s + Z1], st[s + Z2], st[s + Z3]
-        j += 3
-    row[28] = st[S_PSI_UNWRAP]
-    row[29], row[30] = out[O_TAU_U_DEM], out[O_TAU_R_DEM]
-    row[31], row[32] = out[O_TAU_U], out[O_TAU_R]
-    row[33:37] = out[O_F1:O_F1 + 4]
-    row[37] = out[O_SCALE]
-    row[38:41] = tau_d
-    row[41], row[42] = ed, eth
+def _record(rec, i, t, x, xr, yr, psi_r, vxr, vyr, st, out, tau_d, ed, eth):
+    """Write trace row ``i`` (columns of TRACE_NAMES), element by element."""
+    rec[i, 0] = t
+    for j in range(6):
+        rec[i, 1 + j] = x[j]
+    rec[i, 7], rec[i, 8], rec[i, 9], rec[i, 10], rec[i, 11] = xr, yr, psi_r, vxr, vyr
+    rec[i, 12] = out[O_PSI_D]
+    for c in range(3):
+        s = SX + 5 * c  # channel blocks are contiguous: SX, SY, SYAW
+        rec[i, 13 + 2 * c] = st[s + V1]
+        rec[i, 14 + 2 * c] = st[s + V2]
+        rec[i, 19 + 3 * c] = st[s + Z1]
+        rec[i, 20 + 3 * c] = st[s + Z2]
+        rec[i, 21 + 3 * c] = st[s + Z3]
+    rec[i, 28] = st[S_PSI_UNWRAP]
+    rec[i, 29], rec[i, 30] = out[O_TAU_U_DEM], out[O_TAU_R_DEM]
+    rec[i, 31], rec[i, 32] = out[O_TAU_U], out[O_TAU_R]
+    for j in range(4):
+        rec[i, 33 + j] = out[O_F1 + j]
+    rec[i, 37] = out[O_SCALE]
+    for j in range(3):
+        rec[i, 38 + j] = tau_d[j]
+    rec[i, 41], rec[i, 42] = ed, eth
 
 
 @njit(cache=True)
@@ -172,7 +176,7 @@ def run_closed_loop(x0, p, q, dp, tp, cp, sp, seed, rec, met):
             max_ed_ss = max(max_ed_ss, ed)
             max_eth_ss = max(max_eth_ss, aeth)
         if rec_every > 0 and k % rec_every == 0:
-            _record(rec[k // rec_every], t, x, xr, yr, psi_r, vxr, vyr, st, out,
+            _record(rec, k // rec_every, t, x, xr, yr, psi_r, vxr, vyr, st, out,
                     tau_d, ed, eth)
 
         for _ in range(n_sub):

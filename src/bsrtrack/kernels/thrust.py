@@ -28,8 +28,8 @@ def allocate_kernel(tau_u, tau_r, q, forces):
         Demanded surge force [N] and yaw moment [N m].
     q : ndarray, shape (4,)
         ``[a, f_static, f_min, f_max]``.
-    forces : ndarray, shape (4,)
-        Receives ``[f1, f2, f3, f4]`` [N].
+    forces : ndarray, shape (>= 4,)
+        Receives ``[f1, f2, f3, f4]`` [N] in its first four entries.
 
     Returns
     -------
@@ -58,6 +58,6 @@ def allocate_kernel(tau_u, tau_r, q, forces):
 
 @njit(cache=True)
 def wrench_kernel(forces, a):
-    """Surge force [N] and yaw moment [N m] of four propeller forces, eq. (5)."""
+    """Surge force [N] and yaw moment [N m] of the forces in ``forces[0:4]``, eq. (5)."""
     f1, f2, f3, f4 = forces[0], forces[1], forces[2], forces[3]
     return -f1 + f2 + f3 - f4, (-f1 + f2 - f3 + f4) * a

@@ -38,8 +38,9 @@ S_REF_LAST, S_REF_UNWRAP, S_PSI_LAST, S_PSI_UNWRAP = 15, 16, 17, 18
 S_UX, S_UY, S_UR = 19, 20, 21
 N_CTRL_STATE = 22
 
-# Outputs of one step.
-O_F1 = 0  # four propeller forces O_F1 .. O_F1 + 3 [N]
+# Outputs of one step.  The first four are the propeller forces [N], so the
+# allocator can write into ``out`` directly.
+O_F1 = 0
 O_TAU_U_DEM, O_TAU_R_DEM, O_TAU_U, O_TAU_R, O_SCALE, O_PSI_D = 4, 5, 6, 7, 8, 9
 N_CTRL_OUT = 10
 
@@ -152,8 +153,8 @@ def adrc_step(st, cp, q, x, y, psi, xr, yr, vxr, vyr, out):
     tau_r = _channel(st, SYAW, cp, CH_YAW, psi_c, ref_c, st[S_UR], True)  # eq. 17-18
     c, s = math.cos(psi), math.sin(psi)
     tau_u = tau_x * c + tau_y * s  # eq. 16
-    scale = allocate_kernel(tau_u, tau_r, q, out[O_F1:O_F1 + 4])
-    tu_app, tr_app = wrench_kernel(out[O_F1:O_F1 + 4], q[A_ARM])
+    scale = allocate_kernel(tau_u, tau_r, q, out)  # writes out[0:4]
+    tu_app, tr_app = wrench_kernel(out, q[A_ARM])
     if cp[G_ESO_INPUT] == INPUT_COMMANDED:
         st[S_UX], st[S_UY], st[S_UR] = tau_x, tau_y, tau_r
     else:

@@ -1,0 +1,203 @@
+"""Plain-Python implementation of the paper's closed loop: the benchmark baseline.
+
+Written independently of ``bsrtrack.kernels`` (floats, lists and ``math``,
+no numpy in the loop, no numba), with the same algorithm and update order,
+so that it reproduces ``bsrtrack.simulate`` to rounding and serves both as
+the speed baseline and as an independent check of the kernels.  It reads
+its numbers from a ``bsrtrack.Scenario``.
+
+The controller is functional on a flat list state, so python-control can
+wrap it (``bench/pycontrol.py``).
+"""
+
+import math
+
+MASK = (1 << 64) - 1
+GOLDEN = 0x9E3779B97F4A7C15
+
+
+def mix64(z):
+    z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & MASK
+    z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & MASK
+    return z ^ (z >> 31)
+
+
+def rand01(key, counter):
+    return (mix64((key + (counter + 1) * GOLDEN) & MASK) >> 11) * (1.0 / 9007199254740992.0)
+
+
+def wrap(a):
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def sgn(x):
+    return 1.0 if x > 0 else (-1.0 if x < 0 else 0.0)
+
+
+def fhan(x1, x2, r, h0):
+    d = r * h0 * h0
+    a0 = h0 * x2
+    y = x1 + a0
+    a1 = math.sqrt(d * (d + 8.0 * abs(y)))
+    a2 = a0 + sgn(y) * (a1 - d) / 2.0
+    sy = (sgn(y + d) - sgn(y - d)) / 2.0
+    a = (a0 + y - a2) * sy + a2
+    sa = (sgn(a + d) - sgn(a - d)) / 2.0
+    return -r * (a / d - sgn(a)) * sa - r * sgn(a)
+
+
+class Params:
+    """Controller numbers read once from a Scenario (units converted)."""
+
+    def __init__(self, sc):
+        deg = math.pi / 180.0
+        self.h = sc.simulation.period
+        self.zoh = sc.controller.eso == "zoh"
+        self.los = sc.controller.yaw_reference == "los"
+        self.kb = sc.controller.los_gain
+        self.applied = sc.controller.eso_input == "applied"
+        self.channels = []
+        for g in (sc.controller.x, sc.controller.y, sc.controller.yaw):
+            k = deg if g.units == "deg" else 1.0
+            if self.zoh:
+                b = math.exp(-g.wo * self.h)
+                gains = (1 - b ** 3, 1.5 / self.h * (1 - b) ** 2 * (1 + b), (1 - b) ** 3 / self.h ** 2)
+            else:
+                gains = (3 * g.wo * self.h, 3 * g.wo ** 2 * self.h, g.wo ** 3 * self.h)
+            self.channels.append((g.r0 * k, g.h0, g.h, g.v_max * k, g.kp, g.kd, g.b0 * k, gains))
+        t = sc.thrusters
+        self.a, self.fs, self.fmin, self.fmax = t.a, t.f_static, t.f_min, t.f_max
+
+
+def yaw_ref(P, x, y, xr, yr, vxr, vyr):
+    if P.los:
+        return math.atan2(vyr + P.kb * (yr - y), vxr + P.kb * (xr - x))
+    return math.atan2(yr - y, xr - x)
+
+
+def controller_reset(P, pose, ref):
+    """Flat state: 3 x [v1, v2, z1, z2, z3], ref_last, ref_acc, psi_last, psi_acc, ux, uy, ur."""
+    x, y, psi = pose
+    r = yaw_ref(P, x, y, *ref)
+    s = []
+    for m in (x, y, psi):
+        s += [m, 0.0, m, 0.0, 0.0]
+    return s + [r, psi + wrap(r - psi), psi, psi, 0.0, 0.0, 0.0]
+
+
+def _channel(P, s, i, meas, target, u_prev, angle):
+    r0, h0, htd, vmax, kp, kd, b0, (l1, l2, l3) = P.channels[i]
+    h = P.h
+    o = 5 * i
+    v1, v2, z1, z2, z3 = s[o:o + 5]
+    if P.zoh:
+        acc = z3 + b0 * u_prev
+        p1 = z1 + h * z2 + 0.5 * h * h * acc
+        p2 = z2 + h * acc
+        e = meas - p1
+        z1, z2, z3 = p1 + l1 * e, p2 + l2 * e, z3 + l3 * e
+    else:
+        e = meas - z1
+        z1, z2, z3 = z1 + h * z2 + l1 * e, z2 + h * (z3 + b0 * u_prev) + l2 * e, z3 + l3 * e
+    f = fhan(v1 - target, v2, r0, h0)
+    v1, v2 = v1 + htd * v2, v2 + htd * f
+    if vmax > 0:
+        v2 = min(max(v2, -vmax), vmax)
+    s[o:o + 5] = [v1, v2, z1, z2, z3]
+    e1 = v1 - z1
+    if angle:
+        e1 = wrap(e1)
+    return (kp * e1 + kd * (v2 - z2) - z3) / b0
+
+
+def controller_step(P, s, pose, ref):
+    """One control period: updates ``s`` in place, returns the four forces and the wrench."""
+    x, y, psi = pose
+    s[18] += wrap(psi - s[17])
+    s[17] = psi
+    r = yaw_ref(P, x, y, *ref)
+    s[16] += wrap(r - s[15])
+    s[15] = r
+    tx = _channel(P, s, 0, x, ref[0], s[19], False)
+    ty = _channel(P, s, 1, y, ref[1], s[20], False)
+    tr = _channel(P, s, 2, s[18], s[16], s[21], True)
+    c, sn = math.cos(psi), math.sin(psi)
+    tu = tx * c + ty * sn
+    p, q = 0.25 * tu, 0.25 * tr / P.a
+    margin = min(P.fmax - P.fs, P.fs - P.fmin)
+    need = abs(p) + abs(q)
+    if need > margin:
+        p *= margin / need
+        q *= margin / need
+    f = [P.fs - p - q, P.fs + p + q, P.fs + p - q, P.fs - p + q]
+    f = [min(max(v, P.fmin), P.fmax) for v in f]
+    tu_a = -f[0] + f[1] + f[2] - f[3]
+    tr_a = (-f[0] + f[1] - f[2] + f[3]) * P.a
+    if P.applied:
+        s[19], s[20], s[21] = c * tu_a, sn * tu_a, tr_a
+    else:
+        s[19], s[20], s[21] = tx, ty, tr
+    return f, tu_a, tr_a
+
+
+def plant_deriv(st, tau, m):
+    _, _, psi, u, v, r = st
+    m11, m22, m33, d11, d22, d33 = m
+    c, s = math.cos(psi), math.sin(psi)
+    return [c * u - s * v, s * u + c * v, r,
+            (tau[0] + m22 * v * r - d11 * u) / m11,
+            (tau[1] - m11 * u * r - d22 * v) / m22,
+            (tau[2] - (m22 - m11) * u * v - d33 * r) / m33]
+
+
+def rk4(st, tau, m, dt):
+    k1 = plant_deriv(st, tau, m)
+    k2 = plant_deriv([a + 0.5 * dt * b for a, b in zip(st, k1)], tau, m)
+    k3 = plant_deriv([a + 0.5 * dt * b for a, b in zip(st, k2)], tau, m)
+    k4 = plant_deriv([a + dt * b for a, b in zip(st, k3)], tau, m)
+    return [a + dt / 6.0 * (b + 2.0 * c + 2.0 * d + e) for a, b, c, d, e in zip(st, k1, k2, k3, k4)]
+
+
+def reference(sc, t):
+    tr = sc.trajectory
+    if hasattr(tr, "radius"):
+        ang = tr.omega * t + tr.phase
+        return (tr.center[0] + tr.radius * math.cos(ang), tr.center[1] + tr.radius * math.sin(ang),
+                -tr.radius * tr.omega * math.sin(ang), tr.radius * tr.omega * math.cos(ang))
+    vx, vy = tr.speed * math.cos(tr.heading), tr.speed * math.sin(tr.heading)
+    return tr.start[0] + vx * t, tr.start[1] + vy * t, vx, vy
+
+
+def disturbance(sc, key, k):
+    d = sc.disturbance
+    if d.kind == "none":
+        return 0.0, 0.0, 0.0
+    j = k // d.hold
+    return (d.tau_u * (rand01(key, 3 * j) - 0.5), d.tau_v * (rand01(key, 3 * j + 1) - 0.5),
+            d.tau_r * (rand01(key, 3 * j + 2) - 0.5))
+
+
+def simulate(sc, seed=None, n_steps=None):
+    """Run the closed loop; returns the list of states at the control instants."""
+    P = Params(sc)
+    m = (sc.plant.m11, sc.plant.m22, sc.plant.m33, sc.plant.d11, sc.plant.d22, sc.plant.d33)
+    seed = sc.simulation.seed if seed is None else seed
+    key = mix64((seed * GOLDEN + GOLDEN) & MASK)
+    st = list(sc.initial.pose) + list(sc.initial.velocity)
+    h, sub = P.h, sc.simulation.substeps
+    n = sc.simulation.n_steps if n_steps is None else n_steps
+    states = []
+    s = None
+    for k in range(n):
+        t = k * h
+        ref = reference(sc, t)
+        pose = (st[0], st[1], wrap(st[2]))
+        if s is None:
+            s = controller_reset(P, pose, ref)
+        _, tu, tr = controller_step(P, s, pose, ref)
+        du, dv, dr = disturbance(sc, key, k)
+        states.append(st)
+        tau = (tu + du, dv, tr + dr)
+        for _ in range(sub):
+            st = rk4(st, tau, m, h / sub)
+    return states

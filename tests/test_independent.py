@@ -1,0 +1,21 @@
+"""The kernels against an independent plain-Python implementation (bench/baseline.py)."""
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bsrtrack import list_scenarios, load_scenario, simulate
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+import baseline  # noqa: E402
+
+
+@pytest.mark.parametrize("name", list_scenarios())
+def test_kernels_match_plain_python_closed_loop(name):
+    sc = load_scenario(name, ["simulation.duration=40"])
+    states = np.array(baseline.simulate(sc, seed=4))
+    res = simulate(sc, seed=4)
+    assert states.shape == res.trace[:, 1:7].shape
+    assert np.max(np.abs(states - res.trace[:, 1:7])) < 1e-9
