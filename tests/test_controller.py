@@ -78,8 +78,8 @@ def test_controller_object_reproduces_simulation_bit_for_bit():
     ctrl = ADRCController(sc.controller, sc.thrusters, sc.simulation.period)
     forces = []
     for k, t in enumerate(res["t"]):
-        # The ideal camera reports psi wrapped to [-pi, pi).
-        pose = (res["x"][k], res["y"][k], (res["psi"][k] + math.pi) % (2 * math.pi) - math.pi)
+        # What the (ideal) camera delivered: psi wrapped to [-pi, pi).
+        pose = (res["x_meas"][k], res["y_meas"][k], res["psi_meas"][k])
         ref = (res["xr"][k], res["yr"][k], res["vxr"][k], res["vyr"][k])
         if k == 0:
             ctrl.reset(pose, ref)

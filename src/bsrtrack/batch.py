@@ -13,9 +13,10 @@ import numpy as np
 
 from .errors import ConfigError
 from .kernels import loop as L
+from .kernels import metrics as M
 from .kernels.batch import run_batch
 from .scenario import Scenario, load_scenario
-from .simulation import SimulationResult, metrics_dict, scenario_vectors
+from .simulation import SimulationResult, reference_for, scenario_vectors
 
 __all__ = ["simulate_batch", "BatchResult", "KEEP"]
 
@@ -54,7 +55,8 @@ def _per_run_scenarios(scenario, n, overrides):
         return None
     cols = {}
     for key, values in overrides.items():
-        if key.startswith("simulation.") and key != "simulation.seed":
+        if (key.startswith(("simulation.", "trajectory.")) and key != "simulation.seed") or (
+                key.startswith("controller.") and key.endswith(".type")):
             raise ConfigError(f"override {key!r} cannot vary per run; set it on the scenario")
         values = np.asarray(values)
         if len(values) != n:
@@ -197,33 +199,39 @@ def simulate_batch(scenario, seeds, overrides=None, keep="metrics", *, decimate=
             f"keeping {keep} traces of {n} runs needs {n * n_rec * L.N_TRACE * 8 / 2**30:.1f} GiB; "
             "use keep='metrics' or a larger decimate")
 
+    if not scenario.controller.compiled:
+        raise ConfigError(f"simulate_batch needs a compiled controller (adrc, pid, smc), got "
+                          f"{type(scenario.controller).__name__}; use simulate per seed")
     scenarios = _per_run_scenarios(scenario, n, overrides)
-    base = scenario_vectors(scenario, record_every)
+    ref = reference_for(scenario)  # shared: trajectories cannot vary per run
+    base = scenario_vectors(scenario, record_every, ref)
     if scenarios is None:
         vecs = [base]
     else:
-        vecs = [scenario_vectors(s, record_every) for s in scenarios]
+        vecs = [scenario_vectors(s, record_every, ref) for s in scenarios]
 
     def stack(field):
         rows = np.array([getattr(v, field) for v in vecs])
         return np.ascontiguousarray(np.broadcast_to(rows, (n, rows.shape[1])) if len(vecs) == 1 else rows)
 
     x0s, plants, qs = stack("x0"), stack("plant"), stack("thrusters")
-    dps, tps, cps = stack("disturbance"), stack("trajectory"), stack("controller")
+    dps, cams, aps = stack("disturbance"), stack("camera"), stack("propellers")
+    cps = stack("controller")
     recs = np.full((n, n_rec, L.N_TRACE), np.nan) if n_rec else np.zeros((n, 0, L.N_TRACE))
-    mets = np.zeros((n, L.N_MET))
+    mets = np.zeros((n, M.N_MET))
     oks = np.zeros(n, dtype=np.bool_)
     with _threads(threads):
         for lo in range(0, n, _CHUNK):
             hi = min(lo + _CHUNK, n)
-            run_batch(x0s[lo:hi], plants[lo:hi], qs[lo:hi], dps[lo:hi], tps[lo:hi],
-                      cps[lo:hi], base.sim, seeds[lo:hi], recs[lo:hi], mets[lo:hi], oks[lo:hi])
+            run_batch(x0s[lo:hi], plants[lo:hi], qs[lo:hi], dps[lo:hi], cams[lo:hi], aps[lo:hi],
+                      ref, cps[lo:hi], base.sim, seeds[lo:hi], recs[lo:hi], mets[lo:hi],
+                      oks[lo:hi])
             if progress:
                 progress(hi, n)
 
-    metrics = {name: mets[:, j].copy() for j, name in enumerate(L.METRIC_NAMES)}
+    metrics = {name: mets[:, j].copy() for j, name in enumerate(M.METRIC_NAMES)}
     # Same derived metrics as a single run (simulation.metrics_dict).
-    metrics["converged"] = oks & (mets[:, L.M_ED_SS_MAX] < scenario.simulation.converged_tol)
-    metrics["duration"] = mets[:, L.M_STEPS_DONE] * scenario.simulation.period
+    metrics["converged"] = oks & (mets[:, M.M_ED_SS_MAX] < scenario.simulation.converged_tol)
+    metrics["duration"] = mets[:, M.M_STEPS_DONE] * scenario.simulation.period
     return BatchResult(scenario, seeds, metrics, oks, recs if n_rec else None, record_every,
                        scenarios)

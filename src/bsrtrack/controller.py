@@ -1,8 +1,10 @@
-"""The paper's tracking framework (Section III) as a controller object.
+"""The paper's tracking framework (Section III) and the controller interface.
 
-``ADRCController.step`` runs the compiled kernel
-``bsrtrack.kernels.tracking.adrc_step``: the same code the simulator and the
-batch engine run, so it can be called at 50 Hz on a real robot.
+Compiled controllers (the ADRC framework here, the baselines in
+``bsrtrack.baselines``) are objects over one kernel,
+``bsrtrack.kernels.controllers.controller_step``: the same code the
+simulator and the batch engine run, so ``step`` can be called at 50 Hz on a
+real robot.
 """
 
 from dataclasses import dataclass, field
@@ -12,17 +14,41 @@ import numpy as np
 from ._validate import choice, nonnegative, positive
 from .adrc import ESO_METHODS
 from .errors import ConfigError
+from .kernels import controllers as KC
 from .kernels import tracking as K
 from .kernels.adrc import LAW_FAL, LAW_PD
+from .kernels.guidance import YAW_AZIMUTH, YAW_LOS
+from .kernels.reference import AXR, AYR, N_REF, PSIR, VXR, VYR
 from .thrusters import ThrusterParams
 from .units import to_radians
 
-__all__ = ["ChannelGains", "ADRCConfig", "ADRCController"]
+__all__ = ["ChannelGains", "ADRCConfig", "CompiledController", "ADRCController",
+           "reference_row"]
 
 _LAWS = {"pd": LAW_PD, "fal": LAW_FAL}
 _INPUTS = {"applied": K.INPUT_APPLIED, "commanded": K.INPUT_COMMANDED}
-_YAW_MODES = {"azimuth": K.YAW_AZIMUTH, "los": K.YAW_LOS}
+YAW_MODES = {"azimuth": YAW_AZIMUTH, "los": YAW_LOS}
 _TD_INITS = {"measured": K.TD_INIT_MEASURED, "reference": K.TD_INIT_REFERENCE}
+
+
+def reference_row(reference, out=None):
+    """Reference row (``bsrtrack.kernels.reference``) from a short tuple.
+
+    ``reference`` is ``(xr, yr)``, ``(xr, yr, vxr, vyr)``, ``(xr, yr, vxr,
+    vyr, axr, ayr)`` or a full row; missing velocities and accelerations are
+    zero and the path heading is ``atan2(vyr, vxr)``.
+    """
+    row = np.zeros(N_REF) if out is None else out
+    n = len(reference)
+    if n == N_REF:
+        row[:] = reference
+        return row
+    if n not in (2, 4, 6):
+        raise ConfigError(f"reference must have 2, 4, 6 or {N_REF} numbers, got {n}")
+    row[:] = 0.0
+    row[:n] = reference
+    row[PSIR] = np.arctan2(row[VYR], row[VXR])
+    return row
 
 
 @dataclass(frozen=True)
@@ -98,7 +124,7 @@ class ADRCConfig:
     ----------
     x, y, yaw : ChannelGains
         Table II, row by row.
-    eso : {"euler", "zoh"}
+    eso : {"zoh", "euler"}
         ESO discretisation (the paper does not say).
     eso_input : {"applied", "commanded"}
         Feed the ESOs the wrench delivered after allocation, or each
@@ -110,6 +136,14 @@ class ADRCConfig:
         ``kb`` of the line-of-sight blend [1/s].
     td_init : {"measured", "reference"}
         Where the TDs start: at the measured pose, or at the reference.
+    feedforward : bool
+        X/Y track the reference itself with its velocity and acceleration
+        (``u0 = kp e + kd e' + a_ref``) instead of the TD's lagging output.
+    sideslip : bool
+        Steer the course rather than the heading: subtract the sideslip
+        estimated from the ESO velocities from the yaw reference.
+    yaw_feedforward : bool
+        Add the path heading's rate to the yaw TD's rate.
     """
 
     x: ChannelGains = field(default_factory=ChannelGains)
@@ -120,39 +154,58 @@ class ADRCConfig:
     yaw_reference: str = "azimuth"
     los_gain: float = 0.15
     td_init: str = "measured"
+    feedforward: bool = False
+    sideslip: bool = False
+    yaw_feedforward: bool = False
+
+    compiled = True
 
     def __post_init__(self):
         choice(self, "eso", tuple(ESO_METHODS))
         choice(self, "eso_input", tuple(_INPUTS))
-        choice(self, "yaw_reference", tuple(_YAW_MODES))
+        choice(self, "yaw_reference", tuple(YAW_MODES))
         choice(self, "td_init", tuple(_TD_INITS))
         nonnegative(self, "los_gain")
 
-    def as_array(self, period):
-        """Kernel parameter vector for control period ``period`` [s]."""
-        cp = np.zeros(K.N_CTRL_PARAMS)
+    def as_array(self, period, model=None):
+        """Kernel parameter vector for control period ``period`` [s].
+
+        ``model`` (the nominal plant) is not used: the ADRC needs only b0.
+        """
+        cp = np.zeros(KC.N_CTRL_PARAMS)
+        cp[0] = KC.TYPE_ADRC
         cp[K.CH_X:K.CH_X + K.N_CHANNEL] = self.x.as_array()
         cp[K.CH_Y:K.CH_Y + K.N_CHANNEL] = self.y.as_array()
         cp[K.CH_YAW:K.CH_YAW + K.N_CHANNEL] = self.yaw.as_array()
         cp[K.G_H] = period
         cp[K.G_ESO_METHOD] = ESO_METHODS[self.eso]
         cp[K.G_ESO_INPUT] = _INPUTS[self.eso_input]
-        cp[K.G_YAW_MODE] = _YAW_MODES[self.yaw_reference]
+        cp[K.G_YAW_MODE] = YAW_MODES[self.yaw_reference]
         cp[K.G_LOS_GAIN] = self.los_gain
         cp[K.G_TD_INIT] = _TD_INITS[self.td_init]
+        cp[K.G_FEEDFORWARD] = float(self.feedforward)
+        cp[K.G_SIDESLIP] = float(self.sideslip)
+        cp[K.G_YAW_FF] = float(self.yaw_feedforward)
         K.fill_eso_gains(cp)
         return cp
 
+    def make(self, thrusters=None, period=0.02, model=None):
+        """The controller object (`ADRCController`)."""
+        return ADRCController(self, thrusters, period, model)
 
-class ADRCController:
-    """The X, Y and yaw ADRCs with the thrust allocator, for a real loop.
+
+class CompiledController:
+    """A compiled controller with the common interface: ``reset`` and ``step``.
 
     Parameters
     ----------
-    config : ADRCConfig
+    config : ADRCConfig, PIDConfig or SMCConfig
     thrusters : ThrusterParams
+        The allocator the controller commands.
     period : float
         Control period [s] (0.02 for the paper's 50 Hz).
+    model : BSRParams, optional
+        The nominal plant for model-based controllers (Table I if None).
 
     Examples
     --------
@@ -161,54 +214,48 @@ class ADRCController:
     >>> forces = ctrl.step(0.0, (-1.0, -2.0, 0.785), (-2.0, -2.0, 0.106, 0.106))
     """
 
-    def __init__(self, config=None, thrusters=None, period=0.02):
-        if not period > 0:
+    def __init__(self, config, thrusters=None, period=0.02, model=None):
+        if not (isinstance(period, (int, float)) and period > 0):
             raise ConfigError(f"control period must be > 0 s, got {period!r}")
-        self.config = config or ADRCConfig()
+        self.config = config
         self.thrusters = thrusters or ThrusterParams()
         self.period = float(period)
-        self.params = self.config.as_array(self.period)
+        self.params = config.as_array(self.period, model)
         self.q = self.thrusters.as_array()
-        self.state = np.zeros(K.N_CTRL_STATE)
+        self.state = np.zeros(KC.N_CTRL_STATE)
         self.output = np.zeros(K.N_CTRL_OUT)
+        self._row = np.zeros((1, N_REF))
         self._initialised = False
 
-    @staticmethod
-    def _ref4(reference):
-        if len(reference) == 2:
-            return float(reference[0]), float(reference[1]), 0.0, 0.0
-        xr, yr, vxr, vyr = reference
-        return float(xr), float(yr), float(vxr), float(vyr)
-
     def reset(self, pose, reference):
-        """Initialise TDs and ESOs from the first pose and reference.
+        """Initialise from the first pose and reference.
 
         Parameters
         ----------
         pose : sequence of 3 floats
             Measured ``(x, y, psi)`` [m, m, rad].
-        reference : sequence of 2 or 4 floats
-            ``(xr, yr)`` [m], optionally with ``(xr', yr')`` [m/s] (needed by
-            the line-of-sight yaw reference).
+        reference : sequence
+            ``(xr, yr)`` [m], optionally with ``(xr', yr')`` [m/s] and
+            ``(xr'', yr'')`` [m/s^2], or a full reference row.
         """
         x, y, psi = pose
-        K.adrc_reset(self.state, self.params, float(x), float(y), float(psi),
-                     *self._ref4(reference))
+        reference_row(reference, self._row[0])
+        KC.controller_reset(self.state, self.params, float(x), float(y), float(psi), self._row, 0)
         self._initialised = True
 
     def step(self, t, pose, reference):
         """One control period: returns the propeller forces ``[f1..f4]`` [N].
 
-        ``t`` [s] is accepted for the common controller interface; the ADRC
-        does not use it.  The first call resets the controller if `reset`
-        was not called.
+        ``t`` [s] is accepted for the common controller interface; the
+        compiled controllers do not use it.  The first call resets the
+        controller if `reset` was not called.
         """
         if not self._initialised:
             self.reset(pose, reference)
         x, y, psi = pose
-        xr, yr, vxr, vyr = self._ref4(reference)
-        K.adrc_step(self.state, self.params, self.q, float(x), float(y), float(psi),
-                    xr, yr, vxr, vyr, self.output)
+        reference_row(reference, self._row[0])
+        KC.controller_step(self.state, self.params, self.q, float(x), float(y), float(psi),
+                           self._row, 0, self.output)
         return self.output[:4].copy()
 
     @property
@@ -225,3 +272,10 @@ class ADRCController:
     def scale(self):
         """Allocator scale at the last step (1.0: demand was feasible)."""
         return self.output[K.O_SCALE]
+
+
+class ADRCController(CompiledController):
+    """The X, Y and yaw ADRCs with the thrust allocator (see `CompiledController`)."""
+
+    def __init__(self, config=None, thrusters=None, period=0.02, model=None):
+        super().__init__(config or ADRCConfig(), thrusters, period, model)

@@ -1,38 +1,121 @@
-"""External disturbance forces (Table I)."""
+"""External disturbances: Table I forces, ocean current, waves, step and impulse forces.
 
-from dataclasses import dataclass
+All of them compose: the configured terms add up.  Randomness comes from
+counter-based streams keyed by the run's seed (one for the forces, one for
+the current), so a run is the same whatever else is simulated alongside.
+"""
+
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._validate import choice, nonnegative
+from ._validate import choice, finite, nonnegative, positive
 from .errors import ConfigError
-from .kernels.loop import N_DIST
+from .kernels import environment as E
 
-__all__ = ["UniformDisturbance"]
+__all__ = ["Current", "Wave", "ForceEvent", "Disturbance", "UniformDisturbance"]
 
 
 @dataclass(frozen=True)
-class UniformDisturbance:
-    """Table I: ``tau_d = amplitude * (rand - 0.5)`` on each axis.
+class Current:
+    """Ocean current in the world frame, entering through the relative velocity.
 
-    Draws are uniform on ``[-amplitude/2, amplitude/2)``, independent per
-    axis, from a counter-based stream keyed by the run's seed.  They are
-    redrawn every ``hold`` control periods (default 1: every 20 ms) and held
-    constant in between (zero-order hold over the plant's substeps).
+    Attributes
+    ----------
+    velocity : tuple
+        Mean current ``(vcx, vcy)`` [m/s].
+    gm_sigma : float
+        Standard deviation of a first-order Gauss-Markov fluctuation added
+        on each axis [m/s] (0: constant current).
+    gm_tau : float
+        Its correlation time [s].
+    """
 
-    Table I's formula is used as printed; the text's "variance of 0.1" would
-    be a different (and much larger) amplitude, see docs/paper-notes.md.
+    velocity: tuple = (0.0, 0.0)
+    gm_sigma: float = 0.0
+    gm_tau: float = 30.0
+
+    def __post_init__(self):
+        finite(self, "velocity")
+        if len(self.velocity) != 2:
+            raise ConfigError(f"current.velocity must be [vcx, vcy], got {self.velocity!r}")
+        nonnegative(self, "gm_sigma")
+        positive(self, "gm_tau")
+
+
+@dataclass(frozen=True)
+class Wave:
+    """Sinusoidal wave forcing ``amplitude_i sin(omega t + phase)``.
+
+    Attributes
+    ----------
+    amplitude : tuple
+        ``(surge [N], sway [N], yaw [N m])``.
+    omega : float
+        Angular frequency [rad/s] (0: off).
+    phase : float
+        [rad].
+    """
+
+    amplitude: tuple = (0.0, 0.0, 0.0)
+    omega: float = 0.0
+    phase: float = 0.0
+
+    def __post_init__(self):
+        finite(self, "amplitude", "omega", "phase")
+        if len(self.amplitude) != 3:
+            raise ConfigError(f"wave.amplitude must have 3 numbers, got {self.amplitude!r}")
+
+
+@dataclass(frozen=True)
+class ForceEvent:
+    """A step force from time ``t`` on, or an impulse force over ``[t, t + duration)``.
+
+    Attributes
+    ----------
+    kind : {"step", "impulse"}
+    t : float
+        Start [s].
+    duration : float
+        Impulse length [s] (at least one control period takes effect).
+    tau : tuple
+        ``(surge [N], sway [N], yaw [N m])``.
+    """
+
+    kind: str = "step"
+    t: float = 0.0
+    duration: float = 0.02
+    tau: tuple = (0.0, 0.0, 0.0)
+
+    def __post_init__(self):
+        choice(self, "kind", ("step", "impulse"))
+        finite(self, "t", "tau")
+        nonnegative(self, "duration")
+        if len(self.tau) != 3:
+            raise ConfigError(f"event.tau must have 3 numbers, got {self.tau!r}")
+
+
+@dataclass(frozen=True)
+class Disturbance:
+    """Everything that pushes the robot besides its propellers.
 
     Attributes
     ----------
     tau_u, tau_v : float
-        Surge and sway amplitudes [N].
+        Table I uniform force amplitudes [N]: ``tau_d = amp (rand - 0.5)``,
+        i.e. uniform on [-amp/2, amp/2).  Table I's formula is used as
+        printed; the text's "variance of 0.1" would be a different (and much
+        larger) amplitude (docs/paper-notes.md).
     tau_r : float
         Yaw amplitude [N m].
     hold : int
-        Control periods each draw is held for.
+        Control periods each uniform draw is held for (1: redrawn every 20 ms).
     kind : {"uniform", "none"}
-        "none" switches the disturbance off.
+        "none" switches the uniform forces off (the other terms stay).
+    current : Current
+    wave : Wave
+    events : tuple of ForceEvent
+        At most 8.
     """
 
     tau_u: float = 0.1
@@ -40,16 +123,36 @@ class UniformDisturbance:
     tau_r: float = 0.008
     hold: int = 1
     kind: str = "uniform"
+    current: Current = field(default_factory=Current)
+    wave: Wave = field(default_factory=Wave)
+    events: tuple = ()
 
     def __post_init__(self):
         nonnegative(self, "tau_u", "tau_v", "tau_r")
         choice(self, "kind", ("uniform", "none"))
         if not (isinstance(self.hold, int) and self.hold >= 1):
             raise ConfigError(f"disturbance.hold must be an integer >= 1, got {self.hold!r}")
+        if len(self.events) > E.MAX_EVENTS:
+            raise ConfigError(f"disturbance.events: at most {E.MAX_EVENTS}, got {len(self.events)}")
 
     def as_array(self):
-        dp = np.zeros(N_DIST)
+        """Kernel vector (``bsrtrack.kernels.environment``)."""
+        dp = np.zeros(E.N_DIST)
         if self.kind == "uniform":
-            dp[:3] = (self.tau_u, self.tau_v, self.tau_r)
-        dp[3] = self.hold
+            dp[E.DP_AMP_U:E.DP_AMP_R + 1] = (self.tau_u, self.tau_v, self.tau_r)
+        dp[E.DP_HOLD] = self.hold
+        dp[E.DP_CUR_X], dp[E.DP_CUR_Y] = self.current.velocity
+        dp[E.DP_GM_SIGMA], dp[E.DP_GM_TAU] = self.current.gm_sigma, self.current.gm_tau
+        dp[E.DP_WAVE_U:E.DP_WAVE_R + 1] = self.wave.amplitude
+        dp[E.DP_WAVE_OMEGA], dp[E.DP_WAVE_PHASE] = self.wave.omega, self.wave.phase
+        dp[E.DP_N_EVENTS] = len(self.events)
+        for i, ev in enumerate(self.events):
+            b = E.DP_EVENTS + E.N_EVENT * i
+            dp[b + E.EV_KIND] = E.EVENT_STEP if ev.kind == "step" else E.EVENT_IMPULSE
+            dp[b + E.EV_T0], dp[b + E.EV_DURATION] = ev.t, ev.duration
+            dp[b + E.EV_TU:b + E.EV_TR + 1] = ev.tau
         return dp
+
+
+#: Former name, kept for the Table I-only use.
+UniformDisturbance = Disturbance

@@ -41,7 +41,7 @@ class BSRParams:
         return np.array(astuple(self), dtype=np.float64)
 
 
-def rhs(x, tau, params=BSRParams()):
+def rhs(x, tau, params=BSRParams(), current=(0.0, 0.0)):
     """State derivative of the BSR, eq. (3)-(4).
 
     Parameters
@@ -53,6 +53,9 @@ def rhs(x, tau, params=BSRParams()):
         The H configuration cannot push sideways, so ``tau_v`` is
         disturbance only.
     params : BSRParams
+    current : tuple
+        Ocean current ``(vcx, vcy)`` [m/s] in the world frame; ``u, v`` are
+        then relative to the water.
 
     Returns
     -------
@@ -60,12 +63,13 @@ def rhs(x, tau, params=BSRParams()):
     """
     out = np.empty(6)
     bsr_rhs(np.asarray(x, dtype=np.float64), np.asarray(tau, dtype=np.float64),
-            params.as_array(), out)
+            params.as_array(), out, float(current[0]), float(current[1]))
     return out
 
 
-def rk4(x, tau, dt, params=BSRParams()):
+def rk4(x, tau, dt, params=BSRParams(), current=(0.0, 0.0)):
     """One classical RK4 step of ``dt`` [s] with ``tau`` held; returns the new state."""
     xn = np.array(x, dtype=np.float64)
-    rk4_step(xn, np.asarray(tau, dtype=np.float64), params.as_array(), float(dt))
+    tu, tv, tr = (float(v) for v in tau)
+    rk4_step(xn, tu, tv, tr, params.as_array(), float(dt), float(current[0]), float(current[1]))
     return xn

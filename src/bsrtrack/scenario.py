@@ -1,10 +1,12 @@
 """Scenarios: everything one simulation needs, loaded from TOML files.
 
-A scenario file has the sections ``[simulation]``, ``[plant]``,
-``[thrusters]``, ``[disturbance]``, ``[trajectory]`` (with ``kind``),
-``[initial]`` and ``[controller]`` (with ``[controller.x]``,
-``[controller.y]``, ``[controller.yaw]``), each mapping onto a frozen
-dataclass.  Missing keys take the defaults (the paper's values); unknown
+A scenario file has the sections ``[simulation]``, ``[plant]`` (the true
+robot), ``[model]`` (what model-based controllers assume; the plant if
+absent), ``[thrusters]`` (the allocator), ``[propellers]`` (their dynamics),
+``[disturbance]`` (with ``[disturbance.current]``, ``[disturbance.wave]`` and
+``[[disturbance.events]]``), ``[camera]``, ``[trajectory]`` (with ``kind``),
+``[initial]`` and ``[controller]`` (with ``type`` and its channel tables),
+each mapping onto a frozen dataclass.  Missing keys take the defaults (the paper's values); unknown
 keys and bad values raise `ConfigError` naming the key.
 """
 
@@ -17,12 +19,24 @@ from importlib import resources
 from pathlib import Path
 
 from ._validate import finite, positive
+from .baselines import PIDConfig, SMCConfig
+from .camera import Camera
 from .controller import ADRCConfig
-from .disturbances import UniformDisturbance
+from .disturbances import Disturbance, ForceEvent
 from .errors import ConfigError
 from .model import BSRParams
-from .thrusters import ThrusterParams
-from .trajectories import TRAJECTORIES, Straight
+from .thrusters import Propellers, ThrusterParams
+from .trajectories import TRAJECTORIES, CsvTrajectory, Straight
+
+
+def _nmpc_config():
+    from .nmpc import NMPCConfig
+    return NMPCConfig
+
+
+#: Controller types by their name in scenario files (``[controller] type``).
+CONTROLLERS = {"adrc": lambda: ADRCConfig, "pid": lambda: PIDConfig, "smc": lambda: SMCConfig,
+               "nmpc": _nmpc_config}
 
 __all__ = ["Scenario", "SimulationConfig", "InitialState", "load_scenario",
            "list_scenarios", "apply_overrides", "scenario_from_dict"]
@@ -100,25 +114,51 @@ class InitialState:
 
 @dataclass(frozen=True)
 class Scenario:
-    """One simulation: plant, thrusters, disturbance, reference, controller, run."""
+    """One simulation: plant, thrusters, disturbance, camera, reference, controller, run.
+
+    ``model`` is what model-based controllers (SMC, NMPC) assume; None means
+    the true ``plant``.  Set it to study model mismatch.
+    """
 
     name: str = "custom"
     description: str = ""
     reading: str = ""
     simulation: SimulationConfig = field(default_factory=SimulationConfig)
     plant: BSRParams = field(default_factory=BSRParams)
+    model: typing.Any = None
     thrusters: ThrusterParams = field(default_factory=ThrusterParams)
-    disturbance: UniformDisturbance = field(default_factory=UniformDisturbance)
+    propellers: Propellers = field(default_factory=Propellers)
+    disturbance: Disturbance = field(default_factory=Disturbance)
+    camera: Camera = field(default_factory=Camera)
     trajectory: typing.Any = field(default_factory=Straight)
     initial: InitialState = field(default_factory=InitialState)
-    controller: ADRCConfig = field(default_factory=ADRCConfig)
+    controller: typing.Any = field(default_factory=ADRCConfig)
+
+    @property
+    def nominal_model(self):
+        """The plant parameters the controller assumes."""
+        return self.model if self.model is not None else self.plant
 
     def to_dict(self):
-        """Plain nested dict (the trajectory with its ``kind``), TOML/JSON-ready."""
-        out = dataclasses.asdict(self)
-        kind = next(k for k, cls in TRAJECTORIES.items() if isinstance(self.trajectory, cls))
+        """Plain nested dict (trajectory ``kind``, controller ``type``), TOML/JSON-ready."""
+        out = {f.name: _plain(getattr(self, f.name)) for f in dataclasses.fields(self)}
+        kind = next(k for k, cls in TRAJECTORIES.items() if type(self.trajectory) is cls)
         out["trajectory"] = {"kind": kind, **out["trajectory"]}
+        ctype = next(k for k, cls in CONTROLLERS.items() if type(self.controller) is cls())
+        out["controller"] = {"type": ctype, **out["controller"]}
+        if out["model"] is None:
+            del out["model"]
         return out
+
+
+def _plain(obj):
+    """Dataclasses to dicts (public fields only), tuples to lists."""
+    if dataclasses.is_dataclass(obj):
+        return {f.name: _plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)
+                if f.init and not f.name.startswith("_")}
+    if isinstance(obj, tuple):
+        return [_plain(v) for v in obj]
+    return obj
 
 
 # --- building dataclasses from dicts, with errors that name the key ---------
@@ -136,11 +176,20 @@ def _coerce(value, tp, path):
         if not isinstance(value, str):
             raise ConfigError(f"{path} must be a string, got {value!r}")
         return value
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{path} must be true or false, got {value!r}")
+        return value
     if tp is tuple:
-        if not isinstance(value, (list, tuple)) or not all(
-                isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+        def numbers(v):
+            if isinstance(v, (list, tuple)):
+                return tuple(numbers(x) for x in v)
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise ConfigError(f"{path} must be a list of numbers, got {value!r}")
+            return float(v)
+        if not isinstance(value, (list, tuple)):
             raise ConfigError(f"{path} must be a list of numbers, got {value!r}")
-        return tuple(float(v) for v in value)
+        return numbers(value)
     raise TypeError(tp)
 
 
@@ -148,7 +197,7 @@ def _build(cls, data, path):
     if not isinstance(data, dict):
         raise ConfigError(f"{path or 'scenario'} must be a table, got {data!r}")
     hints = typing.get_type_hints(cls)
-    fields = {f.name for f in dataclasses.fields(cls)}
+    fields = {f.name for f in dataclasses.fields(cls) if f.init and not f.name.startswith("_")}
     unknown = sorted(set(data) - fields)
     if unknown:
         raise ConfigError(
@@ -158,8 +207,16 @@ def _build(cls, data, path):
     for name, value in data.items():
         key = f"{path}.{name}" if path else name
         tp = hints[name]
-        if name == "trajectory" and cls is Scenario:
+        if cls is Scenario and name == "trajectory":
             kwargs[name] = _build_trajectory(value, key)
+        elif cls is Scenario and name == "controller":
+            kwargs[name] = _build_controller(value, key)
+        elif cls is Scenario and name == "model":
+            kwargs[name] = _build(BSRParams, value, key)
+        elif cls is Disturbance and name == "events":
+            if not isinstance(value, list):
+                raise ConfigError(f"{key} must be an array of tables ([[{key}]])")
+            kwargs[name] = tuple(_build(ForceEvent, v, f"{key}[{i}]") for i, v in enumerate(value))
         elif dataclasses.is_dataclass(tp):
             kwargs[name] = _build(tp, value, key)
         else:
@@ -183,7 +240,21 @@ def _build_trajectory(data, path):
     if kind not in TRAJECTORIES:
         raise ConfigError(f"{path}.kind must be one of {', '.join(map(repr, TRAJECTORIES))}, "
                           f"got {kind!r}")
+    base = data.pop("_base_dir", None)
+    if TRAJECTORIES[kind] is CsvTrajectory and base and "path" in data:
+        data["path"] = str(Path(base) / data["path"])
     return _build(TRAJECTORIES[kind], data, path)
+
+
+def _build_controller(data, path):
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path} must be a table, got {data!r}")
+    data = dict(data)
+    ctype = data.pop("type", "adrc")
+    if ctype not in CONTROLLERS:
+        raise ConfigError(f"{path}.type must be one of {', '.join(map(repr, CONTROLLERS))}, "
+                          f"got {ctype!r}")
+    return _build(CONTROLLERS[ctype](), data, path)
 
 
 def scenario_from_dict(data):
@@ -271,4 +342,7 @@ def load_scenario(name_or_path, overrides=None):
         default_name = name
     data = _read_toml(text, name)
     data.setdefault("name", default_name)
-    return scenario_from_dict(apply_overrides(data, overrides))
+    data = apply_overrides(data, overrides)
+    if isinstance(data.get("trajectory"), dict) and path.is_file():
+        data["trajectory"]["_base_dir"] = str(path.resolve().parent)
+    return scenario_from_dict(data)

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .kernels import loop as L
+from .kernels import metrics as M
 from .scenario import Scenario
 
 __all__ = ["simulate", "SimulationResult", "SUMMARY_KEYS", "scenario_vectors"]
@@ -23,14 +24,25 @@ class LoopVectors:
     plant: np.ndarray
     thrusters: np.ndarray
     disturbance: np.ndarray
-    trajectory: np.ndarray
+    camera: np.ndarray
+    propellers: np.ndarray
+    reference: np.ndarray
     controller: np.ndarray
     sim: np.ndarray
     seed: int
 
 
-def scenario_vectors(scenario, record_every=1):
-    """Flatten `Scenario` into `LoopVectors` (shared by `simulate` and batches)."""
+def reference_for(scenario):
+    """The scenario's reference table at its control instants, shape (n_steps, N_REF)."""
+    s = scenario.simulation
+    return np.ascontiguousarray(scenario.trajectory.table(np.arange(s.n_steps) * s.period))
+
+
+def scenario_vectors(scenario, record_every=1, reference=None):
+    """Flatten `Scenario` into `LoopVectors` (shared by `simulate` and batches).
+
+    ``reference`` may pass a precomputed `reference_for` table.
+    """
     s = scenario.simulation
     n = s.n_steps
     ss_steps = int(round(s.steady_window * s.control_rate))
@@ -43,17 +55,20 @@ def scenario_vectors(scenario, record_every=1):
     sp[L.SP_SETTLE_TOL] = s.settle_tol
     sp[L.SP_DIV_POS] = 1e3  # [m]: far outside any workspace
     sp[L.SP_DIV_VEL] = 1e2  # [m/s, rad/s]
+    ctrl = scenario.controller
+    cp = ctrl.as_array(s.period, scenario.nominal_model) if ctrl.compiled else np.zeros(0)
     return LoopVectors(
         x0=scenario.initial.as_array(), plant=scenario.plant.as_array(),
         thrusters=scenario.thrusters.as_array(), disturbance=scenario.disturbance.as_array(),
-        trajectory=scenario.trajectory.as_array(),
-        controller=scenario.controller.as_array(s.period), sim=sp, seed=s.seed)
+        camera=scenario.camera.as_array(s.control_rate), propellers=scenario.propellers.as_array(),
+        reference=reference_for(scenario) if reference is None else reference,
+        controller=cp, sim=sp, seed=s.seed)
 
 
 def metrics_dict(met, scenario, success):
     """Named metrics from the kernel's metric vector."""
     # Non-finite values (no steady window, no divergence) become None (JSON null).
-    out = {name: float(v) if math.isfinite(v) else None for name, v in zip(L.METRIC_NAMES, met)}
+    out = {name: float(v) if math.isfinite(v) else None for name, v in zip(M.METRIC_NAMES, met)}
     out["converged"] = bool(success and out["ed_ss_max"] is not None
                             and out["ed_ss_max"] < scenario.simulation.converged_tol)
     out["duration"] = out["steps_done"] * scenario.simulation.period
@@ -126,13 +141,13 @@ class SimulationResult:
                 f"ed_ss={m['ed_ss']:.4f} m, surge_ss={m['surge_ss']:.4f} m/s>")
 
 
-def simulate(scenario, *, seed=None, record_every=1):
+def simulate(scenario, *, seed=None, record_every=1, controller=None):
     """Run one closed-loop simulation.
 
-    The controller runs every ``1 / control_rate`` s on the ideal camera's
-    pose, its propeller forces are held over the period (zero-order hold)
-    while RK4 integrates the plant in ``substeps`` steps, and the
-    disturbance is redrawn every ``disturbance.hold`` periods.
+    The camera samples the plant, the controller runs every ``1 /
+    control_rate`` s on what the camera delivers, its propeller forces are
+    held over the period (zero-order hold) while the propellers respond and
+    RK4 integrates the plant in ``substeps`` steps, and the disturbances act.
 
     Parameters
     ----------
@@ -142,6 +157,12 @@ def simulate(scenario, *, seed=None, record_every=1):
         Overrides ``scenario.simulation.seed``.
     record_every : int
         Record every n-th control period (0: metrics only).
+    controller : object, optional
+        Your own controller instead of the scenario's: anything with
+        ``reset(pose, reference)`` and ``step(t, pose, reference) -> forces``
+        (reference: a row of ``bsrtrack.kernels.reference``).  It runs in a
+        loop driven from Python over the same compiled plant, camera,
+        propeller and metric kernels.
 
     Returns
     -------
@@ -154,16 +175,76 @@ def simulate(scenario, *, seed=None, record_every=1):
     n = scenario.simulation.n_steps
     n_rec = -(-n // record_every) if record_every > 0 else 0
     rec = np.empty((n_rec, L.N_TRACE))
-    met = np.zeros(L.N_MET)
+    met = np.zeros(M.N_MET)
     seed = v.seed if seed is None else int(seed)
-    ok = L.run_closed_loop(v.x0, v.plant, v.thrusters, v.disturbance, v.trajectory,
-                           v.controller, v.sim, seed, rec, met)
+    if controller is None and scenario.controller.compiled:
+        ok = L.run_closed_loop(v.x0, v.plant, v.thrusters, v.disturbance, v.camera, v.propellers,
+                               v.reference, v.controller, v.sim, seed, rec, met)
+    else:
+        if controller is None:
+            controller = scenario.controller.make(scenario.thrusters, scenario.simulation.period,
+                                                  scenario.nominal_model)
+        ok = run_python_loop(v, controller, seed, rec, met)
     metrics = metrics_dict(met, scenario, ok)
+    if hasattr(controller, "solve_times") and controller.solve_times:
+        metrics["solve_time_mean"] = float(np.mean(controller.solve_times))
+        metrics["solve_time_max"] = float(np.max(controller.solve_times))
     if ok:
         message = "completed"
         rows = rec
     else:
-        t_div = met[L.M_DIVERGED_T]
+        t_div = met[M.M_DIVERGED_T]
         message = f"diverged at t = {t_div:.2f} s (non-finite or absurd state)"
         rows = rec[: int(math.ceil(metrics["steps_done"] / max(record_every, 1)))]
     return SimulationResult(scenario, rows, metrics, ok, message)
+
+
+def run_python_loop(v, controller, seed, rec, met):
+    """``run_closed_loop`` with a Python controller: the same kernels, step by step."""
+    from .kernels import camera as Kc
+    from .kernels import environment as Ke
+    from .kernels import metrics as Km
+    from .kernels.thrust import F_STATIC
+    from .kernels.tracking import N_CTRL_OUT
+
+    sp = v.sim
+    h = sp[L.SP_H]
+    n_sub, n_steps = int(sp[L.SP_SUBSTEPS]), int(sp[L.SP_N_STEPS])
+    ss_start, rec_every = int(sp[L.SP_SS_START]), int(sp[L.SP_REC_EVERY])
+    key_d, key_cam, key_c = L.stream_keys(seed)
+    x = v.x0.copy()
+    out = np.full(N_CTRL_OUT, np.nan)
+    tau_d, pose = np.zeros(3), np.zeros(3)
+    cs = np.zeros(Kc.N_CAMERA_STATE)
+    cur = np.zeros(Ke.N_CURRENT_STATE)
+    fa = np.full(4, v.thrusters[F_STATIC])
+    acc = np.zeros(Km.N_ACC)
+    Km.metrics_reset(acc)
+    met[M.M_DIVERGED_T] = np.nan
+    ok, k_done = True, 0
+    for k in range(n_steps):
+        t = k * h
+        r = v.reference[k]
+        Kc.camera_measure(v.camera, cs, x, k, key_cam, pose)
+        if k == 0:
+            controller.reset(tuple(pose), r)
+        forces = controller.step(t, tuple(pose), r)
+        inner = getattr(controller, "output", None)
+        if inner is not None and len(inner) == N_CTRL_OUT:
+            out[:] = inner
+        out[:4] = forces
+        ed, eth = Km.metrics_update(acc, x, v.reference, k, out, t, h, ss_start, sp[L.SP_SETTLE_TOL],
+                                    v.thrusters[F_STATIC])
+        xs = x.copy()
+        vcx, vcy = L.advance_period(x, out, v.plant, v.thrusters, v.disturbance, v.propellers,
+                                    cur, fa, key_d, key_c, k, t, h, n_sub, tau_d)
+        if rec_every > 0 and k % rec_every == 0:
+            L.record_row(rec, k // rec_every, t, xs, v.reference, k, out, tau_d, ed, eth, fa, vcx,
+                         vcy, pose)
+        k_done = k + 1
+        if L.diverged(x, sp[L.SP_DIV_POS], sp[L.SP_DIV_VEL]):
+            ok = False
+            met[M.M_DIVERGED_T] = k_done * h
+            break
+    Km.metrics_finalize(acc, met, k_done, ss_start, h)
+    return ok

@@ -5,11 +5,11 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._validate import finite, positive
+from ._validate import choice, finite, nonnegative, positive
 from .errors import ConfigError
 from .kernels.thrust import allocate_kernel, wrench_kernel
 
-__all__ = ["ThrusterParams", "Allocation", "allocate", "allocate_report", "wrench"]
+__all__ = ["ThrusterParams", "Propellers", "Allocation", "allocate", "allocate_report", "wrench"]
 
 
 @dataclass(frozen=True)
@@ -107,3 +107,55 @@ def allocate(tau_u, tau_r, a=0.0275, f_static=1.0, f_min=0.0, f_max=2.0):
 def wrench(forces, a=0.0275):
     """Surge force [N] and yaw moment [N m] of four propeller forces, eq. (5)."""
     return wrench_kernel(np.asarray(forces, dtype=np.float64), float(a))
+
+
+@dataclass(frozen=True)
+class Propellers:
+    """How the propellers deliver the allocator's forces (plant side).
+
+    All zero (the default): ideal propellers, as in the paper.
+
+    Attributes
+    ----------
+    time_constant : float
+        First-order response time constant [s].
+    rate_limit : float
+        Largest change of a propeller force [N/s] (0: none).
+    deadzone : float
+        Commands with ``|f| < deadzone`` deliver no thrust [N].
+    fail_index : int
+        Propeller that fails (1-4), 0 for none.
+    fail_time : float
+        When it fails [s].
+    fail_mode : {"dead", "stuck"}
+        Dead: 0 N from then on; stuck: ``fail_value`` from then on.
+    fail_value : float
+        Force of a stuck propeller [N].
+    """
+
+    time_constant: float = 0.0
+    rate_limit: float = 0.0
+    deadzone: float = 0.0
+    fail_index: int = 0
+    fail_time: float = 0.0
+    fail_mode: str = "dead"
+    fail_value: float = 0.0
+
+    def __post_init__(self):
+        nonnegative(self, "time_constant", "rate_limit", "deadzone", "fail_time")
+        finite(self, "fail_value")
+        choice(self, "fail_mode", ("dead", "stuck"))
+        if self.fail_index not in (0, 1, 2, 3, 4):
+            raise ConfigError(f"propellers.fail_index must be 0 (none) or 1-4, got {self.fail_index!r}")
+
+    def as_array(self):
+        """Kernel vector (``bsrtrack.kernels.actuators``)."""
+        from .kernels import actuators as A
+        ap = np.zeros(A.N_ACT)
+        ap[A.AP_TAU], ap[A.AP_RATE], ap[A.AP_DEADZONE] = (self.time_constant, self.rate_limit,
+                                                          self.deadzone)
+        ap[A.AP_FAIL_INDEX] = self.fail_index - 1
+        ap[A.AP_FAIL_TIME] = self.fail_time
+        ap[A.AP_FAIL_MODE] = A.FAIL_DEAD if self.fail_mode == "dead" else A.FAIL_STUCK
+        ap[A.AP_FAIL_VALUE] = self.fail_value
+        return ap

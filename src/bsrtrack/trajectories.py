@@ -1,28 +1,62 @@
-"""Reference trajectories (Section IV) as frozen specs over the kernel."""
+"""Reference trajectories with analytic position, velocity and acceleration.
 
+Each kind is a frozen dataclass whose ``table(t)`` gives the reference rows
+(``bsrtrack.kernels.reference``: position, velocity, acceleration, path
+heading and its rate) at the times ``t``; the simulator samples it at the
+control instants.  Kinds by their name in scenario files: ``straight``,
+``circle``, ``figure-eight``, ``sinusoid``, ``waypoints`` and ``csv``.
+"""
+
+import csv
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
 from ._validate import finite, nonnegative, positive
-from .kernels.trajectory import KIND_CIRCLE, KIND_STRAIGHT, N_TRAJ, reference_at
+from .errors import ConfigError
+from .kernels.reference import AXR, AYR, N_REF, PSIR, RR, VXR, VYR, XR, YR
 
-__all__ = ["Straight", "Circle", "TRAJECTORIES"]
+__all__ = ["Straight", "Circle", "FigureEight", "Sinusoid", "Waypoints", "CsvTrajectory",
+           "TRAJECTORIES", "reference_table"]
+
+
+def reference_table(x, y, vx, vy, ax, ay):
+    """Assemble reference rows from position, velocity and acceleration arrays.
+
+    The path heading is ``atan2(vy, vx)`` (held where the speed is below
+    1e-9 m/s) and its rate ``(vx ay - vy ax) / (vx^2 + vy^2)``.
+    """
+    n = len(x)
+    tab = np.empty((n, N_REF))
+    tab[:, XR], tab[:, YR], tab[:, VXR], tab[:, VYR], tab[:, AXR], tab[:, AYR] = (
+        x, y, vx, vy, ax, ay)
+    speed2 = vx * vx + vy * vy
+    moving = speed2 > 1e-18
+    heading = np.arctan2(vy, vx)
+    if not moving.all():
+        idx = np.where(moving, np.arange(n), 0)
+        np.maximum.accumulate(idx, out=idx)
+        heading = heading[idx]
+    tab[:, PSIR] = heading
+    tab[:, RR] = np.where(moving, (vx * ay - vy * ax) / np.where(moving, speed2, 1.0), 0.0)
+    return tab
 
 
 class _Trajectory:
-    def as_array(self):
+    def table(self, t):
+        """Reference rows, shape (len(t), N_REF), at times ``t`` [s]."""
         raise NotImplementedError
 
     def __call__(self, t):
-        """Reference ``(xr, yr, xr', yr')`` at time ``t`` [s]."""
-        return reference_at(self.as_array(), float(t))
+        """``(xr, yr, xr', yr')`` at time ``t`` [s]."""
+        row = self.table(np.array([float(t)]))[0]
+        return row[XR], row[YR], row[VXR], row[VYR]
 
     def path_heading(self, t):
         """Path heading ``psi_r = atan2(yr', xr')`` [rad] at time ``t``."""
-        _, _, vx, vy = self(t)
-        return math.atan2(vy, vx)
+        return float(self.table(np.array([float(t)]))[0, PSIR])
 
 
 @dataclass(frozen=True)
@@ -40,11 +74,12 @@ class Straight(_Trajectory):
         finite(self, "start", "heading")
         nonnegative(self, "speed")
 
-    def as_array(self):
-        tp = np.zeros(N_TRAJ)
-        tp[:5] = (KIND_STRAIGHT, self.start[0], self.start[1], self.heading,
-                  self.speed)
-        return tp
+    def table(self, t):
+        t = np.asarray(t, dtype=float)
+        vx, vy = self.speed * math.cos(self.heading), self.speed * math.sin(self.heading)
+        z = np.zeros_like(t)
+        return reference_table(self.start[0] + vx * t, self.start[1] + vy * t, z + vx, z + vy,
+                               z, z)
 
 
 @dataclass(frozen=True)
@@ -65,12 +100,198 @@ class Circle(_Trajectory):
         finite(self, "center", "omega", "phase")
         positive(self, "radius")
 
-    def as_array(self):
-        tp = np.zeros(N_TRAJ)
-        tp[:6] = (KIND_CIRCLE, self.center[0], self.center[1], self.radius, self.omega,
-                  self.phase)
-        return tp
+    def table(self, t):
+        ang = self.omega * np.asarray(t, dtype=float) + self.phase
+        c, s = np.cos(ang), np.sin(ang)
+        rad, om = self.radius, self.omega
+        return reference_table(self.center[0] + rad * c, self.center[1] + rad * s,
+                               -rad * om * s, rad * om * c, -rad * om * om * c, -rad * om * om * s)
+
+
+@dataclass(frozen=True)
+class FigureEight(_Trajectory):
+    """Figure-eight (lemniscate of Gerono): ``x = cx + a sin(w t)``,
+    ``y = cy + (a/2) sin(2 w t)``; ``size`` is ``a`` [m], ``omega`` is ``w`` [rad/s]."""
+
+    center: tuple = (0.0, 0.0)
+    size: float = 1.5
+    omega: float = 0.05
+
+    def __post_init__(self):
+        finite(self, "center", "omega")
+        positive(self, "size")
+
+    def table(self, t):
+        t = np.asarray(t, dtype=float)
+        a, w = self.size, self.omega
+        s1, c1 = np.sin(w * t), np.cos(w * t)
+        s2, c2 = np.sin(2 * w * t), np.cos(2 * w * t)
+        return reference_table(self.center[0] + a * s1, self.center[1] + 0.5 * a * s2,
+                               a * w * c1, a * w * c2, -a * w * w * s1, -2 * a * w * w * s2)
+
+
+@dataclass(frozen=True)
+class Sinusoid(_Trajectory):
+    """A sine wave of ``amplitude`` [m] and ``wavelength`` [m] about a straight
+    line from ``start`` at ``heading`` [rad], advancing at ``speed`` [m/s] along it."""
+
+    start: tuple = (-2.0, -2.0)
+    heading: float = math.pi / 4
+    speed: float = 0.1
+    amplitude: float = 0.5
+    wavelength: float = 4.0
+
+    def __post_init__(self):
+        finite(self, "start", "heading", "amplitude")
+        nonnegative(self, "speed")
+        positive(self, "wavelength")
+
+    def table(self, t):
+        t = np.asarray(t, dtype=float)
+        k = 2 * math.pi / self.wavelength
+        V, A = self.speed, self.amplitude
+        s = V * t
+        lat, dlat, ddlat = A * np.sin(k * s), A * k * V * np.cos(k * s), -A * (k * V) ** 2 * np.sin(k * s)
+        c, sn = math.cos(self.heading), math.sin(self.heading)
+        z = np.zeros_like(t)
+        return reference_table(self.start[0] + s * c - lat * sn, self.start[1] + s * sn + lat * c,
+                               V * c - dlat * sn + z, V * sn + dlat * c, -ddlat * sn, ddlat * c)
+
+
+def _spline(x, y, what):
+    try:
+        from scipy.interpolate import CubicSpline
+    except ImportError:  # pragma: no cover - scipy is a dependency
+        raise ConfigError(f"{what} trajectories need scipy: pip install scipy") from None
+    return CubicSpline(x, y, axis=0, bc_type="natural")
+
+
+@dataclass(frozen=True)
+class Waypoints(_Trajectory):
+    """A smooth (C2 cubic spline) path through ``points`` [[x, y], ...] [m],
+    travelled at ``speed`` [m/s] with acceleration ``accel`` [m/s^2] at the
+    start and the end (trapezoidal speed profile), then held at the last point.
+
+    The spline is re-parameterised by arc length, so the speed along the path
+    is the profile's; velocity and acceleration follow by the chain rule.
+    """
+
+    points: tuple = ((0.0, 0.0), (2.0, 0.0), (2.0, 2.0), (0.0, 2.0))
+    speed: float = 0.1
+    accel: float = 0.02
+    _geom: tuple = field(default=None, init=False, repr=False, compare=False)
+
+    def __post_init__(self):
+        pts = np.asarray(self.points, dtype=float)
+        if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < 2 or not np.isfinite(pts).all():
+            raise ConfigError(f"trajectory.points must be at least two [x, y] pairs, got {self.points!r}")
+        if np.any(np.hypot(*np.diff(pts, axis=0).T) <= 0):
+            raise ConfigError("trajectory.points: consecutive waypoints must differ")
+        positive(self, "speed", "accel")
+        object.__setattr__(self, "points", tuple(map(tuple, pts.tolist())))
+        chord = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
+        sp = _spline(chord, pts, "waypoints")
+        u = np.linspace(0, chord[-1], 4000)
+        dp = sp(u, 1)
+        seg = np.hypot(dp[:, 0], dp[:, 1])
+        arc = np.concatenate([[0.0], np.cumsum(0.5 * (seg[1:] + seg[:-1]) * np.diff(u))])
+        object.__setattr__(self, "_geom", (sp, u, arc))
+
+    @property
+    def length(self):
+        """Path length [m]."""
+        return float(self._geom[2][-1])
+
+    def _profile(self, t):
+        L, V, a = self.length, self.speed, self.accel
+        t_acc = V / a
+        if a * t_acc * t_acc > L:  # triangular profile
+            t_acc = math.sqrt(L / a)
+            V = a * t_acc
+        d_acc = 0.5 * a * t_acc * t_acc
+        t_cruise = (L - 2 * d_acc) / V
+        T = 2 * t_acc + t_cruise
+        t = np.clip(t, 0.0, T)
+        s = np.where(t < t_acc, 0.5 * a * t * t,
+                     np.where(t < t_acc + t_cruise, d_acc + V * (t - t_acc),
+                              L - 0.5 * a * (T - t) ** 2))
+        ds = np.where(t < t_acc, a * t, np.where(t < t_acc + t_cruise, V, a * (T - t)))
+        dds = np.where(t < t_acc, a, np.where(t < t_acc + t_cruise, 0.0, -a))
+        dds = np.where(t >= T, 0.0, dds)
+        return s, ds, dds
+
+    def table(self, t):
+        sp, u_grid, arc = self._geom
+        s, ds, dds = self._profile(np.asarray(t, dtype=float))
+        u = np.interp(s, arc, u_grid)
+        p, d1, d2 = sp(u), sp(u, 1), sp(u, 2)
+        n1 = np.maximum(np.hypot(d1[:, 0], d1[:, 1]), 1e-12)
+        du = 1.0 / n1  # du/ds
+        ddu = -np.einsum("ij,ij->i", d1, d2) / n1 ** 4  # d2u/ds2
+        tang = d1 * du[:, None]  # dP/ds
+        curv = d2 * (du ** 2)[:, None] + d1 * ddu[:, None]  # d2P/ds2
+        vel = tang * ds[:, None]
+        acc = curv * (ds ** 2)[:, None] + tang * dds[:, None]
+        return reference_table(p[:, 0], p[:, 1], vel[:, 0], vel[:, 1], acc[:, 0], acc[:, 1])
+
+
+@dataclass(frozen=True)
+class CsvTrajectory(_Trajectory):
+    """A trajectory read from a CSV file with a header ``t, x, y`` and optionally
+    ``psi`` [s, m, m, rad]; interpolated by a C2 cubic spline in time.
+
+    ``path`` is relative to the scenario file.  Times must increase
+    strictly; after the last one the reference holds the last point.  A
+    ``psi`` column, when present, replaces the velocity direction as the
+    path heading.
+    """
+
+    path: str = "trajectory.csv"
+    _data: tuple = field(default=None, init=False, repr=False, compare=False)
+
+    def __post_init__(self):
+        p = Path(self.path)
+        if not p.is_file():
+            raise ConfigError(f"trajectory.path: CSV file {self.path!r} does not exist")
+        try:
+            with p.open(newline="", encoding="utf-8") as fh:
+                rows = list(csv.reader(fh))
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ConfigError(f"trajectory.path: cannot read {self.path!r}: {exc}") from None
+        header = [h.strip().lower() for h in rows[0]] if rows else []
+        if header[:3] != ["t", "x", "y"] or len(header) not in (3, 4) or (
+                len(header) == 4 and header[3] != "psi"):
+            raise ConfigError(f"{self.path}: the header must be 't,x,y' or 't,x,y,psi', "
+                              f"got {','.join(header)!r}")
+        try:
+            data = np.array([[float(v) for v in row] for row in rows[1:] if row], dtype=float)
+        except ValueError as exc:
+            raise ConfigError(f"{self.path}: non-numeric value ({exc})") from None
+        if data.ndim != 2 or data.shape[0] < 2 or data.shape[1] != len(header):
+            raise ConfigError(f"{self.path}: need at least two rows of {len(header)} numbers")
+        if not np.isfinite(data).all():
+            raise ConfigError(f"{self.path}: values must be finite")
+        if np.any(np.diff(data[:, 0]) <= 0):
+            raise ConfigError(f"{self.path}: times in column t must increase strictly")
+        object.__setattr__(self, "_data", (data, _spline(data[:, 0], data[:, 1:3], "csv")))
+
+    def table(self, t):
+        data, sp = self._data
+        t = np.asarray(t, dtype=float)
+        tc = np.clip(t, data[0, 0], data[-1, 0])
+        p, v, a = sp(tc), sp(tc, 1), sp(tc, 2)
+        after = (t > data[-1, 0])[:, None]
+        v = np.where(after, 0.0, v)
+        a = np.where(after, 0.0, a)
+        tab = reference_table(p[:, 0], p[:, 1], v[:, 0], v[:, 1], a[:, 0], a[:, 1])
+        if data.shape[1] == 4:
+            tab[:, PSIR] = np.interp(tc, data[:, 0], np.unwrap(data[:, 3]))
+            tab[:, PSIR] = (tab[:, PSIR] + np.pi) % (2 * np.pi) - np.pi
+            tab[:, RR] = np.where(after[:, 0], 0.0, np.gradient(np.unwrap(tab[:, PSIR]), t)
+                                  if len(t) > 1 else 0.0)
+        return tab
 
 
 #: Trajectory kinds by their name in scenario files.
-TRAJECTORIES = {"straight": Straight, "circle": Circle}
+TRAJECTORIES = {"straight": Straight, "circle": Circle, "figure-eight": FigureEight,
+                "sinusoid": Sinusoid, "waypoints": Waypoints, "csv": CsvTrajectory}

@@ -23,7 +23,7 @@ LAW_PD = 0
 LAW_FAL = 1
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def fhan(x1, x2, r0, h0):
     """Han's time-optimal synthesis function (Han 2009, eq. 19), d = r0 h0^2.
 
@@ -40,7 +40,7 @@ def fhan(x1, x2, r0, h0):
     return -r0 * (a / d - sign(a)) * sa - r0 * sign(a)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def fal(e, alpha, delta):
     """Han's power function: ``e / delta^(1-alpha)`` inside ``|e| <= delta``,
     ``|e|^alpha sign(e)`` outside."""
@@ -49,7 +49,7 @@ def fal(e, alpha, delta):
     return abs(e) ** alpha * sign(e)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def td_update(v1, v2, v, r0, h0, h, v_max):
     """One step of the discrete tracking differentiator.
 
@@ -65,7 +65,7 @@ def td_update(v1, v2, v, r0, h0, h, v_max):
     return v1n, v2n
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def eso_gains(wo, h, method):
     """Observer gains ``(l1, l2, l3)`` of `eso_correct`.
 
@@ -83,7 +83,7 @@ def eso_gains(wo, h, method):
     return 3.0 * wo * h, 3.0 * wo * wo * h, wo * wo * wo * h
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def eso_correct(z1, z2, z3, y, u, b0, h, method, l1, l2, l3):
     """One ESO step with precomputed gains (see `eso_update`)."""
     if method == ESO_ZOH:
@@ -97,7 +97,7 @@ def eso_correct(z1, z2, z3, y, u, b0, h, method, l1, l2, l3):
     return z1 + h * z2 + l1 * e, z2 + h * (z3 + b0 * u) + l2 * e, z3 + l3 * e
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def eso_update(z1, z2, z3, y, u, b0, wo, h, method):
     """One step of the linear (bandwidth-parameterised) ESO.
 
@@ -111,7 +111,7 @@ def eso_update(z1, z2, z3, y, u, b0, wo, h, method):
     return eso_correct(z1, z2, z3, y, u, b0, h, method, l1, l2, l3)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def feedback(e1, e2, kp, kd, law, a1, a2, delta):
     """Virtual control ``u0`` from the state errors.
 

@@ -17,7 +17,7 @@ _S11 = np.uint64(11)
 _INV_2_53 = 1.0 / 9007199254740992.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def sign(x):
     """Signum with sign(0) = 0."""
     if x > 0.0:
@@ -27,7 +27,7 @@ def sign(x):
     return 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def wrap_angle(angle):
     """Wrap an angle to [-pi, pi) [rad] (to rounding).
 
@@ -37,20 +37,20 @@ def wrap_angle(angle):
     return angle - TWO_PI * math.floor((angle + math.pi) / TWO_PI)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _mix64(z):
     z = (z ^ (z >> _S30)) * _MIX1
     z = (z ^ (z >> _S27)) * _MIX2
     return z ^ (z >> _S31)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def stream_key(seed):
     """Scramble an integer seed into a 64-bit stream key."""
     return _mix64(np.uint64(seed) * _GOLDEN + _GOLDEN)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def uniform01(key, counter):
     """Counter-based uniform draw in [0, 1) (SplitMix64 finaliser).
 
@@ -60,3 +60,17 @@ def uniform01(key, counter):
     """
     z = key + (np.uint64(counter) + np.uint64(1)) * _GOLDEN
     return float(_mix64(z) >> _S11) * _INV_2_53
+
+
+@njit(cache=True, error_model="numpy")
+def normal01(key, counter):
+    """Counter-based standard normal draw (Box-Muller on draws 2c and 2c+1)."""
+    u1 = uniform01(key, 2 * counter)
+    u2 = uniform01(key, 2 * counter + 1)
+    return math.sqrt(-2.0 * math.log(1.0 - u1)) * math.cos(TWO_PI * u2)
+
+
+#: Salts that give each random process of a run its own stream.
+SALT_DISTURBANCE = 0
+SALT_CAMERA = 0x5EED_CA11
+SALT_CURRENT = 0xC0FF_EE00

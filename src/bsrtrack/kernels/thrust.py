@@ -11,7 +11,7 @@ A_ARM, F_STATIC, F_MIN, F_MAX = range(4)
 N_THRUST = 4
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def allocate_kernel(tau_u, tau_r, q, forces):
     """Propeller forces for a demanded surge force and yaw moment.
 
@@ -56,7 +56,7 @@ def allocate_kernel(tau_u, tau_r, q, forces):
     return scale
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def wrench_kernel(forces, a):
     """Surge force [N] and yaw moment [N m] of the forces in ``forces[0:4]``, eq. (5)."""
     f1, f2, f3, f4 = forces[0], forces[1], forces[2], forces[3]

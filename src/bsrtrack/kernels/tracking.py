@@ -1,9 +1,10 @@
 """The paper's tracking framework (Section III): X, Y and yaw ADRCs.
 
-Controller parameters ``cp`` are a flat float64 vector: three channel
-blocks (X, Y, yaw; ``CH_*`` offsets, fields ``R0 .. DELTA``) followed by the
-global options (``G_*``).  Controller state ``st`` is a flat vector
-(``S_*``).  ``bsrtrack.controller`` builds both from dataclasses.
+Controller parameters ``cp`` are a flat float64 vector: ``cp[0]`` is the
+controller type (``bsrtrack.kernels.controllers``), then three channel
+blocks (X, Y, yaw; ``CH_*`` offsets, fields ``R0 .. L3``) and the global
+options (``G_*``).  Controller state ``st`` is a flat vector (``S_*``).
+``bsrtrack.controller`` builds both from dataclasses.
 """
 
 import math
@@ -12,23 +13,27 @@ from numba import njit
 
 from .adrc import eso_correct, eso_gains, feedback, td_update
 from .common import wrap_angle
+from .guidance import unwrap, unwrap_reset, yaw_reference
+from .reference import AXR, AYR, RR, VXR, VYR, XR, YR
 from .thrust import A_ARM, allocate_kernel, wrench_kernel
 
 # Channel block fields; L1-L3 are the ESO gains, filled by `fill_eso_gains`.
 R0, H0, TD_H, VMAX, KP, KD, WO, B0, LAW, A1, A2, DELTA, L1, L2, L3 = range(15)
 N_CHANNEL = 15
-CH_X, CH_Y, CH_YAW = 0, N_CHANNEL, 2 * N_CHANNEL
+CH_X, CH_Y, CH_YAW = 1, 1 + N_CHANNEL, 1 + 2 * N_CHANNEL
 # Global options.
-G_H = 3 * N_CHANNEL  # control period [s]
+G_H = 1 + 3 * N_CHANNEL  # control period [s]
 G_ESO_METHOD = G_H + 1  # ESO_EULER or ESO_ZOH
 G_ESO_INPUT = G_H + 2  # INPUT_APPLIED or INPUT_COMMANDED
-G_YAW_MODE = G_H + 3  # YAW_AZIMUTH or YAW_LOS
+G_YAW_MODE = G_H + 3  # guidance.YAW_AZIMUTH or YAW_LOS
 G_LOS_GAIN = G_H + 4  # kb [1/s]
 G_TD_INIT = G_H + 5  # TD_INIT_MEASURED or TD_INIT_REFERENCE
-N_CTRL_PARAMS = G_H + 6
+G_FEEDFORWARD = G_H + 6  # 1: track the reference with its velocity and acceleration
+G_SIDESLIP = G_H + 7  # 1: steer the course, not the heading (ESO sideslip estimate)
+G_YAW_FF = G_H + 8  # 1: add the yaw reference's rate to the yaw TD's
+N_ADRC_PARAMS = G_H + 9
 
 INPUT_APPLIED, INPUT_COMMANDED = 0, 1
-YAW_AZIMUTH, YAW_LOS = 0, 1
 TD_INIT_MEASURED, TD_INIT_REFERENCE = 0, 1
 
 # State: per channel [v1, v2, z1, z2, z3] (TD outputs, ESO estimates).
@@ -36,121 +41,134 @@ V1, V2, Z1, Z2, Z3 = range(5)
 SX, SY, SYAW = 0, 5, 10
 S_REF_LAST, S_REF_UNWRAP, S_PSI_LAST, S_PSI_UNWRAP = 15, 16, 17, 18
 S_UX, S_UY, S_UR = 19, 20, 21
-N_CTRL_STATE = 22
+N_ADRC_STATE = 22
 
-# Outputs of one step.  The first four are the propeller forces [N], so the
-# allocator can write into ``out`` directly.
+# Outputs of one step (shared by every controller type).  The first four
+# are the propeller forces [N], so the allocator writes into ``out`` directly.
 O_F1 = 0
 O_TAU_U_DEM, O_TAU_R_DEM, O_TAU_U, O_TAU_R, O_SCALE, O_PSI_D = 4, 5, 6, 7, 8, 9
-N_CTRL_OUT = 10
+O_DIAG = 10  # 16 controller internals for the trace (ADRC: TD and ESO states)
+N_DIAG = 16
+N_CTRL_OUT = O_DIAG + N_DIAG
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def fill_eso_gains(cp):
     """Compute each channel's ESO gains from its ``WO``, the period and the method."""
     for c in (CH_X, CH_Y, CH_YAW):
         cp[c + L1], cp[c + L2], cp[c + L3] = eso_gains(cp[c + WO], cp[G_H], cp[G_ESO_METHOD])
 
 
-@njit(cache=True)
-def yaw_reference(cp, x, y, xr, yr, vxr, vyr):
-    """Heading the yaw ADRC tracks [rad], wrapped.
-
-    ``YAW_AZIMUTH``: the paper's azimuth ``beta = atan2(e_y, e_x)``.
-    ``YAW_LOS``: the line-of-sight blend ``atan2(yr' + kb e_y, xr' + kb e_x)``,
-    the azimuth when far from the reference and the path heading when close.
-    """
-    ex = xr - x
-    ey = yr - y
-    if cp[G_YAW_MODE] == YAW_LOS:
-        kb = cp[G_LOS_GAIN]
-        return math.atan2(vyr + kb * ey, vxr + kb * ex)
-    return math.atan2(ey, ex)
+@njit(cache=True, error_model="numpy")
+def _yaw_target(st, cp, x, y, ref, k):
+    """Yaw reference [rad, wrapped]: azimuth or LOS, as a course or a heading."""
+    target = yaw_reference(cp[G_YAW_MODE], cp[G_LOS_GAIN], x, y, ref, k)
+    if cp[G_SIDESLIP] == 1.0:
+        # Steer the course: heading = desired course - sideslip, with the
+        # sideslip from the ESO velocity estimates (course minus heading).
+        vx, vy = st[SX + Z2], st[SY + Z2]
+        if vx * vx + vy * vy > 1e-6:
+            target = wrap_angle(target - wrap_angle(math.atan2(vy, vx) - st[S_PSI_UNWRAP]))
+    return target
 
 
-@njit(cache=True)
-def _unwrap(st, last, acc, angle):
-    st[acc] += wrap_angle(angle - st[last])
-    st[last] = angle
-    return st[acc]
-
-
-@njit(cache=True)
-def adrc_reset(st, cp, x, y, psi, xr, yr, vxr, vyr):
-    """Initialise the controller state from the first pose and reference.
+@njit(cache=True, error_model="numpy")
+def adrc_reset(st, cp, x, y, psi, ref, k):
+    """Initialise the controller state from the first pose and reference row ``ref[k]``.
 
     ESOs start at the measurement with zero rate and disturbance.  TDs
     start at the measurement (``TD_INIT_MEASURED``) or at the reference
     (``TD_INIT_REFERENCE``), with zero rate.  The yaw reference is unwrapped
     onto the branch nearest the measured heading.
     """
-    for i in range(N_CTRL_STATE):
+    for i in range(N_ADRC_STATE):
         st[i] = 0.0
-    ref = yaw_reference(cp, x, y, xr, yr, vxr, vyr)
     st[S_PSI_LAST] = psi
     st[S_PSI_UNWRAP] = psi
-    st[S_REF_LAST] = ref
-    st[S_REF_UNWRAP] = psi + wrap_angle(ref - psi)
+    target = _yaw_target(st, cp, x, y, ref, k)
+    unwrap_reset(st, S_REF_LAST, S_REF_UNWRAP, target, psi)
     measured = (x, y, psi)
     if cp[G_TD_INIT] == TD_INIT_REFERENCE:
-        target = (xr, yr, st[S_REF_UNWRAP])
+        start = (ref[k, XR], ref[k, YR], st[S_REF_UNWRAP])
     else:
-        target = measured
+        start = measured
     for c in range(3):
         s = 5 * c
-        st[s + V1] = target[c]
+        st[s + V1] = start[c]
         st[s + Z1] = measured[c]
 
 
-@njit(cache=True)
-def _channel(st, s, cp, c, y, v, u_prev, wrap_error):
-    """TD + ESO + feedback of one channel; returns its control (eq. 11)."""
-    h = cp[G_H]
-    b0 = cp[c + B0]
+@njit(cache=True, error_model="numpy")
+def _observe(st, s, cp, c, y, u_prev):
+    """ESO update of one channel from measurement ``y`` and last input."""
     z1, z2, z3 = eso_correct(
-        st[s + Z1], st[s + Z2], st[s + Z3], y, u_prev, b0, h, cp[G_ESO_METHOD],
+        st[s + Z1], st[s + Z2], st[s + Z3], y, u_prev, cp[c + B0], cp[G_H], cp[G_ESO_METHOD],
         cp[c + L1], cp[c + L2], cp[c + L3],
     )
-    v1, v2 = td_update(
-        st[s + V1], st[s + V2], v, cp[c + R0], cp[c + H0], cp[c + TD_H], cp[c + VMAX]
-    )
     st[s + Z1], st[s + Z2], st[s + Z3] = z1, z2, z3
+
+
+@njit(cache=True, error_model="numpy")
+def _control(st, s, cp, c, v, dv, a_ff, wrap_error):
+    """TD toward ``v`` and the feedback law of one channel; its control (eq. 11).
+
+    ``dv`` is added to the TD's rate and ``a_ff`` to the virtual control
+    (both zero for the paper's framework).
+    """
+    v1, v2 = td_update(st[s + V1], st[s + V2], v, cp[c + R0], cp[c + H0], cp[c + TD_H],
+                       cp[c + VMAX])
     st[s + V1], st[s + V2] = v1, v2
-    e1 = v1 - z1
+    e1 = v1 - st[s + Z1]
     if wrap_error:
         e1 = wrap_angle(e1)
-    u0 = feedback(e1, v2 - z2, cp[c + KP], cp[c + KD], cp[c + LAW], cp[c + A1],
-                  cp[c + A2], cp[c + DELTA])
-    return (u0 - z3) / b0
+    u0 = feedback(e1, v2 + dv - st[s + Z2], cp[c + KP], cp[c + KD], cp[c + LAW], cp[c + A1],
+                  cp[c + A2], cp[c + DELTA]) + a_ff
+    return (u0 - st[s + Z3]) / cp[c + B0]
 
 
-@njit(cache=True)
-def adrc_step(st, cp, q, x, y, psi, xr, yr, vxr, vyr, out):
+@njit(cache=True, error_model="numpy")
+def _feedforward_control(st, s, cp, c, pos, vel, acc):
+    """Feed-forward tracking: PD on the reference itself plus its acceleration."""
+    u0 = cp[c + KP] * (pos - st[s + Z1]) + cp[c + KD] * (vel - st[s + Z2]) + acc
+    return (u0 - st[s + Z3]) / cp[c + B0]
+
+
+@njit(cache=True, error_model="numpy")
+def adrc_step(st, cp, q, x, y, psi, ref, k, out):
     """One 50 Hz step of the tracking framework (Fig. 3).
 
     Parameters
     ----------
-    st : ndarray, shape (N_CTRL_STATE,)
+    st : ndarray, shape (>= N_ADRC_STATE,)
         Controller state, updated in place.
-    cp : ndarray, shape (N_CTRL_PARAMS,)
-        Controller parameters.
+    cp : ndarray
+        Controller parameters (``cp[0]`` the type).
     q : ndarray, shape (4,)
         Allocator parameters ``[a, f_static, f_min, f_max]``.
     x, y, psi : float
         Measured pose [m, m, rad] (any branch of psi).
-    xr, yr, vxr, vyr : float
-        Reference position [m] and velocity [m/s] (the velocity is used
-        only by the line-of-sight yaw reference).
+    ref : ndarray, shape (n, N_REF)
+        Reference table (``bsrtrack.kernels.reference``); row ``k`` is used.
+    k : int
+        Row of ``ref`` for this step.
     out : ndarray, shape (N_CTRL_OUT,)
         Receives the propeller forces, the demanded and applied wrench, the
-        allocator's scale and the yaw reference.
+        allocator's scale, the yaw reference and the TD/ESO states.
     """
-    psi_c = _unwrap(st, S_PSI_LAST, S_PSI_UNWRAP, psi)
-    ref = yaw_reference(cp, x, y, xr, yr, vxr, vyr)
-    ref_c = _unwrap(st, S_REF_LAST, S_REF_UNWRAP, ref)
-    tau_x = _channel(st, SX, cp, CH_X, x, xr, st[S_UX], False)  # eq. 9-13
-    tau_y = _channel(st, SY, cp, CH_Y, y, yr, st[S_UY], False)  # eq. 14-15
-    tau_r = _channel(st, SYAW, cp, CH_YAW, psi_c, ref_c, st[S_UR], True)  # eq. 17-18
+    psi_c = unwrap(st, S_PSI_LAST, S_PSI_UNWRAP, psi)
+    _observe(st, SX, cp, CH_X, x, st[S_UX])  # eq. 9-10
+    _observe(st, SY, cp, CH_Y, y, st[S_UY])  # eq. 14-15
+    _observe(st, SYAW, cp, CH_YAW, psi_c, st[S_UR])  # eq. 17-18
+    target = _yaw_target(st, cp, x, y, ref, k)
+    ref_c = unwrap(st, S_REF_LAST, S_REF_UNWRAP, target)
+    if cp[G_FEEDFORWARD] == 1.0:
+        tau_x = _feedforward_control(st, SX, cp, CH_X, ref[k, XR], ref[k, VXR], ref[k, AXR])
+        tau_y = _feedforward_control(st, SY, cp, CH_Y, ref[k, YR], ref[k, VYR], ref[k, AYR])
+    else:
+        tau_x = _control(st, SX, cp, CH_X, ref[k, XR], 0.0, 0.0, False)  # eq. 11-13
+        tau_y = _control(st, SY, cp, CH_Y, ref[k, YR], 0.0, 0.0, False)
+    dref = ref[k, RR] if cp[G_YAW_FF] == 1.0 else 0.0
+    tau_r = _control(st, SYAW, cp, CH_YAW, ref_c, dref, 0.0, True)
     c, s = math.cos(psi), math.sin(psi)
     tau_u = tau_x * c + tau_y * s  # eq. 16
     scale = allocate_kernel(tau_u, tau_r, q, out)  # writes out[0:4]
@@ -165,4 +183,17 @@ def adrc_step(st, cp, q, x, y, psi, xr, yr, vxr, vyr, out):
     out[O_TAU_U] = tu_app
     out[O_TAU_R] = tr_app
     out[O_SCALE] = scale
-    out[O_PSI_D] = ref
+    out[O_PSI_D] = target
+
+
+@njit(cache=True, error_model="numpy")
+def adrc_diag(st, out):
+    """TD outputs, ESO estimates and unwrapped psi into ``out[O_DIAG:]`` (for traces)."""
+    j = O_DIAG
+    for ch in (SX, SY, SYAW):
+        out[j], out[j + 1] = st[ch + V1], st[ch + V2]
+        j += 2
+    for ch in (SX, SY, SYAW):
+        out[j], out[j + 1], out[j + 2] = st[ch + Z1], st[ch + Z2], st[ch + Z3]
+        j += 3
+    out[j] = st[S_PSI_UNWRAP]

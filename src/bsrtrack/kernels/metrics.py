@@ -1,0 +1,105 @@
+"""Tracking metrics accumulated on the fly, one control period at a time.
+
+``metrics_update`` adds period ``k`` to an accumulator ``acc`` (``A_*``) and
+``metrics_finalize`` turns it into the metric vector ``met`` (``M_*``, named
+by ``METRIC_NAMES``), so a batch of runs needs no trace memory.  Errors use
+the true state: ``e_d`` is the distance to the reference point and
+``e_theta = wrap(psi_r - psi)`` with ``psi_r`` the path heading.  ``*_ss``
+are over the periods from ``ss_start`` (the final window).
+"""
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .common import wrap_angle
+from .reference import PSIR, VXR, VYR, XR, YR
+from .tracking import O_F1, O_SCALE
+
+(A_SUM_ED_SS, A_SUM_ETH_SS, A_SUM_U_SS, A_SUM_VREF_SS, A_MAX_ED_SS, A_MAX_ETH_SS, A_MAX_ETH,
+ A_SUM_ED2, A_IAE, A_ITAE, A_EFFORT, A_TV, A_NSAT, A_LAST_ABOVE, A_ED) = range(15)
+A_FPREV = 15  # 4 entries: last period's forces
+N_ACC = 19
+
+(M_ED_SS, M_ETH_SS_MEAN, M_ETH_SS_MAX, M_SURGE_SS, M_VREF_SS, M_ED_SS_MAX,
+ M_SAT_FRAC, M_ED_RMSE, M_IAE, M_ITAE, M_ETH_MAX, M_EFFORT, M_SMOOTHNESS,
+ M_SETTLE, M_ED_FINAL, M_STEPS_DONE, M_DIVERGED_T) = range(17)
+N_MET = 17
+METRIC_NAMES = (
+    "ed_ss", "etheta_ss_mean", "etheta_ss_max", "surge_ss", "v_ref", "ed_ss_max",
+    "saturated_fraction", "ed_rmse", "iae", "itae", "etheta_max", "effort",
+    "smoothness", "settling_time", "ed_final", "steps_done", "diverged_t",
+)
+
+
+@njit(cache=True, error_model="numpy")
+def metrics_reset(acc):
+    """Empty accumulator."""
+    for i in range(N_ACC):
+        acc[i] = 0.0
+    acc[A_LAST_ABOVE] = -1.0
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def metrics_update(acc, x, ref, k, out, t, h, ss_start, settle_tol, fs):
+    """Add control period ``k`` (state ``x`` at ``t``, reference row ``ref[k]``,
+    controller outputs ``out``); returns ``(e_d, e_theta)``."""
+    ex, ey = ref[k, XR] - x[0], ref[k, YR] - x[1]
+    ed = math.sqrt(ex * ex + ey * ey)
+    eth = wrap_angle(ref[k, PSIR] - x[2])
+    aeth = abs(eth)
+    acc[A_SUM_ED2] += ed * ed
+    acc[A_IAE] += ed * h
+    acc[A_ITAE] += t * ed * h
+    acc[A_MAX_ETH] = max(acc[A_MAX_ETH], aeth)
+    if ed > settle_tol:
+        acc[A_LAST_ABOVE] = t
+    if out[O_SCALE] < 1.0:
+        acc[A_NSAT] += 1.0
+    for i in range(4):
+        f = out[O_F1 + i]
+        acc[A_EFFORT] += abs(f - fs) * h
+        if k > 0:
+            acc[A_TV] += abs(f - acc[A_FPREV + i])
+        acc[A_FPREV + i] = f
+    if k >= ss_start:
+        acc[A_SUM_ED_SS] += ed
+        acc[A_SUM_ETH_SS] += aeth
+        acc[A_SUM_U_SS] += x[3]
+        vx, vy = ref[k, VXR], ref[k, VYR]
+        acc[A_SUM_VREF_SS] += math.sqrt(vx * vx + vy * vy)
+        acc[A_MAX_ED_SS] = max(acc[A_MAX_ED_SS], ed)
+        acc[A_MAX_ETH_SS] = max(acc[A_MAX_ETH_SS], aeth)
+    acc[A_ED] = ed
+    return ed, eth
+
+
+@njit(cache=True, error_model="numpy")
+def metrics_finalize(acc, met, k_done, ss_start, h):
+    """Metric vector from the accumulator after ``k_done`` periods.
+
+    ``M_DIVERGED_T`` is left as it is (the loop sets it).
+    """
+    n_ss = max(k_done - ss_start, 0)
+    if n_ss > 0:
+        met[M_ED_SS] = acc[A_SUM_ED_SS] / n_ss
+        met[M_ETH_SS_MEAN] = acc[A_SUM_ETH_SS] / n_ss
+        met[M_ETH_SS_MAX] = acc[A_MAX_ETH_SS]
+        met[M_SURGE_SS] = acc[A_SUM_U_SS] / n_ss
+        met[M_VREF_SS] = acc[A_SUM_VREF_SS] / n_ss
+        met[M_ED_SS_MAX] = acc[A_MAX_ED_SS]
+    else:
+        for i in (M_ED_SS, M_ETH_SS_MEAN, M_ETH_SS_MAX, M_SURGE_SS, M_VREF_SS, M_ED_SS_MAX):
+            met[i] = np.nan
+    n = max(k_done, 1)
+    met[M_SAT_FRAC] = acc[A_NSAT] / n
+    met[M_ED_RMSE] = math.sqrt(acc[A_SUM_ED2] / n)
+    met[M_IAE] = acc[A_IAE]
+    met[M_ITAE] = acc[A_ITAE]
+    met[M_ETH_MAX] = acc[A_MAX_ETH]
+    met[M_EFFORT] = acc[A_EFFORT]
+    met[M_SMOOTHNESS] = acc[A_TV] / (n * h)
+    met[M_SETTLE] = acc[A_LAST_ABOVE] + h if acc[A_LAST_ABOVE] >= 0.0 else 0.0
+    met[M_ED_FINAL] = acc[A_ED]
+    met[M_STEPS_DONE] = k_done
