@@ -78,7 +78,7 @@ class PIDConfig:
         cp[P.P_YAW_MODE], cp[P.P_LOS_GAIN] = YAW_MODES[self.yaw_reference], self.los_gain
         return cp
 
-    def make(self, thrusters=None, period=0.02, model=None):
+    def make(self, thrusters=None, period=0.02, model=None, trajectory=None):
         return CompiledController(self, thrusters, period, model)
 
 
@@ -140,5 +140,5 @@ class SMCConfig:
         cp[S.M_YAW_MODE], cp[S.M_LOS_GAIN] = YAW_MODES[self.yaw_reference], self.los_gain
         return cp
 
-    def make(self, thrusters=None, period=0.02, model=None):
+    def make(self, thrusters=None, period=0.02, model=None, trajectory=None):
         return CompiledController(self, thrusters, period, model)

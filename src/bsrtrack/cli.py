@@ -75,6 +75,30 @@ def cmd_reproduce(args):
     return 0
 
 
+def cmd_compare(args):
+    from .experiments.compare import load_compare_config, run_compare
+    cfg = load_compare_config(args.config)
+    if args.seeds is not None:
+        if args.seeds < 1:
+            raise BsrtrackError(f"--seeds must be >= 1, got {args.seeds}")
+        import dataclasses
+        cfg = dataclasses.replace(cfg, seeds=args.seeds)
+    _compile_notice()
+    run_compare(cfg, args.out, overwrite=args.overwrite, progress=_progress)
+    return 0
+
+
+def cmd_animate(args):
+    from .animate import animate
+    from .scenario import load_scenario
+    scenario = load_scenario(args.scenario, args.set)
+    _compile_notice()
+    path = animate(scenario, args.out, fps=args.fps, speed=args.speed, overwrite=args.overwrite,
+                   seed=args.seed)
+    print(f"wrote {path}")
+    return 0
+
+
 def build_parser():
     p = _Parser(prog="bsrtrack", description="ADRC trajectory tracking for a biomimetic "
                                              "spherical underwater robot.")
@@ -98,6 +122,24 @@ def build_parser():
     s.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     s.add_argument("--overwrite", action="store_true", help="replace earlier results in --out")
     s.set_defaults(fn=cmd_reproduce)
+
+    s = sub.add_parser("compare", help="compare controllers x trajectories x conditions x seeds")
+    s.add_argument("config", nargs="?", help="comparison TOML (default: the shipped one)")
+    s.add_argument("--out", default="bsrtrack-results/compare", help="output folder")
+    s.add_argument("--seeds", type=int, help="override the number of seeds")
+    s.add_argument("--overwrite", action="store_true", help="replace earlier results in --out")
+    s.set_defaults(fn=cmd_compare)
+
+    s = sub.add_parser("animate", help="GIF of the robot, its heading and its thrusts")
+    s.add_argument("scenario", help="scenario name or TOML file")
+    s.add_argument("--out", help="GIF path (default bsrtrack-results/NAME.gif)")
+    s.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scenario value (repeatable)")
+    s.add_argument("--seed", type=int, help="disturbance seed")
+    s.add_argument("--fps", type=float, default=10.0, help="frames per second of the GIF")
+    s.add_argument("--speed", type=float, default=10.0, help="simulated seconds per GIF second")
+    s.add_argument("--overwrite", action="store_true", help="replace an existing GIF")
+    s.set_defaults(fn=cmd_animate)
     return p
 
 

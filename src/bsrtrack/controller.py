@@ -189,7 +189,7 @@ class ADRCConfig:
         K.fill_eso_gains(cp)
         return cp
 
-    def make(self, thrusters=None, period=0.02, model=None):
+    def make(self, thrusters=None, period=0.02, model=None, trajectory=None):
         """The controller object (`ADRCController`)."""
         return ADRCController(self, thrusters, period, model)
 

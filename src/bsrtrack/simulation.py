@@ -183,7 +183,7 @@ def simulate(scenario, *, seed=None, record_every=1, controller=None):
     else:
         if controller is None:
             controller = scenario.controller.make(scenario.thrusters, scenario.simulation.period,
-                                                  scenario.nominal_model)
+                                                  scenario.nominal_model, scenario.trajectory)
         ok = run_python_loop(v, controller, seed, rec, met)
     metrics = metrics_dict(met, scenario, ok)
     if hasattr(controller, "solve_times") and controller.solve_times:

@@ -2,8 +2,9 @@
 
 X and Y PIDs give inertial forces ``tau_x, tau_y`` combined into the surge
 force by eq. (16); a yaw PID tracks the azimuth or LOS heading.  Derivative
-terms use the reference velocity minus a filtered finite-difference velocity
-of the camera pose.  Anti-windup: the integrators stop while the allocator
+terms act on the error rate: the reference velocity (for yaw, a filtered
+difference of the yaw reference) minus a filtered finite-difference rate of
+the camera pose.  Anti-windup: the integrators stop while the allocator
 is scaling the demand, and are clamped to ``i_limit``.
 
 Parameters ``cp`` (``cp[0]`` the type): per channel ``[kp, ki, kd, i_limit]``
@@ -29,7 +30,8 @@ N_PID_PARAMS = 17
 I, PREV, RATE = range(3)
 S_X, S_Y, S_YAW = 0, 3, 6
 S_PSI_LAST, S_PSI_UNWRAP, S_REF_LAST, S_REF_UNWRAP, S_SCALE = 9, 10, 11, 12, 13
-N_PID_STATE = 14
+S_REF_PREV, S_REF_RATE = 14, 15  # the yaw reference's rate estimate
+N_PID_STATE = 16
 
 
 @njit(cache=True, error_model="numpy")
@@ -41,6 +43,7 @@ def pid_reset(st, cp, x, y, psi, ref, k):
     st[S_PSI_LAST] = st[S_PSI_UNWRAP] = psi
     target = yaw_reference(cp[P_YAW_MODE], cp[P_LOS_GAIN], x, y, ref, k)
     unwrap_reset(st, S_REF_LAST, S_REF_UNWRAP, target, psi)
+    st[S_REF_PREV] = st[S_REF_UNWRAP]
     st[S_SCALE] = 1.0
 
 
@@ -64,7 +67,11 @@ def pid_step(st, cp, q, x, y, psi, ref, k, out):
     integrate = st[S_SCALE] >= 1.0
     tau_x = _pid(st, S_X, cp, P_X, ref[k, XR] - x, ref[k, VXR], x, integrate)
     tau_y = _pid(st, S_Y, cp, P_Y, ref[k, YR] - y, ref[k, VYR], y, integrate)
-    tau_r = _pid(st, S_YAW, cp, P_YAW, wrap_angle(ref_c - psi_c), 0.0, psi_c, integrate)
+    # Yaw derivative on the error: the reference's rate minus the measured rate.
+    st[S_REF_RATE] = filtered_rate(st[S_REF_PREV], ref_c, st[S_REF_RATE], cp[P_H], cp[P_TF])
+    st[S_REF_PREV] = ref_c
+    tau_r = _pid(st, S_YAW, cp, P_YAW, wrap_angle(ref_c - psi_c), st[S_REF_RATE], psi_c,
+                 integrate)
     c, s = math.cos(psi), math.sin(psi)
     tau_u = tau_x * c + tau_y * s  # eq. 16
     scale = allocate_kernel(tau_u, tau_r, q, out)

@@ -1,0 +1,291 @@
+"""Fair comparisons: controllers x trajectories x conditions x seeds.
+
+Every cell runs the same base scenario (plant, allocator, disturbance,
+sampling) with one controller, one trajectory and one condition (a list of
+scenario overrides), over the same seeds.  The controllers' nominal model is
+pinned to the base plant before the condition is applied, so a condition
+that changes ``plant.*`` is a model mismatch for model-based controllers.
+Compiled controllers run as one batch per cell; the NMPC runs seed by seed
+in worker processes.
+
+Outputs: ``compare.csv`` (one row per controller, trajectory, condition, with
+``M_mean`` and ``M_std`` for each metric and ``n_seeds``), ``compare.md``
+(the same table, main columns) and plots of trajectories, e_d(t) over the
+seeds, and propeller forces.
+"""
+
+import csv
+import dataclasses
+import io
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ConfigError
+from ..io import atomic_savefig, atomic_write_text, prepare_out_dir
+from ..scenario import _build_controller, _build_trajectory, _read_toml, apply_overrides, load_scenario
+from ..simulation import simulate
+
+#: Metrics reported for every cell (names of SimulationResult.metrics).
+METRICS = ("ed_ss", "ed_ss_max", "ed_rmse", "iae", "itae", "etheta_max", "etheta_ss_max",
+           "settling_time", "effort", "smoothness", "saturated_fraction", "compute_us_per_step")
+
+_ALLOWED = {"compare", "controllers", "trajectories", "conditions"}
+
+
+@dataclasses.dataclass(frozen=True)
+class CompareConfig:
+    """A parsed comparison file (see ``compare_default.toml``)."""
+
+    base: str
+    seeds: int
+    duration: float
+    steady_window: float
+    decimate: int
+    controllers: dict
+    trajectories: dict  # name -> (trajectory table, initial pose)
+    conditions: dict  # name -> list of overrides
+
+
+def default_config_path():
+    """The comparison shipped with the package."""
+    return resources.files("bsrtrack") / "experiments" / "compare_default.toml"
+
+
+def load_compare_config(path=None):
+    """Parse and validate a comparison TOML file (the default if None)."""
+    source = str(path) if path else "compare_default.toml"
+    text = Path(path).read_text(encoding="utf-8") if path else default_config_path().read_text(
+        encoding="utf-8")
+    if path and not Path(path).is_file():
+        raise ConfigError(f"comparison file {path!r} does not exist")
+    data = _read_toml(text, source)
+    unknown = set(data) - _ALLOWED
+    if unknown:
+        raise ConfigError(f"{source}: unknown section {sorted(unknown)[0]!r}; "
+                          f"valid: {', '.join(sorted(_ALLOWED))}")
+    c = data.get("compare", {})
+    for key in ("controllers", "trajectories", "conditions"):
+        if not data.get(key):
+            raise ConfigError(f"{source}: needs at least one entry in [{key}.NAME]")
+    extra = set(c) - {"base", "seeds", "duration", "steady_window", "decimate"}
+    if extra:
+        raise ConfigError(f"{source}: unknown key compare.{sorted(extra)[0]}")
+    seeds = c.get("seeds", 20)
+    if not isinstance(seeds, int) or seeds < 1:
+        raise ConfigError(f"compare.seeds must be an integer >= 1, got {seeds!r}")
+    controllers = {}
+    for name, table in data["controllers"].items():
+        controllers[name] = _build_controller(table, f"controllers.{name}")
+    trajectories = {}
+    for name, table in data["trajectories"].items():
+        table = dict(table)
+        initial = table.pop("initial", None)
+        _build_trajectory(dict(table), f"trajectories.{name}")  # validate now
+        trajectories[name] = (table, initial)
+    conditions = {}
+    for name, table in data["conditions"].items():
+        sets = table.get("set", [])
+        if not isinstance(sets, list) or not all(isinstance(s, str) for s in sets):
+            raise ConfigError(f"conditions.{name}.set must be a list of 'KEY=VALUE' strings")
+        conditions[name] = sets
+    cfg = CompareConfig(base=c.get("base", "paper-straight-los"), seeds=seeds,
+                        duration=float(c.get("duration", 80.0)),
+                        steady_window=float(c.get("steady_window", 20.0)),
+                        decimate=int(c.get("decimate", 10)), controllers=controllers,
+                        trajectories=trajectories, conditions=conditions)
+    for tname in trajectories:  # every cell must build
+        for cond in conditions:
+            cell_scenario(cfg, next(iter(controllers.values())), tname, cond)
+    return cfg
+
+
+def cell_scenario(cfg, controller, trajectory, condition):
+    """The scenario of one cell (controller config, trajectory name, condition name)."""
+    table, initial = cfg.trajectories[trajectory]
+    base = load_scenario(cfg.base, [f"simulation.duration={cfg.duration}",
+                                    f"simulation.steady_window={cfg.steady_window}"])
+    data = base.to_dict()
+    data["model"] = dict(data["plant"])  # controllers keep the nominal model
+    data["trajectory"] = dict(table)
+    if initial is not None:
+        data["initial"]["pose"] = list(initial)
+    data = apply_overrides(data, cfg.conditions[condition])
+    from ..scenario import scenario_from_dict
+    data.pop("controller")
+    sc = scenario_from_dict(data)
+    return dataclasses.replace(sc, controller=controller,
+                               name=f"{trajectory}/{condition}")
+
+
+def _step_time_us(sc, n=2000):
+    """Median wall time of one compiled ``step()`` called from Python [us]."""
+    ctrl = sc.controller.make(sc.thrusters, sc.simulation.period, sc.nominal_model, sc.trajectory)
+    row = sc.trajectory.table(np.array([0.0]))[0]
+    pose = tuple(sc.initial.pose)
+    ctrl.reset(pose, row)
+    times = np.empty(n)
+    for i in range(n):
+        t0 = time.perf_counter_ns()
+        ctrl.step(0.0, pose, row)
+        times[i] = time.perf_counter_ns() - t0
+    return float(np.median(times)) / 1e3
+
+
+def _run_python_seed(args):
+    sc, seed, decimate = args
+    t0 = time.perf_counter()
+    res = simulate(sc, seed=seed, record_every=decimate)
+    wall = time.perf_counter() - t0
+    met = dict(res.metrics)
+    # Controller time: the NMPC's solves plus the rest of step(), per period.
+    met["compute_us_per_step"] = wall / max(met["steps_done"], 1) * 1e6
+    cols = [res.names.index(c) for c in ("t", "x", "y", "xr", "yr", "e_d", "f1", "f2", "f3", "f4")]
+    return met, res.trace[:, cols], res.success
+
+
+def run_cell_compiled(sc, seeds, decimate):
+    from ..batch import simulate_batch
+    batch = simulate_batch(sc, np.arange(seeds), keep="decimated", decimate=decimate)
+    met = {k: np.asarray(v, dtype=float) for k, v in batch.metrics.items()}
+    met["compute_us_per_step"] = np.full(seeds, _step_time_us(sc))
+    cols = [batch.names.index(c) for c in ("t", "x", "y", "xr", "yr", "e_d", "f1", "f2", "f3", "f4")]
+    return met, batch.traces[:, :, cols], batch.success
+
+
+def run_compare(cfg, out, overwrite=False, progress=print, workers=None):
+    """Run every cell, write compare.csv, compare.md and the plots; returns the rows."""
+    out = prepare_out_dir(out, overwrite, "compare.csv")
+    t_start = time.perf_counter()
+    cells = [(c, t, k) for c in cfg.controllers for t in cfg.trajectories for k in cfg.conditions]
+    results = {}
+    python_jobs = []
+    for i, (cname, tname, kname) in enumerate(cells, 1):
+        sc = cell_scenario(cfg, cfg.controllers[cname], tname, kname)
+        if sc.controller.compiled:
+            t0 = time.perf_counter()
+            results[(cname, tname, kname)] = run_cell_compiled(sc, cfg.seeds, cfg.decimate)
+            if progress:
+                progress(f"[{i}/{len(cells)}] {cname} {tname} {kname}: {cfg.seeds} seeds "
+                         f"({time.perf_counter() - t0:.1f} s)")
+        else:
+            python_jobs.append(((cname, tname, kname), sc))
+    if python_jobs:
+        workers = workers or min(os.cpu_count() or 1, 2)
+        args = [(sc, seed, cfg.decimate) for _, sc in python_jobs for seed in range(cfg.seeds)]
+        if progress:
+            progress(f"{len(args)} runs of uncompiled controllers on {workers} processes...")
+        t0 = time.perf_counter()
+        import multiprocessing
+        ctx = multiprocessing.get_context("fork") if hasattr(os, "fork") else None
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+            outs = []
+            for j, o in enumerate(pool.map(_run_python_seed, args, chunksize=1), 1):
+                outs.append(o)
+                if progress and (j % max(len(args) // 10, 1) == 0 or j == len(args)):
+                    progress(f"  {j}/{len(args)} ({time.perf_counter() - t0:.0f} s)")
+        for n, (key, _) in enumerate(python_jobs):
+            chunk = outs[n * cfg.seeds:(n + 1) * cfg.seeds]
+            met = {k: np.array([c[0][k] if c[0][k] is not None else np.nan for c in chunk],
+                               dtype=float) for k in chunk[0][0] if k in METRICS}
+            traces = np.array([c[1] for c in chunk])
+            results[key] = (met, traces, np.array([c[2] for c in chunk]))
+    rows = _rows(cfg, results)
+    _write_tables(out, rows, cfg, time.perf_counter() - t_start)
+    _plots(out, cfg, results)
+    if progress:
+        progress(f"wrote {out / 'compare.csv'}, {out / 'compare.md'} and plots in "
+                 f"{time.perf_counter() - t_start:.0f} s")
+    return rows
+
+
+def _rows(cfg, results):
+    rows = []
+    for (cname, tname, kname), (met, _, ok) in results.items():
+        row = {"controller": cname, "scenario": tname, "condition": kname,
+               "n_seeds": len(ok), "n_diverged": int((~np.asarray(ok)).sum())}
+        for m in METRICS:
+            v = np.asarray(met.get(m, np.full(len(ok), np.nan)), dtype=float)
+            v = v[~np.isnan(v)]
+            row[f"{m}_mean"] = float(v.mean()) if v.size else float("nan")
+            row[f"{m}_std"] = float(v.std()) if v.size else float("nan")
+        rows.append(row)
+    return rows
+
+
+def _write_tables(out, rows, cfg, elapsed):
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(rows[0]))
+    w.writeheader()
+    w.writerows(rows)
+    atomic_write_text(out / "compare.csv", buf.getvalue())
+    atomic_write_text(out / "compare.md", render_markdown(rows, cfg, elapsed))
+
+
+def render_markdown(rows, cfg, elapsed=None):
+    """The comparison table in Markdown (main metrics, mean +- std over seeds)."""
+    cols = [("ed_ss", "e_d final [mm]", 1e3, 1), ("ed_rmse", "e_d RMSE [mm]", 1e3, 1),
+            ("etheta_max", "max abs e_theta [rad]", 1, 3),
+            ("settling_time", "settling [s]", 1, 1), ("smoothness", "force TV [N/s]", 1, 2),
+            ("saturated_fraction", "saturated [%]", 100, 1),
+            ("compute_us_per_step", "compute [us/step]", 1, 1)]
+    lines = [
+        "# Controller comparison",
+        "",
+        f"Base scenario `{cfg.base}` (the as-printed robot, Table I disturbances, 50 Hz), "
+        f"{cfg.seeds} seeds per cell, {cfg.duration:g} s runs, final {cfg.steady_window:g} s "
+        "for e_d final; settling: last time e_d exceeded 0.1 m."
+        + (f" Generated in {elapsed:.0f} s." if elapsed else ""),
+        "",
+        "| controller | trajectory | condition | " + " | ".join(c[1] for c in cols)
+        + " | diverged |",
+        "|" + "---|" * (len(cols) + 4),
+    ]
+    for r in rows:
+        cells = []
+        for key, _, scale, nd in cols:
+            m, s = r[f"{key}_mean"] * scale, r[f"{key}_std"] * scale
+            cells.append("n/a" if m != m else f"{m:.{nd}f} +- {s:.{nd}f}")
+        lines.append(f"| {r['controller']} | {r['scenario']} | {r['condition']} | "
+                     + " | ".join(cells) + f" | {r['n_diverged']}/{r['n_seeds']} |")
+    return "\n".join(lines) + "\n"
+
+
+def _plots(out, cfg, results):
+    from ..plots import _plt
+    plt = _plt()
+    pdir = out / "plots"
+    pdir.mkdir(exist_ok=True)
+    for tname in cfg.trajectories:
+        for kname in cfg.conditions:
+            keys = [(c, tname, kname) for c in cfg.controllers if (c, tname, kname) in results]
+            fig, axs = plt.subplots(1, 3, figsize=(15, 4.2))
+            fig.subplots_adjust(left=0.05, right=0.98, top=0.88, bottom=0.13, wspace=0.25)
+            for key in keys:
+                tr = results[key][1]  # (seeds, rows, [t, x, y, xr, yr, e_d, f1..f4])
+                t = tr[0, :, 0]
+                axs[0].plot(tr[0, :, 1], tr[0, :, 2], lw=0.9, label=key[0])
+                ed = tr[:, :, 5]
+                line, = axs[1].plot(t, ed.mean(axis=0), lw=0.9, label=key[0])
+                axs[1].fill_between(t, ed.min(axis=0), ed.max(axis=0), color=line.get_color(),
+                                    alpha=0.2, lw=0)
+                axs[2].plot(t, tr[0, :, 6], lw=0.6, color=line.get_color(), label=f"{key[0]} f1")
+            ref = results[keys[0]][1][0]
+            axs[0].plot(ref[:, 3], ref[:, 4], "k--", lw=0.8, label="reference")
+            axs[0].set_aspect("equal", adjustable="datalim")
+            axs[0].set_title("path (seed 0)")
+            axs[1].set_yscale("log")
+            axs[1].set_title(f"e_d: mean, band = min..max over {cfg.seeds} seeds")
+            axs[1].set_xlabel("t [s]")
+            axs[2].set_title("propeller 1 force (seed 0)")
+            axs[2].set_xlabel("t [s]")
+            for a in axs:
+                a.grid(True, lw=0.3)
+                a.legend(fontsize=7, loc="upper right")
+            fig.suptitle(f"{tname}, {kname}")
+            atomic_savefig(fig, pdir / f"{tname}-{kname}.png", dpi=80)
+            plt.close(fig)
