@@ -7,6 +7,8 @@ closed-loop simulations of Section IV, on numba-compiled kernels.
 """
 
 from .batch import BatchResult, simulate_batch
+from .baselines import PIDConfig, SMCConfig
+from .checks import check_controller
 from .controller import ADRCConfig, ADRCController, ChannelGains
 from .errors import BsrtrackError, ConfigError
 from .model import BSRParams
@@ -17,7 +19,7 @@ from .thrusters import ThrusterParams
 __version__ = "0.1.0"
 
 __all__ = [
-    "ADRCConfig", "ADRCController", "BatchResult", "BSRParams", "BsrtrackError", "ChannelGains",
+    "ADRCConfig", "ADRCController", "BatchResult", "PIDConfig", "SMCConfig", "check_controller", "BSRParams", "BsrtrackError", "ChannelGains",
     "ConfigError", "Scenario", "SimulationResult", "ThrusterParams", "list_scenarios",
     "load_scenario", "simulate", "simulate_batch", "__version__",
 ]

@@ -58,7 +58,9 @@ def uniform01(key, counter):
     gives the same numbers whatever the batch size, thread count or order
     of evaluation.
     """
-    z = key + (np.uint64(counter) + np.uint64(1)) * _GOLDEN
+    # Cast: a key that passed through Python arrives as int64, and int64 +
+    # uint64 would be computed in float64.
+    z = np.uint64(key) + (np.uint64(counter) + np.uint64(1)) * _GOLDEN
     return float(_mix64(z) >> _S11) * _INV_2_53
 
 
