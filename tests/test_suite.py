@@ -137,3 +137,22 @@ def test_animate_writes_a_gif(tmp_path):
     with Image.open(out) as im:
         assert im.n_frames == 4
     assert main(["animate", "paper-circle", "--out", str(out)]) == 2
+
+
+def test_python_loop_handles_every_seed():
+    # Stream keys of some seeds exceed 2**63; the Python-driven loop must take them.
+    from bsrtrack import load_scenario, simulate
+    from bsrtrack.kernels.loop import stream_keys
+
+    class Hold:
+        def reset(self, pose, reference):
+            pass
+
+        def step(self, t, pose, reference):
+            return [1.0] * 4
+
+    big = [s for s in range(40) if max(int(k) for k in stream_keys(s)) >= 2 ** 63]
+    small = [s for s in range(40) if max(int(k) for k in stream_keys(s)) < 2 ** 63]
+    sc = load_scenario("paper-circle", ["simulation.duration=1", "camera.noise=[0.01, 0.01, 0.01]"])
+    for seed in (small[0], big[0]):
+        assert simulate(sc, seed=seed, controller=Hold()).success

@@ -88,6 +88,16 @@ def cmd_compare(args):
     return 0
 
 
+def cmd_adrc_plus(args):
+    from .experiments.adrc_plus import evaluate
+    if args.seeds < 2:
+        raise BsrtrackError(f"--seeds must be >= 2, got {args.seeds}")
+    _compile_notice()
+    evaluate(args.out, seeds=args.seeds, nmpc=not args.no_nmpc, overwrite=args.overwrite,
+             progress=_progress)
+    return 0
+
+
 def cmd_animate(args):
     from .animate import animate
     from .scenario import load_scenario
@@ -129,6 +139,13 @@ def build_parser():
     s.add_argument("--seeds", type=int, help="override the number of seeds")
     s.add_argument("--overwrite", action="store_true", help="replace earlier results in --out")
     s.set_defaults(fn=cmd_compare)
+
+    s = sub.add_parser("adrc-plus", help="evaluate ADRC+: ablation, mismatch vs NMPC, compute")
+    s.add_argument("--out", default="bsrtrack-results/adrc-plus", help="output folder")
+    s.add_argument("--seeds", type=int, default=20, help="seeds per cell")
+    s.add_argument("--no-nmpc", action="store_true", help="skip the NMPC runs (no CasADi)")
+    s.add_argument("--overwrite", action="store_true", help="replace earlier results in --out")
+    s.set_defaults(fn=cmd_adrc_plus)
 
     s = sub.add_parser("animate", help="GIF of the robot, its heading and its thrusts")
     s.add_argument("scenario", help="scenario name or TOML file")

@@ -22,8 +22,8 @@ from .kernels.reference import AXR, AYR, N_REF, PSIR, VXR, VYR
 from .thrusters import ThrusterParams
 from .units import to_radians
 
-__all__ = ["ChannelGains", "ADRCConfig", "CompiledController", "ADRCController",
-           "reference_row"]
+__all__ = ["ChannelGains", "ADRCConfig", "ADRCPlusConfig", "CompiledController",
+           "ADRCController", "reference_row"]
 
 _LAWS = {"pd": LAW_PD, "fal": LAW_FAL}
 _INPUTS = {"applied": K.INPUT_APPLIED, "commanded": K.INPUT_COMMANDED}
@@ -143,7 +143,8 @@ class ADRCConfig:
         Steer the course rather than the heading: subtract the sideslip
         estimated from the ESO velocities from the yaw reference.
     yaw_feedforward : bool
-        Add the path heading's rate to the yaw TD's rate.
+        Yaw tracks its reference directly (no TD lag) with the path heading's
+        rate as the rate reference.
     """
 
     x: ChannelGains = field(default_factory=ChannelGains)
@@ -279,3 +280,35 @@ class ADRCController(CompiledController):
 
     def __init__(self, config=None, thrusters=None, period=0.02, model=None):
         super().__init__(config or ADRCConfig(), thrusters, period, model)
+
+
+def _plus_xy():
+    return ChannelGains(r0=2.0, h0=0.3, kp=4.0, kd=4.0, wo=8.0, b0=0.25)
+
+
+def _plus_yaw():
+    # Sized to the 0.11 N m torque limit: wc = 0.5 rad/s, b0 = 1/m33.
+    return ChannelGains(r0=3.5, h0=0.5, kp=0.25, kd=1.0, wo=2.0, b0=0.25)
+
+
+@dataclass(frozen=True)
+class ADRCPlusConfig(ADRCConfig):
+    """ADRC+: the paper's framework with the options that make it precise.
+
+    Same kernel and ESOs as `ADRCConfig`; the defaults turn on reference
+    feed-forward (no TD lag), the line-of-sight yaw reference steered as a
+    course with ESO sideslip compensation, yaw feed-forward of the path
+    heading rate, yaw gains sized to the actuator limits, and ESOs fed the
+    wrench the allocator actually delivers (anti-windup consistent with its
+    scaling).  Each is an option: ``bsrtrack adrc-plus`` measures what each
+    contributes.
+    """
+
+    x: ChannelGains = field(default_factory=_plus_xy)
+    y: ChannelGains = field(default_factory=_plus_xy)
+    yaw: ChannelGains = field(default_factory=_plus_yaw)
+    yaw_reference: str = "los"
+    los_gain: float = 0.1
+    feedforward: bool = True
+    sideslip: bool = True
+    yaw_feedforward: bool = True

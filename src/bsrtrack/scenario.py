@@ -21,7 +21,7 @@ from pathlib import Path
 from ._validate import finite, positive
 from .baselines import PIDConfig, SMCConfig
 from .camera import Camera
-from .controller import ADRCConfig
+from .controller import ADRCConfig, ADRCPlusConfig
 from .disturbances import Disturbance, ForceEvent
 from .errors import ConfigError
 from .model import BSRParams
@@ -35,8 +35,8 @@ def _nmpc_config():
 
 
 #: Controller types by their name in scenario files (``[controller] type``).
-CONTROLLERS = {"adrc": lambda: ADRCConfig, "pid": lambda: PIDConfig, "smc": lambda: SMCConfig,
-               "nmpc": _nmpc_config}
+CONTROLLERS = {"adrc": lambda: ADRCConfig, "adrc-plus": lambda: ADRCPlusConfig,
+               "pid": lambda: PIDConfig, "smc": lambda: SMCConfig, "nmpc": _nmpc_config}
 
 __all__ = ["Scenario", "SimulationConfig", "InitialState", "load_scenario",
            "list_scenarios", "apply_overrides", "scenario_from_dict"]

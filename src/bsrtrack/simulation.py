@@ -211,7 +211,9 @@ def run_python_loop(v, controller, seed, rec, met):
     h = sp[L.SP_H]
     n_sub, n_steps = int(sp[L.SP_SUBSTEPS]), int(sp[L.SP_N_STEPS])
     ss_start, rec_every = int(sp[L.SP_SS_START]), int(sp[L.SP_REC_EVERY])
-    key_d, key_cam, key_c = L.stream_keys(seed)
+    # np.uint64: as a Python int a key >= 2**63 would not fit the int64
+    # signature compiled for an earlier, smaller key.
+    key_d, key_cam, key_c = (np.uint64(key) for key in L.stream_keys(seed))
     x = v.x0.copy()
     out = np.full(N_CTRL_OUT, np.nan)
     tau_d, pose = np.zeros(3), np.zeros(3)

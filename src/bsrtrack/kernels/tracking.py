@@ -30,10 +30,11 @@ G_LOS_GAIN = G_H + 4  # kb [1/s]
 G_TD_INIT = G_H + 5  # TD_INIT_MEASURED or TD_INIT_REFERENCE
 G_FEEDFORWARD = G_H + 6  # 1: track the reference with its velocity and acceleration
 G_SIDESLIP = G_H + 7  # 1: steer the course, not the heading (ESO sideslip estimate)
-G_YAW_FF = G_H + 8  # 1: add the yaw reference's rate to the yaw TD's
+G_YAW_FF = G_H + 8  # 1: yaw tracks its reference directly, with the path heading rate
 N_ADRC_PARAMS = G_H + 9
 
 INPUT_APPLIED, INPUT_COMMANDED = 0, 1
+MAX_SLIP = 0.3  # [rad] largest sideslip the compensation believes
 TD_INIT_MEASURED, TD_INIT_REFERENCE = 0, 1
 
 # State: per channel [v1, v2, z1, z2, z3] (TD outputs, ESO estimates).
@@ -68,7 +69,9 @@ def _yaw_target(st, cp, x, y, ref, k):
         # sideslip from the ESO velocity estimates (course minus heading).
         vx, vy = st[SX + Z2], st[SY + Z2]
         if vx * vx + vy * vy > 1e-6:
-            target = wrap_angle(target - wrap_angle(math.atan2(vy, vx) - st[S_PSI_UNWRAP]))
+            # Only a physical sideslip: moving backwards is not a slip of pi.
+            slip = wrap_angle(math.atan2(vy, vx) - st[S_PSI_UNWRAP])
+            target = wrap_angle(target - min(max(slip, -MAX_SLIP), MAX_SLIP))
     return target
 
 
@@ -113,7 +116,7 @@ def _control(st, s, cp, c, v, dv, a_ff, wrap_error):
     """TD toward ``v`` and the feedback law of one channel; its control (eq. 11).
 
     ``dv`` is added to the TD's rate and ``a_ff`` to the virtual control
-    (both zero for the paper's framework).
+    (both zero in the paper's framework).
     """
     v1, v2 = td_update(st[s + V1], st[s + V2], v, cp[c + R0], cp[c + H0], cp[c + TD_H],
                        cp[c + VMAX])
@@ -127,9 +130,16 @@ def _control(st, s, cp, c, v, dv, a_ff, wrap_error):
 
 
 @njit(cache=True, error_model="numpy")
-def _feedforward_control(st, s, cp, c, pos, vel, acc):
-    """Feed-forward tracking: PD on the reference itself plus its acceleration."""
-    u0 = cp[c + KP] * (pos - st[s + Z1]) + cp[c + KD] * (vel - st[s + Z2]) + acc
+def _feedforward_control(st, s, cp, c, pos, vel, acc, wrap_error):
+    """Feed-forward tracking: PD on the reference itself plus its acceleration.
+
+    No TD, so no lag; the feedback law (``LAW``) and the ESO are the channel's.
+    """
+    e1 = pos - st[s + Z1]
+    if wrap_error:
+        e1 = wrap_angle(e1)
+    u0 = feedback(e1, vel - st[s + Z2], cp[c + KP], cp[c + KD], cp[c + LAW], cp[c + A1],
+                  cp[c + A2], cp[c + DELTA]) + acc
     return (u0 - st[s + Z3]) / cp[c + B0]
 
 
@@ -162,13 +172,15 @@ def adrc_step(st, cp, q, x, y, psi, ref, k, out):
     target = _yaw_target(st, cp, x, y, ref, k)
     ref_c = unwrap(st, S_REF_LAST, S_REF_UNWRAP, target)
     if cp[G_FEEDFORWARD] == 1.0:
-        tau_x = _feedforward_control(st, SX, cp, CH_X, ref[k, XR], ref[k, VXR], ref[k, AXR])
-        tau_y = _feedforward_control(st, SY, cp, CH_Y, ref[k, YR], ref[k, VYR], ref[k, AYR])
+        tau_x = _feedforward_control(st, SX, cp, CH_X, ref[k, XR], ref[k, VXR], ref[k, AXR], False)
+        tau_y = _feedforward_control(st, SY, cp, CH_Y, ref[k, YR], ref[k, VYR], ref[k, AYR], False)
     else:
         tau_x = _control(st, SX, cp, CH_X, ref[k, XR], 0.0, 0.0, False)  # eq. 11-13
         tau_y = _control(st, SY, cp, CH_Y, ref[k, YR], 0.0, 0.0, False)
-    dref = ref[k, RR] if cp[G_YAW_FF] == 1.0 else 0.0
-    tau_r = _control(st, SYAW, cp, CH_YAW, ref_c, dref, 0.0, True)
+    if cp[G_YAW_FF] == 1.0:
+        tau_r = _feedforward_control(st, SYAW, cp, CH_YAW, ref_c, ref[k, RR], 0.0, True)
+    else:
+        tau_r = _control(st, SYAW, cp, CH_YAW, ref_c, 0.0, 0.0, True)  # eq. 17-18
     c, s = math.cos(psi), math.sin(psi)
     tau_u = tau_x * c + tau_y * s  # eq. 16
     scale = allocate_kernel(tau_u, tau_r, q, out)  # writes out[0:4]

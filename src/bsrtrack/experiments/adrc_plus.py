@@ -1,0 +1,196 @@
+"""ADRC+ evaluation: ablation, model mismatch against the NMPC, convergence, compute.
+
+All on the as-printed robot with the paper's initial conditions and
+disturbances (``adrc-plus-straight``, ``adrc-plus-circle``), over the same
+seeds.  Mismatch: every plant parameter scaled by its own factor drawn
+uniformly from [0.5, 1.5] per seed, while every controller keeps the
+nominal (Table I) model.
+"""
+
+import dataclasses
+import json
+import time
+
+import numpy as np
+
+from ..batch import simulate_batch
+from ..io import atomic_write_text, prepare_out_dir
+from ..model import BSRParams
+from ..scenario import load_scenario
+
+PATHS = ("straight", "circle")
+PLANT_FIELDS = ("m11", "m22", "m33", "d11", "d22", "d33")
+
+#: (label, base preset stem, overrides): one option off at a time.
+ABLATION = (
+    ("ADRC+ (all options)", "adrc-plus-{p}", []),
+    ("without reference feed-forward (TD output tracked)", "adrc-plus-{p}",
+     ["controller.feedforward=false"]),
+    ("without sideslip compensation", "adrc-plus-{p}", ["controller.sideslip=false"]),
+    ("without yaw feed-forward (yaw TD)", "adrc-plus-{p}", ["controller.yaw_feedforward=false"]),
+    ("azimuth yaw reference instead of LOS", "adrc-plus-{p}", ["controller.yaw_reference=azimuth"]),
+    ("ESOs fed commanded inputs (no anti-windup)", "adrc-plus-{p}",
+     ["controller.eso_input=commanded"]),
+    ("Euler ESO instead of ZOH", "adrc-plus-{p}", ["controller.eso=euler"]),
+    ("yaw gains of Table II (per degree)", "adrc-plus-{p}",
+     ["controller.yaw.r0=200", "controller.yaw.kp=25", "controller.yaw.kd=10",
+      "controller.yaw.wo=20", "controller.yaw.b0=16.55", "controller.yaw.units=deg"]),
+    ("the paper's framework, LOS reading (paper-{p}-los)", "paper-{p}-los", []),
+)
+
+
+def mismatch_overrides(n, seed=2024):
+    """Per-run plant parameters: each Table I value times U[0.5, 1.5]."""
+    rng = np.random.default_rng(seed)
+    nominal = BSRParams()
+    return {f"plant.{f}": getattr(nominal, f) * rng.uniform(0.5, 1.5, n) for f in PLANT_FIELDS}
+
+
+def _summary(metrics):
+    return {k: float(np.nanmean(metrics[k])) for k in
+            ("ed_ss", "ed_ss_max", "etheta_ss_max", "etheta_max", "settling_time", "surge_ss",
+             "saturated_fraction")}
+
+
+def run_ablation(seeds, progress=None):
+    rows = []
+    for label, base, overrides in ABLATION:
+        row = {"reading": label.replace("{p}", "*")}
+        for p in PATHS:
+            b = simulate_batch(load_scenario(base.format(p=p), overrides), seeds)
+            row[p] = _summary(b.metrics)
+        rows.append(row)
+        if progress:
+            progress(f"  ablation: {row['reading']}")
+    return rows
+
+
+def _nmpc_run(args):
+    from ..simulation import simulate
+    sc, seed = args
+    res = simulate(sc, seed=seed, record_every=0)
+    return res.metrics
+
+
+def run_nmpc(seeds, plants, progress=None, workers=2):
+    """NMPC (nominal model) on both paths; ``plants`` None or one BSRParams per seed."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    from ..nmpc import NMPCConfig
+    jobs = []
+    for p in PATHS:
+        base = load_scenario(f"adrc-plus-{p}")
+        base = dataclasses.replace(base, controller=NMPCConfig(), model=BSRParams())
+        for i in range(seeds):
+            sc = base if plants is None else dataclasses.replace(base, plant=plants[i])
+            jobs.append((sc, i))
+    with ProcessPoolExecutor(max_workers=workers,
+                             mp_context=multiprocessing.get_context("fork")) as pool:
+        mets = list(pool.map(_nmpc_run, jobs))
+    out = {}
+    for j, p in enumerate(PATHS):
+        chunk = mets[j * seeds:(j + 1) * seeds]
+        out[p] = {k: float(np.nanmean([m[k] if m[k] is not None else np.nan for m in chunk]))
+                  for k in ("ed_ss", "etheta_ss_max", "settling_time", "solve_time_mean",
+                            "solve_time_max")}
+        out[p]["solve_times_median"] = float(np.median([m["solve_time_mean"] for m in chunk]))
+    if progress:
+        progress(f"  nmpc: {len(jobs)} runs")
+    return out
+
+
+def step_time_us(name="adrc-plus-circle", n=20000):
+    """Median wall time of ``ADRCController.step`` from Python [us]."""
+    sc = load_scenario(name)
+    ctrl = sc.controller.make(sc.thrusters, sc.simulation.period, sc.nominal_model)
+    row = sc.trajectory.table(np.array([0.0]))[0]
+    pose = tuple(sc.initial.pose)
+    ctrl.reset(pose, row)
+    ts = np.empty(n)
+    for i in range(n):
+        t0 = time.perf_counter_ns()
+        ctrl.step(0.0, pose, row)
+        ts[i] = time.perf_counter_ns() - t0
+    return float(np.median(ts) / 1e3)
+
+
+def evaluate(out, seeds=20, nmpc=True, overwrite=False, progress=print):
+    """Run the ADRC+ evaluation; writes ADRC_PLUS.md and adrc_plus.json."""
+    out = prepare_out_dir(out, overwrite, "adrc_plus.json")
+    t0 = time.perf_counter()
+    ablation = run_ablation(seeds, progress)
+    over = mismatch_overrides(seeds)
+    mismatch = {p: _summary(simulate_batch(load_scenario(f"adrc-plus-{p}"), seeds, over).metrics)
+                for p in PATHS}
+    if progress:
+        progress("  ADRC+ under mismatch")
+    result = {"seeds": seeds, "ablation": ablation, "adrc_plus_mismatch": mismatch,
+              "adrc_plus_step_us": step_time_us()}
+    if nmpc:
+        plants = [BSRParams(**{f: float(over[f"plant.{f}"][i]) for f in PLANT_FIELDS})
+                  for i in range(seeds)]
+        result["nmpc_nominal"] = run_nmpc(seeds, None, progress)
+        result["nmpc_mismatch"] = run_nmpc(seeds, plants, progress)
+    result["elapsed_s"] = time.perf_counter() - t0
+    atomic_write_text(out / "adrc_plus.json", json.dumps(result, indent=2) + "\n")
+    atomic_write_text(out / "ADRC_PLUS.md", render(result))
+    if progress:
+        progress(f"wrote {out / 'ADRC_PLUS.md'} in {result['elapsed_s']:.0f} s")
+    return result
+
+
+def _mm(x):
+    return f"{1e3 * x:.2f}"
+
+
+def render(r):
+    nom = r["ablation"][0]
+    lines = [
+        "# ADRC+ on the as-printed robot",
+        "",
+        f"`bsrtrack adrc-plus`, {r['seeds']} seeds per cell, the paper's initial conditions and "
+        "Table I disturbances, 150 s runs (final 30 s for the `_ss` values). Mismatch: every plant "
+        "parameter times its own U[0.5, 1.5] factor per seed; the controllers keep Table I.",
+        "",
+        "## Result",
+        "",
+        "| | straight | circle |",
+        "|---|---|---|",
+        f"| ADRC+ e_d final, nominal [mm] | {_mm(nom['straight']['ed_ss'])} | {_mm(nom['circle']['ed_ss'])} |",
+        f"| ADRC+ e_d final, mismatch [mm] | {_mm(r['adrc_plus_mismatch']['straight']['ed_ss'])} | "
+        f"{_mm(r['adrc_plus_mismatch']['circle']['ed_ss'])} |",
+        f"| ADRC+ max abs e_theta, final 30 s [rad] | {nom['straight']['etheta_ss_max']:.4f} | "
+        f"{nom['circle']['etheta_ss_max']:.4f} |",
+        f"| ADRC+ settling to e_d < 0.1 m [s] | {nom['straight']['settling_time']:.1f} | "
+        f"{nom['circle']['settling_time']:.1f} |",
+    ]
+    if "nmpc_nominal" in r:
+        n0, n1 = r["nmpc_nominal"], r["nmpc_mismatch"]
+        lines += [
+            f"| NMPC e_d final, nominal [mm] | {_mm(n0['straight']['ed_ss'])} | {_mm(n0['circle']['ed_ss'])} |",
+            f"| NMPC e_d final, mismatch [mm] | {_mm(n1['straight']['ed_ss'])} | {_mm(n1['circle']['ed_ss'])} |",
+            f"| NMPC solve time, mean [ms] | {1e3 * n0['straight']['solve_time_mean']:.2f} | "
+            f"{1e3 * n0['circle']['solve_time_mean']:.2f} |",
+        ]
+    lines += [
+        "",
+        f"ADRC+ compute: {r['adrc_plus_step_us']:.1f} us per `step()` from Python (median)."
+        + (f" NMPC: {1e3 * r['nmpc_nominal']['circle']['solve_time_mean']:.1f} ms per solve, "
+           f"{1e3 * r['nmpc_nominal']['circle']['solve_time_mean'] / r['adrc_plus_step_us'] * 1e3:.0f} "
+           "times more; re-solving every 20 periods it still averages "
+           f"{1e6 * r['nmpc_nominal']['circle']['solve_time_mean'] / 20:.0f} us per period."
+           if "nmpc_nominal" in r else ""),
+        "",
+        "## Ablation (one option off at a time; nominal plant)",
+        "",
+        "| variant | straight e_d [mm] | straight max e_theta [rad] | straight settling [s] | "
+        "circle e_d [mm] | circle max e_theta [rad] | circle settling [s] |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for row in r["ablation"]:
+        s, c = row["straight"], row["circle"]
+        lines.append(f"| {row['reading']} | {_mm(s['ed_ss'])} | {s['etheta_ss_max']:.4f} | "
+                     f"{s['settling_time']:.1f} | {_mm(c['ed_ss'])} | {c['etheta_ss_max']:.4f} | "
+                     f"{c['settling_time']:.1f} |")
+    return "\n".join(lines) + "\n"
