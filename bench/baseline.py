@@ -56,6 +56,9 @@ class Params:
         self.los = sc.controller.yaw_reference == "los"
         self.kb = sc.controller.los_gain
         self.applied = sc.controller.eso_input == "applied"
+        self.feedforward = sc.controller.feedforward
+        self.sideslip = sc.controller.sideslip
+        self.yaw_ff = sc.controller.yaw_feedforward
         self.channels = []
         for g in (sc.controller.x, sc.controller.y, sc.controller.yaw):
             k = deg if g.units == "deg" else 1.0
@@ -69,23 +72,35 @@ class Params:
         self.a, self.fs, self.fmin, self.fmax = t.a, t.f_static, t.f_min, t.f_max
 
 
-def yaw_ref(P, x, y, xr, yr, vxr, vyr):
+def yaw_ref(P, x, y, xr, yr, vxr, vyr, *_):
     if P.los:
         return math.atan2(vyr + P.kb * (yr - y), vxr + P.kb * (xr - x))
     return math.atan2(yr - y, xr - x)
 
 
-def controller_reset(P, pose, ref):
-    """Flat state: 3 x [v1, v2, z1, z2, z3], ref_last, ref_acc, psi_last, psi_acc, ux, uy, ur."""
-    x, y, psi = pose
+def yaw_target(P, s, x, y, ref):
     r = yaw_ref(P, x, y, *ref)
+    vx, vy = s[3], s[8]  # the X and Y ESOs' velocity estimates
+    if P.sideslip and vx * vx + vy * vy > 1e-6:
+        slip = wrap(math.atan2(vy, vx) - s[18])
+        r = wrap(r - min(max(slip, -0.3), 0.3))
+    return r
+
+
+def controller_reset(P, pose, ref):
+    """Flat state: 3 x [v1, v2, z1, z2, z3], ref_last, ref_acc, psi_last, psi_acc, ux, uy, ur.
+
+    ``ref`` is ``(xr, yr, vxr, vyr, axr, ayr, psir, rr)``.
+    """
+    x, y, psi = pose
+    r = yaw_ref(P, x, y, *ref)  # ESO velocities are zero at the start: no sideslip
     s = []
     for m in (x, y, psi):
         s += [m, 0.0, m, 0.0, 0.0]
     return s + [r, psi + wrap(r - psi), psi, psi, 0.0, 0.0, 0.0]
 
 
-def _channel(P, s, i, meas, target, u_prev, angle):
+def _observe(P, s, i, meas, u_prev):
     r0, h0, htd, vmax, kp, kd, b0, (l1, l2, l3) = P.channels[i]
     h = P.h
     o = 5 * i
@@ -99,6 +114,20 @@ def _channel(P, s, i, meas, target, u_prev, angle):
     else:
         e = meas - z1
         z1, z2, z3 = z1 + h * z2 + l1 * e, z2 + h * (z3 + b0 * u_prev) + l2 * e, z3 + l3 * e
+    s[o + 2:o + 5] = [z1, z2, z3]
+
+
+def _feedforward(P, s, i, pos, vel, acc, angle):
+    _, _, _, _, kp, kd, b0, _ = P.channels[i]
+    z1, z2, z3 = s[5 * i + 2:5 * i + 5]
+    e1 = wrap(pos - z1) if angle else pos - z1
+    return (kp * e1 + kd * (vel - z2) + acc - z3) / b0
+
+
+def _channel(P, s, i, target, angle):
+    r0, h0, htd, vmax, kp, kd, b0, _ = P.channels[i]
+    o = 5 * i
+    v1, v2, z1, z2, z3 = s[o:o + 5]
     f = fhan(v1 - target, v2, r0, h0)
     v1, v2 = v1 + htd * v2, v2 + htd * f
     if vmax > 0:
@@ -115,12 +144,22 @@ def controller_step(P, s, pose, ref):
     x, y, psi = pose
     s[18] += wrap(psi - s[17])
     s[17] = psi
-    r = yaw_ref(P, x, y, *ref)
+    _observe(P, s, 0, x, s[19])
+    _observe(P, s, 1, y, s[20])
+    _observe(P, s, 2, s[18], s[21])
+    r = yaw_target(P, s, x, y, ref)
     s[16] += wrap(r - s[15])
     s[15] = r
-    tx = _channel(P, s, 0, x, ref[0], s[19], False)
-    ty = _channel(P, s, 1, y, ref[1], s[20], False)
-    tr = _channel(P, s, 2, s[18], s[16], s[21], True)
+    if P.feedforward:
+        tx = _feedforward(P, s, 0, ref[0], ref[2], ref[4], False)
+        ty = _feedforward(P, s, 1, ref[1], ref[3], ref[5], False)
+    else:
+        tx = _channel(P, s, 0, ref[0], False)
+        ty = _channel(P, s, 1, ref[1], False)
+    if P.yaw_ff:
+        tr = _feedforward(P, s, 2, s[16], ref[7], 0.0, True)
+    else:
+        tr = _channel(P, s, 2, s[16], True)
     c, sn = math.cos(psi), math.sin(psi)
     tu = tx * c + ty * sn
     p, q = 0.25 * tu, 0.25 * tr / P.a
@@ -159,13 +198,16 @@ def rk4(st, tau, m, dt):
 
 
 def reference(sc, t):
+    """``(xr, yr, vxr, vyr, axr, ayr, psir, rr)``, written out for the paper's two paths."""
     tr = sc.trajectory
     if hasattr(tr, "radius"):
         ang = tr.omega * t + tr.phase
-        return (tr.center[0] + tr.radius * math.cos(ang), tr.center[1] + tr.radius * math.sin(ang),
-                -tr.radius * tr.omega * math.sin(ang), tr.radius * tr.omega * math.cos(ang))
+        c, s, R, w = math.cos(ang), math.sin(ang), tr.radius, tr.omega
+        vx, vy = -R * w * s, R * w * c
+        return (tr.center[0] + R * c, tr.center[1] + R * s, vx, vy, -R * w * w * c,
+                -R * w * w * s, math.atan2(vy, vx), w)
     vx, vy = tr.speed * math.cos(tr.heading), tr.speed * math.sin(tr.heading)
-    return tr.start[0] + vx * t, tr.start[1] + vy * t, vx, vy
+    return tr.start[0] + vx * t, tr.start[1] + vy * t, vx, vy, 0.0, 0.0, math.atan2(vy, vx), 0.0
 
 
 def disturbance(sc, key, k):
