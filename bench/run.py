@@ -92,9 +92,12 @@ def bench_batch(rows, quick):
     bt.simulate_batch(sc, 2)
     out = {}
     for n in (1, 100, 1000 if quick else 10000):
-        for threads in (1, 2):
-            t, _ = timed(lambda: bt.simulate_batch(sc, n, threads=threads), 3 if n < 1000 else 1)
-            out[(n, threads)] = n * STEPS / t
+        best = {1: 0.0, 2: 0.0}
+        for _ in range(3):  # interleaved, best of 3: the VM's second core is shared
+            for threads in (1, 2):
+                t, _ = timed(lambda: bt.simulate_batch(sc, n, threads=threads), 1)
+                best[threads] = max(best[threads], n * STEPS / t)
+        out[(n, 1)], out[(n, 2)] = best[1], best[2]
     rows["batch"] = out
 
 
@@ -130,18 +133,9 @@ def bench_startup(rows, quick):
 
 
 def bench_step(rows, quick):
-    sc = bt.load_scenario("paper-circle")
-    ctrl = bt.ADRCController(sc.controller, sc.thrusters, sc.simulation.period)
-    pose, ref = (0.1, 0.2, 0.3), (1.0, 0.0, 0.0, 0.1)
-    ctrl.reset(pose, ref)
-    for _ in range(1000):
-        ctrl.step(0.0, pose, ref)
-    ts = np.empty(20000)
-    for i in range(ts.size):
-        t = time.perf_counter_ns()
-        ctrl.step(0.0, pose, ref)
-        ts[i] = time.perf_counter_ns() - t
-    rows["step"] = dict(median=np.median(ts) / 1e3, p99=np.percentile(ts, 99) / 1e3)
+    from bsrtrack.checks import controller_step_time
+    times = [controller_step_time("paper-circle", 20000) for _ in range(3)]
+    rows["step"] = dict(median=statistics.median(times), runs=times)
 
 
 def report(rows, elapsed, command):
@@ -178,7 +172,7 @@ def report(rows, elapsed, command):
     ns = sorted({n for n, _ in b})
     lines += [
         "",
-        "## (c) Batch throughput (`simulate_batch`, metrics only)",
+        "## (c) Batch throughput (`simulate_batch`, metrics only; best of 3 interleaved runs)",
         "",
         "| runs | 1 thread [M steps/s] | 2 threads [M steps/s] | 2 threads / 1 thread |",
         "|---|---|---|---|",
@@ -199,8 +193,8 @@ def report(rows, elapsed, command):
         f"(process after import and compile: {m['base']:.0f} MB) | < 500 MB |",
         f"| `bsrtrack reproduce`, cold (empty numba cache: compiles every kernel) | {st['cold']:.1f} s | <= 20 s |",
         f"| `bsrtrack reproduce`, warm (cached kernels) | {st['warm']:.1f} s | <= 5 s |",
-        f"| `ADRCController.step` from Python, median (p99) of 20,000 calls | "
-        f"{sp['median']:.1f} us ({sp['p99']:.1f} us) | <= 20 us |",
+        f"| `ADRCController.step` from Python, median of 20,000 calls (3 repeats: "
+        f"{', '.join(f'{t:.1f}' for t in sp['runs'])}) | {sp['median']:.1f} us | <= 20 us |",
         "",
     ]
     return "\n".join(lines)

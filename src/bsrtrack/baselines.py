@@ -21,6 +21,24 @@ __all__ = ["PIDGains", "PIDConfig", "SMCGains", "SMCConfig"]
 
 
 @dataclass(frozen=True)
+class _GuidedConfig:
+    """What both baselines share: rate filter and yaw guidance."""
+
+    derivative_filter: float = 0.1
+    yaw_reference: str = "los"
+    los_gain: float = 0.15
+
+    compiled = True
+
+    def __post_init__(self):
+        nonnegative(self, "derivative_filter", "los_gain")
+        choice(self, "yaw_reference", tuple(YAW_MODES))
+
+    def make(self, thrusters=None, period=0.02, model=None, trajectory=None):
+        return CompiledController(self, thrusters, period, model)
+
+
+@dataclass(frozen=True)
 class PIDGains:
     """One PID channel: ``kp e + ki int(e) + kd e'`` [N or N m per unit].
 
@@ -42,7 +60,7 @@ def _pid_yaw():
 
 
 @dataclass(frozen=True)
-class PIDConfig:
+class PIDConfig(_GuidedConfig):
     """PID baseline with integral anti-windup (see ``bsrtrack.kernels.pid``).
 
     Attributes
@@ -58,15 +76,6 @@ class PIDConfig:
     x: PIDGains = field(default_factory=PIDGains)
     y: PIDGains = field(default_factory=PIDGains)
     yaw: PIDGains = field(default_factory=_pid_yaw)
-    derivative_filter: float = 0.1
-    yaw_reference: str = "los"
-    los_gain: float = 0.15
-
-    compiled = True
-
-    def __post_init__(self):
-        nonnegative(self, "derivative_filter", "los_gain")
-        choice(self, "yaw_reference", tuple(YAW_MODES))
 
     def as_array(self, period, model=None):
         cp = np.zeros(KC.N_CTRL_PARAMS)
@@ -77,9 +86,6 @@ class PIDConfig:
         cp[P.P_H], cp[P.P_TF] = period, self.derivative_filter
         cp[P.P_YAW_MODE], cp[P.P_LOS_GAIN] = YAW_MODES[self.yaw_reference], self.los_gain
         return cp
-
-    def make(self, thrusters=None, period=0.02, model=None, trajectory=None):
-        return CompiledController(self, thrusters, period, model)
 
 
 @dataclass(frozen=True)
@@ -101,7 +107,7 @@ def _smc_yaw():
 
 
 @dataclass(frozen=True)
-class SMCConfig:
+class SMCConfig(_GuidedConfig):
     """Sliding-mode baseline with a boundary layer (see ``bsrtrack.kernels.smc``).
 
     Uses the scenario's nominal ``model`` (m11, d11, m33, d33).
@@ -119,15 +125,6 @@ class SMCConfig:
     x: SMCGains = field(default_factory=SMCGains)
     y: SMCGains = field(default_factory=SMCGains)
     yaw: SMCGains = field(default_factory=_smc_yaw)
-    derivative_filter: float = 0.1
-    yaw_reference: str = "los"
-    los_gain: float = 0.15
-
-    compiled = True
-
-    def __post_init__(self):
-        nonnegative(self, "derivative_filter", "los_gain")
-        choice(self, "yaw_reference", tuple(YAW_MODES))
 
     def as_array(self, period, model=None):
         m = model or BSRParams()
@@ -139,6 +136,3 @@ class SMCConfig:
         cp[S.M_H], cp[S.M_TF] = period, self.derivative_filter
         cp[S.M_YAW_MODE], cp[S.M_LOS_GAIN] = YAW_MODES[self.yaw_reference], self.los_gain
         return cp
-
-    def make(self, thrusters=None, period=0.02, model=None, trajectory=None):
-        return CompiledController(self, thrusters, period, model)

@@ -14,7 +14,7 @@ from .errors import BsrtrackError
 from .scenario import Scenario, load_scenario
 from .simulation import simulate
 
-__all__ = ["check_controller", "ControllerCheckError"]
+__all__ = ["check_controller", "controller_step_time", "ControllerCheckError"]
 
 
 class ControllerCheckError(BsrtrackError, AssertionError):
@@ -69,3 +69,25 @@ def check_controller(controller, scenario="paper-circle-los", duration=20.0, see
         raise ControllerCheckError("two runs with the same seed differ (not deterministic)")
     return {"steps": len(a["t"]), "ed_final": a.metrics["ed_final"],
             "force_range": (float(forces.min()), float(forces.max()))}
+
+
+def controller_step_time(scenario, n=20000):
+    """Median wall time [us] of the scenario's controller ``step()`` called from Python.
+
+    Measured on the scenario's first pose and reference, after 100 calls of
+    warm-up: what a 50 Hz hardware loop would pay per period.
+    """
+    import time
+    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    ctrl = sc.controller.make(sc.thrusters, sc.simulation.period, sc.nominal_model, sc.trajectory)
+    row = sc.trajectory.table(np.array([0.0]))[0]
+    pose = tuple(sc.initial.pose)
+    ctrl.reset(pose, row)
+    for _ in range(100):
+        ctrl.step(0.0, pose, row)
+    times = np.empty(n)
+    for i in range(n):
+        t0 = time.perf_counter_ns()
+        ctrl.step(0.0, pose, row)
+        times[i] = time.perf_counter_ns() - t0
+    return float(np.median(times)) / 1e3

@@ -18,7 +18,7 @@ from .kernels import controllers as KC
 from .kernels import tracking as K
 from .kernels.adrc import LAW_FAL, LAW_PD
 from .kernels.guidance import YAW_AZIMUTH, YAW_LOS
-from .kernels.reference import AXR, AYR, N_REF, PSIR, VXR, VYR
+from .kernels.reference import N_REF, PSIR, VXR, VYR
 from .thrusters import ThrusterParams
 from .units import to_radians
 

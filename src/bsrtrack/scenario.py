@@ -232,14 +232,20 @@ def _build(cls, data, path):
         raise ConfigError(msg) from None
 
 
-def _build_trajectory(data, path):
+def _build_tagged(data, path, tag, registry, default):
+    """A table whose ``tag`` key (``kind``, ``type``) picks its dataclass from ``registry``."""
     if not isinstance(data, dict):
         raise ConfigError(f"{path} must be a table, got {data!r}")
     data = dict(data)
-    kind = data.pop("kind", "straight")
-    if kind not in TRAJECTORIES:
-        raise ConfigError(f"{path}.kind must be one of {', '.join(map(repr, TRAJECTORIES))}, "
-                          f"got {kind!r}")
+    name = data.pop(tag, default)
+    if name not in registry:
+        raise ConfigError(f"{path}.{tag} must be one of {', '.join(map(repr, registry))}, "
+                          f"got {name!r}")
+    return name, data
+
+
+def _build_trajectory(data, path):
+    kind, data = _build_tagged(data, path, "kind", TRAJECTORIES, "straight")
     base = data.pop("_base_dir", None)
     if TRAJECTORIES[kind] is CsvTrajectory and base and "path" in data:
         data["path"] = str(Path(base) / data["path"])
@@ -247,13 +253,7 @@ def _build_trajectory(data, path):
 
 
 def _build_controller(data, path):
-    if not isinstance(data, dict):
-        raise ConfigError(f"{path} must be a table, got {data!r}")
-    data = dict(data)
-    ctype = data.pop("type", "adrc")
-    if ctype not in CONTROLLERS:
-        raise ConfigError(f"{path}.type must be one of {', '.join(map(repr, CONTROLLERS))}, "
-                          f"got {ctype!r}")
+    ctype, data = _build_tagged(data, path, "type", CONTROLLERS, "adrc")
     return _build(CONTROLLERS[ctype](), data, path)
 
 

@@ -14,6 +14,7 @@ import time
 import numpy as np
 
 from ..batch import simulate_batch
+from ..checks import controller_step_time
 from ..io import atomic_write_text, prepare_out_dir
 from ..model import BSRParams
 from ..scenario import load_scenario
@@ -101,18 +102,8 @@ def run_nmpc(seeds, plants, progress=None, workers=2):
 
 
 def step_time_us(name="adrc-plus-circle", n=20000):
-    """Median wall time of ``ADRCController.step`` from Python [us]."""
-    sc = load_scenario(name)
-    ctrl = sc.controller.make(sc.thrusters, sc.simulation.period, sc.nominal_model)
-    row = sc.trajectory.table(np.array([0.0]))[0]
-    pose = tuple(sc.initial.pose)
-    ctrl.reset(pose, row)
-    ts = np.empty(n)
-    for i in range(n):
-        t0 = time.perf_counter_ns()
-        ctrl.step(0.0, pose, row)
-        ts[i] = time.perf_counter_ns() - t0
-    return float(np.median(ts) / 1e3)
+    """Median wall time of the ADRC+ ``step()`` from Python [us]."""
+    return controller_step_time(name, n)
 
 
 def evaluate(out, seeds=20, nmpc=True, overwrite=False, progress=print):

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..checks import controller_step_time
 from ..errors import ConfigError
 from ..io import atomic_savefig, atomic_write_text, prepare_out_dir
 from ..scenario import _build_controller, _build_trajectory, _read_toml, apply_overrides, load_scenario
@@ -122,20 +123,6 @@ def cell_scenario(cfg, controller, trajectory, condition):
                                name=f"{trajectory}/{condition}")
 
 
-def _step_time_us(sc, n=2000):
-    """Median wall time of one compiled ``step()`` called from Python [us]."""
-    ctrl = sc.controller.make(sc.thrusters, sc.simulation.period, sc.nominal_model, sc.trajectory)
-    row = sc.trajectory.table(np.array([0.0]))[0]
-    pose = tuple(sc.initial.pose)
-    ctrl.reset(pose, row)
-    times = np.empty(n)
-    for i in range(n):
-        t0 = time.perf_counter_ns()
-        ctrl.step(0.0, pose, row)
-        times[i] = time.perf_counter_ns() - t0
-    return float(np.median(times)) / 1e3
-
-
 def _run_python_seed(args):
     sc, seed, decimate = args
     t0 = time.perf_counter()
@@ -152,7 +139,7 @@ def run_cell_compiled(sc, seeds, decimate):
     from ..batch import simulate_batch
     batch = simulate_batch(sc, np.arange(seeds), keep="decimated", decimate=decimate)
     met = {k: np.asarray(v, dtype=float) for k, v in batch.metrics.items()}
-    met["compute_us_per_step"] = np.full(seeds, _step_time_us(sc))
+    met["compute_us_per_step"] = np.full(seeds, controller_step_time(sc, 2000))
     cols = [batch.names.index(c) for c in ("t", "x", "y", "xr", "yr", "e_d", "f1", "f2", "f3", "f4")]
     return met, batch.traces[:, :, cols], batch.success
 

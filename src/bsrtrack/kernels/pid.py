@@ -27,7 +27,7 @@ P_H, P_TF, P_YAW_MODE, P_LOS_GAIN = 13, 14, 15, 16
 N_PID_PARAMS = 17
 
 # State: per channel [integral, previous measurement, rate estimate].
-I, PREV, RATE = range(3)
+INTEG, PREV, RATE = range(3)
 S_X, S_Y, S_YAW = 0, 3, 6
 S_PSI_LAST, S_PSI_UNWRAP, S_REF_LAST, S_REF_UNWRAP, S_SCALE = 9, 10, 11, 12, 13
 S_REF_PREV, S_REF_RATE = 14, 15  # the yaw reference's rate estimate
@@ -54,8 +54,8 @@ def _pid(st, s, cp, c, e, de, meas, integrate):
     st[s + PREV] = meas
     if integrate:
         lim = cp[c + ILIM]
-        st[s + I] = min(max(st[s + I] + e * h, -lim), lim)
-    return cp[c + KP] * e + cp[c + KI] * st[s + I] + cp[c + KD] * (de - st[s + RATE])
+        st[s + INTEG] = min(max(st[s + INTEG] + e * h, -lim), lim)
+    return cp[c + KP] * e + cp[c + KI] * st[s + INTEG] + cp[c + KD] * (de - st[s + RATE])
 
 
 @njit(cache=True, error_model="numpy")
