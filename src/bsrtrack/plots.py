@@ -16,6 +16,19 @@ def _plt():
     return plt
 
 
+class _Thin:
+    """A result's signals thinned to at most ``n`` points (a 90 dpi figure shows no more)."""
+
+    def __init__(self, res, n=2000):
+        self._res = res
+        self._step = max(1, len(res["t"]) // n)
+        self.scenario = res.scenario
+        self.metrics = res.metrics
+
+    def __getitem__(self, name):
+        return self._res[name][::self._step]
+
+
 def _axes(ax, nrows=1, figsize=(6.0, 4.0)):
     if ax is not None:
         return ax.figure, ax
@@ -28,6 +41,7 @@ def _axes(ax, nrows=1, figsize=(6.0, 4.0)):
 
 def plot_trajectory(res, ax=None):
     """Robot path against the reference in the world frame (Figs. 6, 8)."""
+    res = _Thin(res)
     fig, ax = _axes(ax, figsize=(5.5, 5.0))
     ax.plot(res["xr"], res["yr"], "b-", lw=1.2, label="reference")
     ax.plot(res["x"], res["y"], "r-", lw=1.0, label="robot")
@@ -44,6 +58,7 @@ def plot_trajectory(res, ax=None):
 
 def plot_errors(res, ax=None):
     """Distance error e_d and heading error e_theta (Figs. 7, 9)."""
+    res = _Thin(res)
     fig, axs = _axes(ax, nrows=2, figsize=(6.5, 4.5))
     t = res["t"]
     axs[0].plot(t, res["e_d"], "k-", lw=0.9)
@@ -62,6 +77,7 @@ def plot_errors(res, ax=None):
 
 def plot_surge(res, ax=None):
     """Surge speed u against the reference speed."""
+    res = _Thin(res)
     fig, ax = _axes(ax, figsize=(6.5, 3.0))
     ax.plot(res["t"], res["u"], "r-", lw=0.9, label="u")
     ax.plot(res["t"], np.hypot(res["vxr"], res["vyr"]), "b--", lw=0.9, label="|v_ref|")
@@ -75,6 +91,7 @@ def plot_surge(res, ax=None):
 
 def plot_yaw(res, ax=None):
     """Heading and yaw rate, with the yaw reference and path heading."""
+    res = _Thin(res)
     fig, axs = _axes(ax, nrows=2, figsize=(6.5, 4.5))
     t = res["t"]
     # psi is continuous (the plant state); unwrap the references to match.
@@ -94,6 +111,7 @@ def plot_yaw(res, ax=None):
 
 def plot_forces(res, ax=None):
     """The four propeller forces and the allocator's bounds."""
+    res = _Thin(res)
     fig, ax = _axes(ax, figsize=(6.5, 3.5))
     for i in range(1, 5):
         ax.plot(res["t"], res[f"f{i}"], lw=0.6, label=f"f{i}")

@@ -48,9 +48,11 @@ def mismatch_overrides(n, seed=2024):
 
 
 def _summary(metrics):
-    return {k: float(np.nanmean(metrics[k])) for k in
-            ("ed_ss", "ed_ss_max", "etheta_ss_max", "etheta_max", "settling_time", "surge_ss",
-             "saturated_fraction")}
+    out = {k: float(np.nanmean(metrics[k])) for k in
+           ("ed_ss", "ed_ss_max", "etheta_ss_max", "etheta_max", "settling_time", "surge_ss",
+            "saturated_fraction")}
+    out["settling_time_worst"] = float(np.nanmax(metrics["settling_time"]))
+    return out
 
 
 def run_ablation(seeds, progress=None):
@@ -153,8 +155,9 @@ def render(r):
         f"{_mm(r['adrc_plus_mismatch']['circle']['ed_ss'])} |",
         f"| ADRC+ max abs e_theta, final 30 s [rad] | {nom['straight']['etheta_ss_max']:.4f} | "
         f"{nom['circle']['etheta_ss_max']:.4f} |",
-        f"| ADRC+ settling to e_d < 0.1 m [s] | {nom['straight']['settling_time']:.1f} | "
-        f"{nom['circle']['settling_time']:.1f} |",
+        f"| ADRC+ settling to e_d < 0.1 m, mean (worst seed) [s] | "
+        f"{nom['straight']['settling_time']:.1f} ({nom['straight'].get('settling_time_worst', float('nan')):.1f}) | "
+        f"{nom['circle']['settling_time']:.1f} ({nom['circle'].get('settling_time_worst', float('nan')):.1f}) |",
     ]
     if "nmpc_nominal" in r:
         n0, n1 = r["nmpc_nominal"], r["nmpc_mismatch"]

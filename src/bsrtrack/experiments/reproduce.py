@@ -82,6 +82,29 @@ def run_seeds(progress=None, n=N_SEEDS):
     return out
 
 
+def _save_figures(res, folder):
+    from ..plots import save_figures
+    save_figures(res, folder)
+
+
+def _figure_pool():
+    """Two worker processes for the figures (they overlap the metric runs), or None."""
+    import multiprocessing
+    import os
+    from concurrent.futures import ProcessPoolExecutor
+    if (os.cpu_count() or 1) < 2 or "fork" not in multiprocessing.get_all_start_methods():
+        return None
+    pool = ProcessPoolExecutor(max_workers=2, mp_context=multiprocessing.get_context("fork"))
+    for _ in range(2):
+        pool.submit(_import_matplotlib)  # while the main process loads the kernels
+    return pool
+
+
+def _import_matplotlib():
+    from ..plots import _plt
+    _plt()
+
+
 def reproduce(out="bsrtrack-results", overwrite=False, figures=True, progress=print):
     """Run the reproduction and write figures, ``summary.json`` and ``REPORT.md``.
 
@@ -103,17 +126,24 @@ def reproduce(out="bsrtrack-results", overwrite=False, figures=True, progress=pr
     out = prepare_out_dir(out, overwrite, "summary.json")
     t_start = time.perf_counter()
     results = {}
+    pool = _figure_pool() if figures else None
+    jobs = []
     for i, name in enumerate(PRESETS, 1):
         t0 = time.perf_counter()
         res = simulate(load_scenario(name))
         results[name] = res
-        if figures:
-            from ..plots import save_figures
-            save_figures(res, out / name)
+        if pool is not None:
+            jobs.append(pool.submit(_save_figures, res, out / name))
+        elif figures:
+            _save_figures(res, out / name)
         _say(progress, f"[{i}/{len(PRESETS)}] {name}: {res.message}, "
                        f"ed_ss = {res.metrics['ed_ss']:.4f} m ({time.perf_counter() - t0:.1f} s)")
     alternatives = run_alternatives(progress)
     seeds = run_seeds(progress)
+    if pool is not None:
+        for job in jobs:
+            job.result()  # re-raises a worker's error
+        pool.shutdown()
     summary = {
         "bsrtrack": __version__,
         "scenarios": {n: r.summary() for n, r in results.items()},
