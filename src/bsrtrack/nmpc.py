@@ -166,6 +166,7 @@ class NMPCController:
         self.solver, self.lbw, self.ubw, self.N = _build_solver(config, self.thrusters, self.model)
         self.output = np.full(N_CTRL_OUT, np.nan)
         self.solve_times = []
+        self.compute_time = 0.0  # wall time spent in step() [s]
         self._k = 0
         self._w = self._lam_x = self._lam_g = None
 
@@ -179,6 +180,7 @@ class NMPCController:
         self._k = 0
         self._w = None
         self.solve_times = []
+        self.compute_time = 0.0
 
     def _estimate(self, pose):
         x, y, psi = (float(v) for v in pose)
@@ -220,6 +222,7 @@ class NMPCController:
 
     def step(self, t, pose, reference):
         """One control period: returns the propeller forces ``[f1..f4]`` [N]."""
+        t_start = time.perf_counter()
         x0 = self._estimate(pose)
         if self._k % self.config.resolve_every == 0:
             self._solve(float(t), x0)
@@ -233,4 +236,5 @@ class NMPCController:
         out[O_TAU_R_DEM] = out[O_TAU_R] = tau_r
         out[O_SCALE] = 1.0
         out[O_PSI_D] = np.nan
+        self.compute_time += time.perf_counter() - t_start
         return f.copy()

@@ -186,9 +186,12 @@ def simulate(scenario, *, seed=None, record_every=1, controller=None):
                                                   scenario.nominal_model, scenario.trajectory)
         ok = run_python_loop(v, controller, seed, rec, met)
     metrics = metrics_dict(met, scenario, ok)
-    if hasattr(controller, "solve_times") and controller.solve_times:
+    if getattr(controller, "solve_times", None):
         metrics["solve_time_mean"] = float(np.mean(controller.solve_times))
         metrics["solve_time_max"] = float(np.max(controller.solve_times))
+    if hasattr(controller, "compute_time"):
+        metrics["controller_us_per_step"] = controller.compute_time / max(
+            metrics["steps_done"], 1) * 1e6
     if ok:
         message = "completed"
         rows = rec

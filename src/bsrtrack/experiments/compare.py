@@ -60,10 +60,10 @@ def default_config_path():
 def load_compare_config(path=None):
     """Parse and validate a comparison TOML file (the default if None)."""
     source = str(path) if path else "compare_default.toml"
+    if path and not Path(path).is_file():
+        raise ConfigError(f"comparison file {str(path)!r} does not exist")
     text = Path(path).read_text(encoding="utf-8") if path else default_config_path().read_text(
         encoding="utf-8")
-    if path and not Path(path).is_file():
-        raise ConfigError(f"comparison file {path!r} does not exist")
     data = _read_toml(text, source)
     unknown = set(data) - _ALLOWED
     if unknown:
@@ -125,12 +125,9 @@ def cell_scenario(cfg, controller, trajectory, condition):
 
 def _run_python_seed(args):
     sc, seed, decimate = args
-    t0 = time.perf_counter()
     res = simulate(sc, seed=seed, record_every=decimate)
-    wall = time.perf_counter() - t0
     met = dict(res.metrics)
-    # Controller time: the NMPC's solves plus the rest of step(), per period.
-    met["compute_us_per_step"] = wall / max(met["steps_done"], 1) * 1e6
+    met["compute_us_per_step"] = met.get("controller_us_per_step", float("nan"))
     cols = [res.names.index(c) for c in ("t", "x", "y", "xr", "yr", "e_d", "f1", "f2", "f3", "f4")]
     return met, res.trace[:, cols], res.success
 
