@@ -28,7 +28,7 @@ from .kernels.tracking import N_CTRL_OUT, O_PSI_D, O_SCALE, O_TAU_R, O_TAU_R_DEM
 from .model import BSRParams
 from .thrusters import ThrusterParams
 
-__all__ = ["NMPCConfig", "NMPCController"]
+__all__ = ["NMPCConfig", "NMPCController", "require_casadi"]
 
 
 @dataclass(frozen=True)
@@ -87,6 +87,11 @@ class NMPCConfig:
     def make(self, thrusters=None, period=0.02, model=None, trajectory=None):
         """The controller object (needs the trajectory: it predicts ahead)."""
         return NMPCController(self, thrusters, period, model, trajectory)
+
+
+def require_casadi():
+    """Raise a one-line BsrtrackError now if CasADi is missing (before long runs)."""
+    _casadi()
 
 
 def _casadi():

@@ -110,6 +110,9 @@ def step_time_us(name="adrc-plus-circle", n=20000):
 
 def evaluate(out, seeds=20, nmpc=True, overwrite=False, progress=print):
     """Run the ADRC+ evaluation; writes ADRC_PLUS.md and adrc_plus.json."""
+    if nmpc:
+        from ..nmpc import require_casadi
+        require_casadi()
     out = prepare_out_dir(out, overwrite, "adrc_plus.json")
     t0 = time.perf_counter()
     ablation = run_ablation(seeds, progress)

@@ -143,6 +143,9 @@ def run_cell_compiled(sc, seeds, decimate):
 
 def run_compare(cfg, out, overwrite=False, progress=print, workers=None):
     """Run every cell, write compare.csv, compare.md and the plots; returns the rows."""
+    if any(not c.compiled for c in cfg.controllers.values()):
+        from ..nmpc import require_casadi
+        require_casadi()
     out = prepare_out_dir(out, overwrite, "compare.csv")
     t_start = time.perf_counter()
     cells = [(c, t, k) for c in cfg.controllers for t in cfg.trajectories for k in cfg.conditions]
