@@ -90,15 +90,21 @@ def bench_single(rows, quick):
 def bench_batch(rows, quick):
     sc = bt.load_scenario("paper-circle")
     bt.simulate_batch(sc, 2)
-    out = {}
+    out, spread = {}, {}
     for n in (1, 100, 1000 if quick else 10000):
         best = {1: 0.0, 2: 0.0}
+        ratios = []
         for _ in range(3):  # interleaved, best of 3: the VM's second core is shared
+            rep = {}
             for threads in (1, 2):
                 t, _ = timed(lambda: bt.simulate_batch(sc, n, threads=threads), 1)
-                best[threads] = max(best[threads], n * STEPS / t)
+                rep[threads] = n * STEPS / t
+                best[threads] = max(best[threads], rep[threads])
+            ratios.append(rep[2] / rep[1])
         out[(n, 1)], out[(n, 2)] = best[1], best[2]
+        spread[n] = ratios
     rows["batch"] = out
+    rows["batch_ratios"] = spread
 
 
 def _child(code, env=None):
@@ -174,12 +180,14 @@ def report(rows, elapsed, command):
         "",
         "## (c) Batch throughput (`simulate_batch`, metrics only; best of 3 interleaved runs)",
         "",
-        "| runs | 1 thread [M steps/s] | 2 threads [M steps/s] | 2 threads / 1 thread |",
-        "|---|---|---|---|",
+        "| runs | 1 thread [M steps/s] | 2 threads [M steps/s] | 2 threads / 1 thread "
+        "| ratio in each repetition |",
+        "|---|---|---|---|---|",
     ]
     for n in ns:
+        reps = ", ".join(f"{r:.2f}" for r in rows["batch_ratios"][n])
         lines.append(f"| {n:,} | {b[(n, 1)] / 1e6:.2f} | {b[(n, 2)] / 1e6:.2f} | "
-                     f"{b[(n, 2)] / b[(n, 1)]:.2f} |")
+                     f"{b[(n, 2)] / b[(n, 1)]:.2f} | {reps} |")
     m = rows["memory"]
     st = rows["startup"]
     sp = rows["step"]
