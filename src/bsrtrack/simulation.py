@@ -83,9 +83,12 @@ class SimulationResult:
     state ``x, y, psi, u, v, r``, the reference ``xr, yr, psi_r, vxr, vyr``
     and yaw reference ``psi_d``, TD outputs ``td_*``, ESO estimates
     ``eso_*``, demanded and applied wrench ``tau_u_dem, tau_r_dem, tau_u,
-    tau_r``, propeller forces ``f1..f4``, allocator ``scale``, disturbance
-    ``tau_d*`` and the errors ``e_d`` [m] and ``e_theta`` [rad].  Access one
-    with ``result["x"]`` or ``result.x``.
+    tau_r``, commanded propeller forces ``f1..f4`` and those delivered at
+    the end of the period ``f1_act..f4_act``, allocator ``scale``,
+    disturbance ``tau_d*``, ocean current ``vcx, vcy``, what the camera
+    delivered ``x_meas, y_meas, psi_meas`` and the errors ``e_d`` [m] and
+    ``e_theta`` [rad].  TD and ESO columns are NaN for controllers other
+    than the ADRC.  Access one with ``result["x"]`` or ``result.x``.
 
     Attributes
     ----------
