@@ -13,7 +13,7 @@ from ._validate import choice, finite, nonnegative, positive
 from .errors import ConfigError
 from .kernels import environment as E
 
-__all__ = ["Current", "Wave", "ForceEvent", "Disturbance", "UniformDisturbance"]
+__all__ = ["Current", "Wave", "ForceEvent", "Disturbance"]
 
 
 @dataclass(frozen=True)
@@ -152,7 +152,3 @@ class Disturbance:
             dp[b + E.EV_T0], dp[b + E.EV_DURATION] = ev.t, ev.duration
             dp[b + E.EV_TU:b + E.EV_TR + 1] = ev.tau
         return dp
-
-
-#: Former name, kept for the Table I-only use.
-UniformDisturbance = Disturbance
