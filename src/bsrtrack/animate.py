@@ -17,7 +17,7 @@ _PROP_DIR = np.array([-1.0, 1.0, 1.0, -1.0])
 _RADIUS = 0.12  # [m] drawn hull
 
 
-def animate(scenario, out=None, fps=10.0, speed=10.0, overwrite=False, seed=None):
+def animate(scenario, out=None, fps=10.0, speed=10.0, overwrite=False, seed=None, progress=None):
     """Simulate ``scenario`` and write an animated GIF; returns its path.
 
     Parameters
@@ -26,6 +26,8 @@ def animate(scenario, out=None, fps=10.0, speed=10.0, overwrite=False, seed=None
         GIF frames per second.
     speed : float
         Simulated seconds per GIF second.
+    progress : callable, optional
+        Receives a line every tenth of the frames.
     """
     if fps <= 0 or speed <= 0:
         raise BsrtrackError(f"--fps and --speed must be > 0, got {fps} and {speed}")
@@ -84,7 +86,12 @@ def animate(scenario, out=None, fps=10.0, speed=10.0, overwrite=False, seed=None
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.name}.tmp.gif")
     try:
-        anim.save(tmp, writer=PillowWriter(fps=fps))
+        n = len(frames)
+
+        def report(i, total):
+            if progress and (i + 1) % max(n // 10, 1) == 0:
+                progress(f"  frame {i + 1}/{n}")
+        anim.save(tmp, writer=PillowWriter(fps=fps), progress_callback=report)
         tmp.replace(out)
     finally:
         tmp.unlink(missing_ok=True)

@@ -48,7 +48,8 @@ def cmd_run(args):
                           "summary.json")
     _compile_notice()
     t0 = time.perf_counter()
-    res = simulate(scenario, seed=args.seed)
+    res = simulate(scenario, seed=args.seed,
+                   progress=None if scenario.controller.compiled else _progress)
     _progress(f"{scenario.name}: {res.message} in {time.perf_counter() - t0:.2f} s")
     buf = io.StringIO()
     np.savetxt(buf, res.trace, delimiter=",", header=",".join(res.names), comments="",
@@ -104,7 +105,7 @@ def cmd_animate(args):
     scenario = load_scenario(args.scenario, args.set)
     _compile_notice()
     path = animate(scenario, args.out, fps=args.fps, speed=args.speed, overwrite=args.overwrite,
-                   seed=args.seed)
+                   seed=args.seed, progress=_progress)
     print(f"wrote {path}")
     return 0
 

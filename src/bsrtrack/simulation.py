@@ -144,7 +144,7 @@ class SimulationResult:
                 f"ed_ss={m['ed_ss']:.4f} m, surge_ss={m['surge_ss']:.4f} m/s>")
 
 
-def simulate(scenario, *, seed=None, record_every=1, controller=None):
+def simulate(scenario, *, seed=None, record_every=1, controller=None, progress=None):
     """Run one closed-loop simulation.
 
     The camera samples the plant, the controller runs every ``1 /
@@ -166,6 +166,9 @@ def simulate(scenario, *, seed=None, record_every=1, controller=None):
         (reference: a row of ``bsrtrack.kernels.reference``).  It runs in a
         loop driven from Python over the same compiled plant, camera,
         propeller and metric kernels.
+    progress : callable, optional
+        For a loop driven from Python (slow controllers): receives a line at
+        every tenth of the run.
 
     Returns
     -------
@@ -187,7 +190,7 @@ def simulate(scenario, *, seed=None, record_every=1, controller=None):
         if controller is None:
             controller = scenario.controller.make(scenario.thrusters, scenario.simulation.period,
                                                   scenario.nominal_model, scenario.trajectory)
-        ok = run_python_loop(v, controller, seed, rec, met)
+        ok = run_python_loop(v, controller, seed, rec, met, progress)
     metrics = metrics_dict(met, scenario, ok)
     if getattr(controller, "solve_times", None):
         metrics["solve_time_mean"] = float(np.mean(controller.solve_times))
@@ -205,7 +208,7 @@ def simulate(scenario, *, seed=None, record_every=1, controller=None):
     return SimulationResult(scenario, rows, metrics, ok, message)
 
 
-def run_python_loop(v, controller, seed, rec, met):
+def run_python_loop(v, controller, seed, rec, met, progress=None):
     """``run_closed_loop`` with a Python controller: the same kernels, step by step."""
     from .kernels import camera as Kc
     from .kernels import environment as Ke
@@ -250,6 +253,8 @@ def run_python_loop(v, controller, seed, rec, met):
             L.record_row(rec, k // rec_every, t, xs, v.reference, k, out, tau_d, ed, eth, fa, vcx,
                          vcy, pose)
         k_done = k + 1
+        if progress and k_done % max(n_steps // 10, 1) == 0:
+            progress(f"  t = {k_done * h:.0f} s of {n_steps * h:.0f} s")
         if L.diverged(x, sp[L.SP_DIV_POS], sp[L.SP_DIV_VEL]):
             ok = False
             met[M.M_DIVERGED_T] = k_done * h
