@@ -191,10 +191,10 @@ def plant_deriv(st, tau, m):
 
 def rk4(st, tau, m, dt):
     k1 = plant_deriv(st, tau, m)
-    k2 = plant_deriv([a + 0.5 * dt * b for a, b in zip(st, k1)], tau, m)
-    k3 = plant_deriv([a + 0.5 * dt * b for a, b in zip(st, k2)], tau, m)
-    k4 = plant_deriv([a + dt * b for a, b in zip(st, k3)], tau, m)
-    return [a + dt / 6.0 * (b + 2.0 * c + 2.0 * d + e) for a, b, c, d, e in zip(st, k1, k2, k3, k4)]
+    k2 = plant_deriv([a + 0.5 * dt * b for a, b in zip(st, k1, strict=False)], tau, m)
+    k3 = plant_deriv([a + 0.5 * dt * b for a, b in zip(st, k2, strict=False)], tau, m)
+    k4 = plant_deriv([a + dt * b for a, b in zip(st, k3, strict=False)], tau, m)
+    return [a + dt / 6.0 * (b + 2.0 * c + 2.0 * d + e) for a, b, c, d, e in zip(st, k1, k2, k3, k4, strict=False)]
 
 
 def reference(sc, t):

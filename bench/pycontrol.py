@@ -13,9 +13,8 @@ Two forms, both on the plain-Python controller of ``baseline.py``:
 
 import math
 
-import numpy as np
-
 import baseline
+import numpy as np
 
 
 def _setup(sc, seed):

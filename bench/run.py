@@ -97,7 +97,7 @@ def bench_batch(rows, quick):
         for _ in range(3):  # interleaved, best of 3: the VM's second core is shared
             rep = {}
             for threads in (1, 2):
-                t, _ = timed(lambda: bt.simulate_batch(sc, n, threads=threads), 1)
+                t, _ = timed(lambda n=n, threads=threads: bt.simulate_batch(sc, n, threads=threads), 1)
                 rep[threads] = n * STEPS / t
                 best[threads] = max(best[threads], rep[threads])
             ratios.append(rep[2] / rep[1])

@@ -151,6 +151,7 @@ def test_camera_rate_must_divide_control_rate():
 
 def test_model_mismatch_reaches_model_based_controllers_only():
     import dataclasses
+
     from bsrtrack import SMCConfig
     from bsrtrack.model import BSRParams
     base = load_scenario("paper-circle-los", ["simulation.duration=60"])

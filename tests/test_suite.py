@@ -11,6 +11,7 @@ from bsrtrack.cli import main
 CONTROLLERS = [ADRCConfig(yaw_reference="los"), PIDConfig(), SMCConfig()]
 try:
     import casadi  # noqa: F401
+
     from bsrtrack.nmpc import NMPCConfig
     CONTROLLERS.append(NMPCConfig())
 except ImportError:  # pragma: no cover - casadi is in the test extra

@@ -6,8 +6,8 @@ allocator (eq. 5-8), the three-ADRC tracking framework (eq. 9-18) and the
 closed-loop simulations of Section IV, on numba-compiled kernels.
 """
 
-from .batch import BatchResult, simulate_batch
 from .baselines import PIDConfig, SMCConfig
+from .batch import BatchResult, simulate_batch
 from .checks import check_controller
 from .controller import ADRCConfig, ADRCController, ChannelGains
 from .errors import BsrtrackError, ConfigError

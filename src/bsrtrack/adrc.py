@@ -8,7 +8,17 @@ flat state vector.
 
 from ._validate import nonnegative, positive
 from .errors import ConfigError
-from .kernels.adrc import ESO_EULER, ESO_ZOH, LAW_FAL, LAW_PD, eso_update, fal, feedback, fhan, td_update
+from .kernels.adrc import (
+    ESO_EULER,
+    ESO_ZOH,
+    LAW_FAL,
+    LAW_PD,
+    eso_update,
+    fal,
+    feedback,
+    fhan,
+    td_update,
+)
 
 __all__ = ["fhan", "fal", "TrackingDifferentiator", "LinearESO", "pd_law", "fal_law",
            "ESO_METHODS"]

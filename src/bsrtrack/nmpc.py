@@ -24,7 +24,15 @@ from ._validate import nonnegative, positive
 from .errors import BsrtrackError, ConfigError
 from .kernels.guidance import filtered_rate
 from .kernels.reference import VXR, VYR, XR, YR
-from .kernels.tracking import N_CTRL_OUT, O_PSI_D, O_SCALE, O_TAU_R, O_TAU_R_DEM, O_TAU_U, O_TAU_U_DEM
+from .kernels.tracking import (
+    N_CTRL_OUT,
+    O_PSI_D,
+    O_SCALE,
+    O_TAU_R,
+    O_TAU_R_DEM,
+    O_TAU_U,
+    O_TAU_U_DEM,
+)
 from .model import BSRParams
 from .thrusters import ThrusterParams
 

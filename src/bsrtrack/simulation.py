@@ -68,7 +68,7 @@ def scenario_vectors(scenario, record_every=1, reference=None):
 def metrics_dict(met, scenario, success):
     """Named metrics from the kernel's metric vector."""
     # Non-finite values (no steady window, no divergence) become None (JSON null).
-    out = {name: float(v) if math.isfinite(v) else None for name, v in zip(M.METRIC_NAMES, met)}
+    out = {name: float(v) if math.isfinite(v) else None for name, v in zip(M.METRIC_NAMES, met, strict=False)}
     out["converged"] = bool(success and out["ed_ss_max"] is not None
                             and out["ed_ss_max"] < scenario.simulation.converged_tol)
     out["duration"] = out["steps_done"] * scenario.simulation.period

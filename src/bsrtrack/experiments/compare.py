@@ -28,7 +28,13 @@ import numpy as np
 from ..checks import controller_step_time
 from ..errors import ConfigError
 from ..io import atomic_savefig, atomic_write_text, prepare_out_dir
-from ..scenario import _build_controller, _build_trajectory, _read_toml, apply_overrides, load_scenario
+from ..scenario import (
+    _build_controller,
+    _build_trajectory,
+    _read_toml,
+    apply_overrides,
+    load_scenario,
+)
 from ..simulation import simulate
 
 #: Metrics reported for every cell (names of SimulationResult.metrics).

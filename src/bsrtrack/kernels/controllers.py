@@ -13,8 +13,16 @@ from numba import njit
 
 from .pid import N_PID_PARAMS, N_PID_STATE, pid_reset, pid_step
 from .smc import N_SMC_PARAMS, N_SMC_STATE, smc_reset, smc_step
-from .tracking import (N_ADRC_PARAMS, N_ADRC_STATE, N_CTRL_OUT, N_DIAG, O_DIAG,  # noqa: F401
-                       adrc_diag, adrc_reset, adrc_step)
+from .tracking import (  # noqa: F401
+    N_ADRC_PARAMS,
+    N_ADRC_STATE,
+    N_CTRL_OUT,
+    N_DIAG,
+    O_DIAG,
+    adrc_diag,
+    adrc_reset,
+    adrc_step,
+)
 
 TYPE_ADRC, TYPE_PID, TYPE_SMC = 0, 1, 2
 N_CTRL_PARAMS = 64

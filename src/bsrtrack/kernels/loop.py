@@ -19,13 +19,31 @@ from .camera import N_CAMERA_STATE, camera_measure
 from .common import SALT_CAMERA, SALT_CURRENT, _mix64, stream_key
 from .controllers import N_CTRL_STATE, controller_diag, controller_reset, controller_step
 from .environment import N_CURRENT_STATE, current_update, disturbance_forces
-from .metrics import (M_DIVERGED_T, M_STEPS_DONE, N_ACC, METRIC_NAMES, N_MET,  # noqa: F401
-                      metrics_finalize, metrics_reset, metrics_update)
+from .metrics import (  # noqa: F401
+    M_DIVERGED_T,
+    M_STEPS_DONE,
+    METRIC_NAMES,
+    N_ACC,
+    N_MET,
+    metrics_finalize,
+    metrics_reset,
+    metrics_update,
+)
 from .model import rk4_step
 from .reference import PSIR, VXR, VYR, XR, YR
 from .thrust import A_ARM, F_STATIC, wrench_kernel
-from .tracking import (N_CTRL_OUT, N_DIAG, O_DIAG, O_F1, O_PSI_D, O_SCALE, O_TAU_R,
-                       O_TAU_R_DEM, O_TAU_U, O_TAU_U_DEM)
+from .tracking import (
+    N_CTRL_OUT,
+    N_DIAG,
+    O_DIAG,
+    O_F1,
+    O_PSI_D,
+    O_SCALE,
+    O_TAU_R,
+    O_TAU_R_DEM,
+    O_TAU_U,
+    O_TAU_U_DEM,
+)
 
 SP_H, SP_SUBSTEPS, SP_N_STEPS, SP_SS_START, SP_REC_EVERY = range(5)
 SP_SETTLE_TOL, SP_DIV_POS, SP_DIV_VEL = 5, 6, 7
