@@ -96,7 +96,7 @@ def test_cli_run_writes_results_and_refuses_to_overwrite(capsys, tmp_path):
     assert code == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["scenarios"]["paper-circle"]["duration"] == pytest.approx(40.0)
-    assert (out / "trace.csv").read_text().startswith("t,x,y,psi")
+    assert (out / "trace.parquet").is_file() and (out / "scenario.toml").is_file()
     code, _, err = _run_cli(capsys, "run", "paper-circle", "--out", str(out), "--no-figures")
     assert code == 2 and "--overwrite" in err
     assert not list(out.glob(".*.tmp"))

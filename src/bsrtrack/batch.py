@@ -174,8 +174,9 @@ def simulate_batch(scenario, seeds, overrides=None, keep="metrics", *, decimate=
         Trace decimation for ``keep="decimated"``.
     threads : int, optional
         Worker threads (default: numba's, all cores).
-    progress : callable, optional
-        Called as ``progress(done, total)`` while the batch runs.
+    progress : callable or True, optional
+        Called as ``progress(done, total)`` in runs while the batch goes (the
+        convention of `simulate`); True shows a tqdm bar.
 
     Returns
     -------
@@ -185,7 +186,13 @@ def simulate_batch(scenario, seeds, overrides=None, keep="metrics", *, decimate=
         scenario = load_scenario(scenario)
     if keep not in KEEP:
         raise ConfigError(f"keep must be one of {', '.join(map(repr, KEEP))}, got {keep!r}")
-    seeds = np.arange(seeds, dtype=np.int64) if np.ndim(seeds) == 0 else np.asarray(seeds, dtype=np.int64)
+    try:
+        seeds = (np.arange(seeds, dtype=np.int64) if np.ndim(seeds) == 0
+                 else np.asarray(seeds, dtype=np.int64))
+    except (OverflowError, TypeError, ValueError):
+        raise ConfigError("seeds must be a count or integers in [0, 2**63 - 1]") from None
+    if seeds.size and seeds.min() < 0:
+        raise ConfigError(f"seeds must be in [0, 2**63 - 1], got {int(seeds.min())}")
     n = len(seeds)
     if n == 0:
         raise ConfigError("a batch needs at least one seed")
@@ -220,14 +227,15 @@ def simulate_batch(scenario, seeds, overrides=None, keep="metrics", *, decimate=
     recs = np.full((n, n_rec, L.N_TRACE), np.nan) if n_rec else np.zeros((n, 0, L.N_TRACE))
     mets = np.zeros((n, M.N_MET))
     oks = np.zeros(n, dtype=np.bool_)
-    with _threads(threads):
+    from ._progress import callback
+    with _threads(threads), callback(progress, n, scenario.name, unit="run") as report:
         for lo in range(0, n, _CHUNK):
             hi = min(lo + _CHUNK, n)
             run_batch(x0s[lo:hi], plants[lo:hi], qs[lo:hi], dps[lo:hi], cams[lo:hi], aps[lo:hi],
                       ref, cps[lo:hi], base.sim, seeds[lo:hi], recs[lo:hi], mets[lo:hi],
                       oks[lo:hi])
-            if progress:
-                progress(hi, n)
+            if report:
+                report(hi, n)
 
     metrics = {name: mets[:, j].copy() for j, name in enumerate(M.METRIC_NAMES)}
     # Same derived metrics as a single run (simulation.metrics_dict).

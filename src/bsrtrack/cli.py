@@ -5,7 +5,8 @@ results) prints one line and exits with status 2.
 """
 
 import argparse
-import io
+import dataclasses
+import signal
 import sys
 import time
 
@@ -24,9 +25,23 @@ def _progress(text):
 
 
 def _compile_notice():
-    # The first run in a fresh install compiles the kernels (cached after).
-    print("preparing compiled kernels (first run after install: ~10-20 s)...",
-          file=sys.stderr, flush=True)
+    from ._progress import compile_notice
+    compile_notice()
+
+
+def _figure_options(s):
+    from .plots import FORMATS
+    s.add_argument("--no-figures", action="store_true", help="skip the figures")
+    s.add_argument("--format", choices=FORMATS, default="png", help="figure format (default png)")
+    s.add_argument("--dpi", type=float, help="figure resolution (default 150)")
+    s.add_argument("--unwrap-heading", action="store_true",
+                   help="draw the heading continuous instead of wrapped to (-pi, pi]")
+
+
+def _check_dpi(args):
+    import math
+    if args.dpi is not None and not (math.isfinite(args.dpi) and 10 <= args.dpi <= 2400):
+        raise BsrtrackError(f"--dpi must be between 10 and 2400, got {args.dpi}")
 
 
 def cmd_list(args):
@@ -37,42 +52,44 @@ def cmd_list(args):
 
 
 def cmd_run(args):
-    import numpy as np
-
-    from .io import atomic_write_json, atomic_write_text, prepare_out_dir
+    from .io import results_dir
+    from .results import run_status, write_run
     from .scenario import load_scenario
-    from .simulation import simulate
+    from .simulation import check_trace_size, simulate
 
+    _check_dpi(args)
     scenario = load_scenario(args.scenario, args.set)
-    out = prepare_out_dir(args.out or f"bsrtrack-results/{scenario.name}", args.overwrite,
-                          "summary.json")
-    _compile_notice()
-    t0 = time.perf_counter()
-    res = simulate(scenario, seed=args.seed,
-                   progress=None if scenario.controller.compiled else _progress)
-    _progress(f"{scenario.name}: {res.message} in {time.perf_counter() - t0:.2f} s")
-    buf = io.StringIO()
-    np.savetxt(buf, res.trace, delimiter=",", header=",".join(res.names), comments="",
-               fmt="%.9g")
-    atomic_write_text(out / "trace.csv", buf.getvalue())
-    atomic_write_json(out / "scenario.json", scenario.to_dict())
-    if not args.no_figures:
-        from .plots import save_figures
-        save_figures(res, out)
-    atomic_write_json(out / "summary.json", {"scenarios": {scenario.name: res.summary()},
-                                             "metrics": res.metrics, "success": res.success,
-                                             "message": res.message})
+    if args.seed is not None:  # recorded in scenario.toml: the folder re-runs as it ran
+        scenario = load_scenario(args.scenario, [*args.set, f"simulation.seed={args.seed}"])
+    check_trace_size(scenario, 1)
+    with results_dir(args.out, label=scenario.name, overwrite=args.overwrite) as staging:
+        _compile_notice()
+        t0 = time.perf_counter()
+        res = simulate(scenario, progress=True)
+        _progress(f"{scenario.name}: {res.message} in {time.perf_counter() - t0:.2f} s")
+        summary = write_run(staging, res, seed=scenario.simulation.seed,
+                            figures=not args.no_figures, fmt=args.format, dpi=args.dpi,
+                            csv=args.csv, unwrap_heading=args.unwrap_heading)
     for k, v in res.summary().items():
         print(f"  {k:20s} {v}")
-    print(f"wrote {out}")
-    return 0 if res.success else 1
+    print(f"status: {summary['status']}")
+    print(f"wrote {_written(args.out, scenario.name)}")
+    return 0 if run_status(res) != "diverged" else 1
+
+
+def _written(out, label):
+    """The folder a command just wrote (its `latest` link for default folders)."""
+    from .io import DEFAULT_ROOT, folder_label
+    return out if out is not None else f"{DEFAULT_ROOT}/{folder_label(label)}/latest"
 
 
 def cmd_reproduce(args):
     from .experiments.reproduce import reproduce
-    _compile_notice()
+    _check_dpi(args)
     reproduce(args.out, overwrite=args.overwrite, figures=not args.no_figures,
-              progress=_progress)
+              progress=_progress, fmt=args.format, dpi=args.dpi,
+              unwrap_heading=args.unwrap_heading)
+    print(f"wrote {_written(args.out, 'reproduce')}")
     return 0
 
 
@@ -82,10 +99,9 @@ def cmd_compare(args):
     if args.seeds is not None:
         if args.seeds < 1:
             raise BsrtrackError(f"--seeds must be >= 1, got {args.seeds}")
-        import dataclasses
         cfg = dataclasses.replace(cfg, seeds=args.seeds)
-    _compile_notice()
     run_compare(cfg, args.out, overwrite=args.overwrite, progress=_progress)
+    print(f"wrote {_written(args.out, 'compare')}")
     return 0
 
 
@@ -93,7 +109,6 @@ def cmd_adrc_plus(args):
     from .experiments.adrc_plus import evaluate
     if args.seeds < 2:
         raise BsrtrackError(f"--seeds must be >= 2, got {args.seeds}")
-    _compile_notice()
     evaluate(args.out, seeds=args.seeds, nmpc=not args.no_nmpc, overwrite=args.overwrite,
              progress=_progress)
     return 0
@@ -113,6 +128,8 @@ def cmd_animate(args):
 def build_parser():
     p = _Parser(prog="bsrtrack", description="ADRC trajectory tracking for a biomimetic "
                                              "spherical underwater robot.")
+    from . import __version__
+    p.add_argument("--version", action="version", version=f"bsrtrack {__version__}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     s = sub.add_parser("list", help="list the shipped scenarios")
@@ -120,29 +137,30 @@ def build_parser():
 
     s = sub.add_parser("run", help="simulate one scenario (name or .toml path)")
     s.add_argument("scenario", help="scenario name (see `bsrtrack list`) or TOML file")
-    s.add_argument("--out", help="output folder (default bsrtrack-results/NAME)")
+    s.add_argument("--out", help="output folder (default bsrtrack-results/NAME/<UTC time>/)")
     s.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario value, e.g. controller.yaw.kp=0.09 (repeatable)")
     s.add_argument("--seed", type=int, help="disturbance seed (overrides simulation.seed)")
-    s.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
-    s.add_argument("--overwrite", action="store_true", help="replace earlier results in --out")
+    _figure_options(s)
+    s.add_argument("--csv", action="store_true", help="also write trace.csv")
+    s.add_argument("--overwrite", action="store_true", help="replace the results in --out")
     s.set_defaults(fn=cmd_run)
 
     s = sub.add_parser("reproduce", help="run the paper's simulations and write the report")
-    s.add_argument("--out", default="bsrtrack-results/reproduce", help="output folder")
-    s.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
-    s.add_argument("--overwrite", action="store_true", help="replace earlier results in --out")
+    s.add_argument("--out", help="output folder (default bsrtrack-results/reproduce/<UTC time>/)")
+    _figure_options(s)
+    s.add_argument("--overwrite", action="store_true", help="replace the results in --out")
     s.set_defaults(fn=cmd_reproduce)
 
     s = sub.add_parser("compare", help="compare controllers x trajectories x conditions x seeds")
     s.add_argument("config", nargs="?", help="comparison TOML (default: the shipped one)")
-    s.add_argument("--out", default="bsrtrack-results/compare", help="output folder")
+    s.add_argument("--out", help="output folder (default bsrtrack-results/compare/<UTC time>/)")
     s.add_argument("--seeds", type=int, help="override the number of seeds")
     s.add_argument("--overwrite", action="store_true", help="replace earlier results in --out")
     s.set_defaults(fn=cmd_compare)
 
     s = sub.add_parser("adrc-plus", help="evaluate ADRC+: ablation, mismatch vs NMPC, compute")
-    s.add_argument("--out", default="bsrtrack-results/adrc-plus", help="output folder")
+    s.add_argument("--out", help="output folder (default bsrtrack-results/adrc-plus/<UTC time>/)")
     s.add_argument("--seeds", type=int, default=20, help="seeds per cell")
     s.add_argument("--no-nmpc", action="store_true", help="skip the NMPC runs (no CasADi)")
     s.add_argument("--overwrite", action="store_true", help="replace earlier results in --out")
@@ -161,8 +179,15 @@ def build_parser():
     return p
 
 
+def _terminate(signum, frame):
+    # SIGTERM unwinds like Ctrl-C: staging folders are removed, workers stopped.
+    raise SystemExit(128 + signum)
+
+
 def main(argv=None):
     """Entry point; returns the exit status."""
+    if argv is None and signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
+        signal.signal(signal.SIGTERM, _terminate)
     try:
         args = build_parser().parse_args(argv)
         return args.fn(args)

@@ -1,13 +1,44 @@
-"""Atomic result writing: temp file in the same folder, then rename."""
+"""Results folders written as a whole, and atomic file writes.
 
+`results_dir` gives a command a fresh *staging* folder beside its target and,
+when the command finishes, moves the staging folder into place in one step.
+A reader therefore sees either the complete previous results or the complete
+new ones, never a mix, whatever moment the writer is killed at (kill -9
+included).  A lock (``fcntl.flock`` on ``.NAME.lock`` beside the folder)
+refuses a second writer to the same folder while the first is alive; the
+kernel releases it when the holder dies, and the next writer removes what a
+killed one left behind (``.NAME.staging-PID`` and ``.NAME.old-PID``).
+
+Without ``--out``, each run gets a folder of its own,
+``bsrtrack-results/LABEL/<UTC timestamp>/``, and ``bsrtrack-results/LABEL/latest``
+links to the newest one.
+"""
+
+import contextlib
+import errno
 import json
 import os
+import re
+import shutil
+import sys
 import tempfile
+from datetime import UTC, datetime
 from pathlib import Path
 
 from .errors import BsrtrackError
 
-__all__ = ["atomic_write_text", "atomic_write_json", "atomic_savefig", "prepare_out_dir"]
+__all__ = ["atomic_write_text", "atomic_write_json", "atomic_savefig", "results_dir",
+           "folder_label", "provenance", "DEFAULT_ROOT", "RESULT_MARKERS"]
+
+#: Where results go without ``--out``.
+DEFAULT_ROOT = "bsrtrack-results"
+#: Files that mark a folder as bsrtrack results (new and earlier versions).
+RESULT_MARKERS = ("provenance.json", "summary.json", "compare.csv", "adrc_plus.json")
+_TIMESTAMP = "%Y-%m-%dT%H-%M-%S"
+#: Errors of the file system a user can act on (full, read-only, not a folder...).
+_USER_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM,
+                errno.ENOTDIR, errno.EISDIR, errno.EEXIST, errno.EFBIG, errno.ENAMETOOLONG,
+                errno.ENOENT}
 
 
 def _umask():
@@ -46,17 +77,252 @@ def atomic_savefig(fig, path, **kwargs):
     _atomic(path, lambda fh: fig.savefig(fh, format=fmt, **kwargs))
 
 
-def prepare_out_dir(out, overwrite, marker):
-    """Create ``out``; refuse to reuse one that already holds ``marker``.
+def folder_label(name):
+    """A scenario or experiment name as one safe folder name (a label, never a path).
 
-    Raises BsrtrackError (one line, for the CLI) unless ``overwrite``.
+    Anything but letters, digits, ``.``, ``_`` and ``-`` becomes ``-``; leading
+    and trailing dots and dashes go, so ``"../../x"`` is ``"x"``.
     """
-    out = Path(out)
-    if (out / marker).exists() and not overwrite:
-        raise BsrtrackError(
-            f"{out} already holds results ({marker}); pass --overwrite or choose "
-            "another --out")
-    if out.exists() and not out.is_dir():
-        raise BsrtrackError(f"--out {out} exists and is not a folder")
-    out.mkdir(parents=True, exist_ok=True)
-    return out
+    label = re.sub(r"[^A-Za-z0-9._-]+", "-", str(name)).strip(".-")[:100]
+    return label or "scenario"
+
+
+def _describe(exc, path):
+    reason = exc.strerror or str(exc)
+    if exc.errno == errno.ENOTDIR or (exc.errno == errno.EEXIST and path.exists()
+                                      and not path.is_dir()):
+        blocker = next((p for p in [path, *path.parents] if p.exists() and not p.is_dir()), path)
+        return f"cannot write results to {path}: {blocker} is a file, not a folder"
+    return f"cannot write results to {path}: {reason}"
+
+
+@contextlib.contextmanager
+def _user_os_errors(path):
+    """OSErrors a user can fix (full disk, read-only, a file in the way) as one line."""
+    try:
+        yield
+    except OSError as exc:
+        if exc.errno in _USER_ERRNOS:
+            raise BsrtrackError(_describe(exc, Path(path))) from None
+        raise
+
+
+def _holds_results(folder):
+    return any((folder / m).exists() for m in RESULT_MARKERS)
+
+
+class _Lock:
+    """``flock`` on ``.NAME.lock`` beside ``target``; released when the holder dies.
+
+    The holder removes the file when it is done; a writer that locked a file
+    someone removed meanwhile (its inode is no longer the path's) tries again.
+    """
+
+    def __init__(self, target):
+        self.path = target.parent / f".{target.name}.lock"
+        self.fd = None
+
+    def acquire(self):
+        """Take the lock; returns None, or the holder's pid (text) if it is taken."""
+        import fcntl
+        while True:
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o666 & ~_umask())
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "?"
+                os.close(fd)
+                return holder
+            try:
+                current = os.stat(self.path).st_ino
+            except FileNotFoundError:
+                current = None
+            if current == os.fstat(fd).st_ino:
+                break
+            os.close(fd)  # the previous holder removed this file: lock the new one
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        self.fd = fd
+        return None
+
+    def release(self):
+        if self.fd is not None:
+            self.path.unlink(missing_ok=True)  # still holding it: nobody else can be inside
+            os.close(self.fd)
+            self.fd = None
+
+
+def _check_target(target, overwrite):
+    if target.exists() and not target.is_dir():
+        raise BsrtrackError(f"--out {target} is a file; give a folder")
+    if target.is_dir() and any(target.iterdir()):
+        if not _holds_results(target):
+            raise BsrtrackError(f"--out {target} holds files bsrtrack did not write; "
+                                "choose an empty or new folder")
+        if not overwrite:
+            raise BsrtrackError(f"{target} already holds results; pass --overwrite to "
+                                "replace them or choose another --out")
+
+
+def _clean_leftovers(target):
+    """Remove what a killed writer left beside ``target`` (call under its lock)."""
+    for old in target.parent.glob(f".{target.name}.old-*"):
+        if not target.exists():
+            os.rename(old, target)  # killed between the two renames of the fallback swap
+        else:
+            shutil.rmtree(old, ignore_errors=True)
+    for stale in target.parent.glob(f".{target.name}.staging-*"):
+        shutil.rmtree(stale, ignore_errors=True)
+
+
+_RENAME_EXCHANGE = 2
+
+
+def _exchange(a, b):
+    """Swap two paths atomically (Linux renameat2); False where unsupported."""
+    if not sys.platform.startswith("linux"):
+        return False
+    import ctypes
+    libc = ctypes.CDLL(None, use_errno=True)
+    fn = getattr(libc, "renameat2", None)
+    if fn is None:
+        return False
+    at_fdcwd = -100
+    if fn(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), _RENAME_EXCHANGE) == 0:
+        return True
+    err = ctypes.get_errno()
+    if err in (errno.EINVAL, errno.ENOSYS, errno.ENOTSUP):
+        return False  # a file system without RENAME_EXCHANGE
+    raise OSError(err, os.strerror(err), str(b))
+
+
+def _commit(staging, target):
+    """Put ``staging`` in place of ``target`` in one step."""
+    if not target.exists():
+        os.rename(staging, target)
+        return
+    if not any(target.iterdir()):
+        os.rename(staging, target)  # onto an empty folder: atomic replace
+        return
+    if _exchange(staging, target):
+        shutil.rmtree(staging)  # now holds the previous results
+        return
+    old = target.parent / f".{target.name}.old-{os.getpid()}"
+    os.rename(target, old)  # a kill here is undone by the next writer (_clean_leftovers)
+    os.rename(staging, target)
+    shutil.rmtree(old)
+
+
+def _claim_timestamped(root):
+    """Lock a new folder name under ``root``: the UTC time, then -2, -3... if taken."""
+    stamp = datetime.now(UTC).strftime(_TIMESTAMP)
+    for i in range(1, 1000):
+        target = root / (stamp if i == 1 else f"{stamp}-{i}")
+        if target.exists():
+            continue
+        lock = _Lock(target)
+        if lock.acquire() is None:
+            if not target.exists():
+                return target, lock
+            lock.release()  # another run finished this name meanwhile
+    raise BsrtrackError(f"cannot find a free folder name under {root}")
+
+
+def _link_latest(root, target):
+    link = root / "latest"
+    tmp = root / f".latest.{os.getpid()}"
+    try:
+        tmp.unlink(missing_ok=True)
+        os.symlink(target.name, tmp)
+        os.replace(tmp, link)
+    except OSError:
+        tmp.unlink(missing_ok=True)  # no symlinks here (some file systems): skip the link
+
+
+@contextlib.contextmanager
+def results_dir(out=None, *, label, overwrite=False):
+    """Stage a results folder and move it into place when the block ends.
+
+    Parameters
+    ----------
+    out : path or None
+        Target folder.  None: ``bsrtrack-results/LABEL/<UTC timestamp>/``,
+        with ``bsrtrack-results/LABEL/latest`` linked to it afterwards.
+    label : str
+        Name of the default folder (passed through `folder_label`).
+    overwrite : bool
+        Replace a folder that holds results, as a whole.  A folder holding
+        files that are not bsrtrack results is never replaced.
+
+    Yields
+    ------
+    pathlib.Path
+        The staging folder to write into.  If the block raises, the staging
+        folder is removed and the target is left as it was.
+
+    Raises
+    ------
+    BsrtrackError
+        One line: results exist and no ``overwrite``; another process is
+        writing the folder; the folder cannot be written (read-only, full,
+        a file in the way).
+    """
+    root = None
+    if out is None:
+        root = Path(DEFAULT_ROOT) / folder_label(label)
+        with _user_os_errors(root):
+            root.mkdir(parents=True, exist_ok=True)
+            target, lock = _claim_timestamped(root)
+    else:
+        target = Path(out)
+        _check_target(target, overwrite)
+        with _user_os_errors(target):
+            target.parent.mkdir(parents=True, exist_ok=True)
+            lock = _Lock(target)
+            holder = lock.acquire()
+        if holder is not None:
+            raise BsrtrackError(f"another bsrtrack process (pid {holder}) is writing {out}; "
+                                "wait for it to finish or choose another --out")
+    try:
+        with _user_os_errors(target):
+            _clean_leftovers(target)
+        if out is not None:
+            _check_target(target, overwrite)  # again: a writer may have finished meanwhile
+        with _user_os_errors(target):
+            staging = target.parent / f".{target.name}.staging-{os.getpid()}"
+            staging.mkdir()
+        try:
+            with _user_os_errors(target):
+                yield staging
+                _commit(staging, target)
+        except BaseException:
+            shutil.rmtree(staging, ignore_errors=True)
+            raise
+        if root is not None:
+            _link_latest(root, target)
+    finally:
+        lock.release()
+
+
+def provenance(kind, status, seeds=None, **extra):
+    """What produced a results folder: versions, command line, seeds, status."""
+    import platform
+
+    import numba
+    import numpy
+
+    from . import __version__
+    return {
+        "kind": kind,
+        "status": status,
+        "seeds": seeds,
+        "bsrtrack": __version__,
+        "python": platform.python_version(),
+        "numpy": numpy.__version__,
+        "numba": numba.__version__,
+        "platform": platform.platform(),
+        "command": [Path(sys.argv[0]).name, *sys.argv[1:]],
+        "cwd": os.getcwd(),
+        "finished_utc": datetime.now(UTC).isoformat(timespec="seconds"),
+        **extra,
+    }

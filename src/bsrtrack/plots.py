@@ -1,11 +1,53 @@
-"""Figures of a simulation (the paper's Figs. 6-9 and more). Needs matplotlib."""
+"""Figures of a simulation (the paper's Figs. 6-9 and more). Needs matplotlib.
+
+Colours are the Okabe-Ito palette (distinguishable with every common form of
+colour blindness), and each propeller and each controller also has its own
+line style, so the figures read in grey print too.  Headings are drawn
+wrapped to (-pi, pi] (``unwrap_heading=True`` draws them continuous).
+"""
+
+import math
 
 import numpy as np
 
 from .io import atomic_savefig
 
 __all__ = ["plot_trajectory", "plot_errors", "plot_surge", "plot_yaw", "plot_forces",
-           "save_figures", "FIGURES"]
+           "save_figures", "FIGURES", "FORMATS", "PALETTE", "line_style", "wrap_pi"]
+
+#: Okabe & Ito (2008) colour-blind-safe palette, black first.
+PALETTE = ("#000000", "#D55E00", "#0072B2", "#009E73", "#CC79A7", "#E69F00", "#56B4E9",
+           "#F0E442")
+_DASHES = ("-", "--", "-.", ":", (0, (5, 1, 1, 1, 1, 1)), (0, (1, 1)), (0, (8, 2)),
+           (0, (3, 1, 3, 3)))
+#: Figure file formats of `save_figures` (``--format``).
+FORMATS = ("png", "pdf", "svg")
+DEFAULT_DPI = 150
+REFERENCE = {"color": PALETTE[0], "ls": "--"}
+ROBOT = {"color": PALETTE[1], "ls": "-"}
+
+
+def line_style(i):
+    """Colour and line style of series ``i`` (propeller ``i + 1``, the i-th controller)."""
+    return {"color": PALETTE[1 + i % (len(PALETTE) - 1)], "ls": _DASHES[i % len(_DASHES)]}
+
+
+def wrap_pi(angle):
+    """Wrap angles to (-pi, pi] [rad]."""
+    return np.pi - np.mod(np.pi - np.asarray(angle, dtype=float), 2 * np.pi)
+
+
+def _broken(angle):
+    """Wrapped angles with NaN at each wrap, so a line does not cross the plot."""
+    a = np.array(angle, dtype=float)
+    if a.size > 1:
+        a[1:][np.abs(np.diff(a)) > np.pi] = np.nan
+    return a
+
+
+def _fmt(value, spec, unit=""):
+    return "n/a" if value is None or (isinstance(value, float) and math.isnan(value)) \
+        else f"{value:{spec}}{unit}"
 
 
 def _plt():
@@ -17,7 +59,7 @@ def _plt():
 
 
 class _Thin:
-    """A result's signals thinned to at most ``n`` points (a 90 dpi figure shows no more)."""
+    """A result's signals thinned to at most ``n`` points (a figure shows no more)."""
 
     def __init__(self, res, n=2000):
         self._res = res
@@ -33,9 +75,8 @@ def _axes(ax, nrows=1, figsize=(6.0, 4.0)):
     if ax is not None:
         return ax.figure, ax
     plt = _plt()
-    # Fixed margins: a layout engine would double the cost of every savefig.
-    fig, axs = plt.subplots(nrows, 1, figsize=figsize, sharex=nrows > 1)
-    fig.subplots_adjust(left=0.13, right=0.97, top=0.92, bottom=0.12, hspace=0.12)
+    # The constrained layout engine sizes the margins to the labels: nothing clipped.
+    fig, axs = plt.subplots(nrows, 1, figsize=figsize, sharex=nrows > 1, layout="constrained")
     return fig, axs
 
 
@@ -43,10 +84,10 @@ def plot_trajectory(res, ax=None):
     """Robot path against the reference in the world frame (Figs. 6, 8)."""
     res = _Thin(res)
     fig, ax = _axes(ax, figsize=(5.5, 5.0))
-    ax.plot(res["xr"], res["yr"], "b-", lw=1.2, label="reference")
-    ax.plot(res["x"], res["y"], "r-", lw=1.0, label="robot")
-    ax.plot(res["x"][:1], res["y"][:1], "ro", ms=4)
-    ax.plot(res["xr"][:1], res["yr"][:1], "bo", ms=4)
+    ax.plot(res["xr"], res["yr"], lw=1.2, label="reference", **REFERENCE)
+    ax.plot(res["x"], res["y"], lw=1.0, label="robot", **ROBOT)
+    ax.plot(res["x"][:1], res["y"][:1], "o", ms=4, color=ROBOT["color"])
+    ax.plot(res["xr"][:1], res["yr"][:1], "o", ms=4, color=REFERENCE["color"])
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_aspect("equal", adjustable="datalim")
@@ -61,12 +102,14 @@ def plot_errors(res, ax=None):
     res = _Thin(res)
     fig, axs = _axes(ax, nrows=2, figsize=(6.5, 4.5))
     t = res["t"]
-    axs[0].plot(t, res["e_d"], "k-", lw=0.9)
+    axs[0].plot(t, res["e_d"], lw=0.9, **REFERENCE | {"ls": "-"})
     axs[0].set_ylabel("e_d [m]")
-    axs[0].axhline(res.metrics["ed_ss"], color="r", lw=0.7, ls="--",
-                   label=f"final 30 s mean {res.metrics['ed_ss']:.4f} m")
-    axs[0].legend(loc="upper right")
-    axs[1].plot(t, res["e_theta"], "k-", lw=0.7)
+    ed_ss = res.metrics.get("ed_ss")
+    if ed_ss is not None:
+        axs[0].axhline(ed_ss, color=PALETTE[1], lw=0.8, ls="--",
+                       label=f"final-window mean {_fmt(ed_ss, '.4f', ' m')}")
+        axs[0].legend(loc="upper right")
+    axs[1].plot(t, res["e_theta"], lw=0.7, color=PALETTE[0])
     axs[1].set_ylabel("e_theta [rad]")
     axs[1].set_xlabel("t [s]")
     for a in axs:
@@ -79,8 +122,8 @@ def plot_surge(res, ax=None):
     """Surge speed u against the reference speed."""
     res = _Thin(res)
     fig, ax = _axes(ax, figsize=(6.5, 3.0))
-    ax.plot(res["t"], res["u"], "r-", lw=0.9, label="u")
-    ax.plot(res["t"], np.hypot(res["vxr"], res["vyr"]), "b--", lw=0.9, label="|v_ref|")
+    ax.plot(res["t"], res["u"], lw=0.9, label="u", **ROBOT)
+    ax.plot(res["t"], np.hypot(res["vxr"], res["vyr"]), lw=0.9, label="|v_ref|", **REFERENCE)
     ax.set_xlabel("t [s]")
     ax.set_ylabel("speed [m/s]")
     ax.grid(True, lw=0.3)
@@ -89,23 +132,37 @@ def plot_surge(res, ax=None):
     return ax
 
 
-def plot_yaw(res, ax=None):
-    """Heading and yaw rate, with the yaw reference and path heading."""
+def plot_yaw(res, ax=None, unwrap_heading=False):
+    """Heading (wrapped to (-pi, pi], or continuous), heading error and yaw rate."""
     res = _Thin(res)
-    fig, axs = _axes(ax, nrows=2, figsize=(6.5, 4.5))
+    fig, axs = _axes(ax, nrows=3, figsize=(6.5, 6.0))
     t = res["t"]
-    # psi is continuous (the plant state); unwrap the references to match.
-    axs[0].plot(t, res["psi"], "r-", lw=0.9, label="psi")
-    axs[0].plot(t, np.unwrap(res["psi_d"]), "g-", lw=0.6, label="yaw reference")
-    axs[0].plot(t, np.unwrap(res["psi_r"]), "b--", lw=0.8, label="path heading")
-    axs[0].set_ylabel("angle [rad]")
+    if unwrap_heading:
+        # psi is continuous (the plant state); unwrap the references to match.
+        angles = {"psi": res["psi"], "yaw reference": np.unwrap(res["psi_d"]),
+                  "path heading": np.unwrap(res["psi_r"])}
+    else:
+        angles = {"psi": _broken(wrap_pi(res["psi"])),
+                  "yaw reference": _broken(wrap_pi(res["psi_d"])),
+                  "path heading": _broken(wrap_pi(res["psi_r"]))}
+    styles = (ROBOT, line_style(2) | {"ls": "-."}, REFERENCE)
+    widths = (0.9, 0.7, 0.8)
+    for (label, a), st, lw in zip(angles.items(), styles, widths, strict=True):
+        axs[0].plot(t, a, lw=lw, label=label, **st)
+    axs[0].set_ylabel("heading [rad]")
+    if not unwrap_heading:
+        axs[0].set_ylim(-math.pi * 1.05, math.pi * 1.05)
+        axs[0].set_yticks([-math.pi, -math.pi / 2, 0, math.pi / 2, math.pi],
+                          ["-pi", "-pi/2", "0", "pi/2", "pi"])
     axs[0].legend(loc="upper right", fontsize=8)
-    axs[1].plot(t, res["r"], "k-", lw=0.8)
-    axs[1].set_ylabel("r [rad/s]")
-    axs[1].set_xlabel("t [s]")
+    axs[1].plot(t, wrap_pi(res["e_theta"]), lw=0.8, color=PALETTE[0])
+    axs[1].set_ylabel("e_theta [rad]")
+    axs[2].plot(t, res["r"], lw=0.8, color=PALETTE[0])
+    axs[2].set_ylabel("r [rad/s]")
+    axs[2].set_xlabel("t [s]")
     for a in axs:
         a.grid(True, lw=0.3)
-    axs[0].set_title(f"{res.scenario.name}: yaw and yaw rate")
+    axs[0].set_title(f"{res.scenario.name}: heading, heading error and yaw rate")
     return axs
 
 
@@ -113,17 +170,18 @@ def plot_forces(res, ax=None):
     """The four propeller forces and the allocator's bounds."""
     res = _Thin(res)
     fig, ax = _axes(ax, figsize=(6.5, 3.5))
-    for i in range(1, 5):
-        ax.plot(res["t"], res[f"f{i}"], lw=0.6, label=f"f{i}")
+    for i in range(4):
+        ax.plot(res["t"], res[f"f{i + 1}"], lw=0.7, label=f"f{i + 1}", **line_style(i))
     thr = res.scenario.thrusters
     for f in (thr.f_min, thr.f_max):
-        ax.axhline(f, color="k", lw=0.6, ls=":")
+        ax.axhline(f, color="0.4", lw=0.6, ls=":")
     ax.set_xlabel("t [s]")
     ax.set_ylabel("force [N]")
     ax.grid(True, lw=0.3)
     ax.legend(loc="upper right", ncol=4, fontsize=8)
+    sat = res.metrics.get("saturated_fraction")
     ax.set_title(f"{res.scenario.name}: propeller forces "
-                 f"(saturated {100 * res.metrics['saturated_fraction']:.1f}% of steps)")
+                 f"(scaled in {_fmt(None if sat is None else 100 * sat, '.1f', '%')} of steps)")
     return ax
 
 
@@ -132,15 +190,27 @@ FIGURES = {"trajectory": plot_trajectory, "errors": plot_errors, "surge": plot_s
            "yaw": plot_yaw, "forces": plot_forces}
 
 
-def save_figures(res, out_dir, dpi=90):
-    """Write every figure of ``FIGURES`` as ``out_dir/STEM.png``; returns the paths."""
+def save_figures(res, out_dir, fmt="png", dpi=None, unwrap_heading=False):
+    """Write every figure of ``FIGURES`` as ``out_dir/STEM.FMT``; returns the paths.
+
+    Parameters
+    ----------
+    fmt : {"png", "pdf", "svg"}
+    dpi : float, optional
+        Resolution of PNGs (and of rasterised parts of vector files), default 150.
+    unwrap_heading : bool
+        Draw the heading continuous instead of wrapped to (-pi, pi].
+    """
+    from .errors import ConfigError
+    if fmt not in FORMATS:
+        raise ConfigError(f"figure format must be one of {', '.join(FORMATS)}, got {fmt!r}")
     plt = _plt()
     paths = []
     for stem, fn in FIGURES.items():
-        axes = fn(res)
+        axes = fn(res, unwrap_heading=unwrap_heading) if fn is plot_yaw else fn(res)
         fig = np.atleast_1d(axes)[0].figure
-        path = f"{out_dir}/{stem}.png"
-        atomic_savefig(fig, path, dpi=dpi)
+        path = f"{out_dir}/{stem}.{fmt}"
+        atomic_savefig(fig, path, dpi=dpi or DEFAULT_DPI)
         plt.close(fig)
         paths.append(path)
     return paths

@@ -12,6 +12,7 @@ keys and bad values raise `ConfigError` naming the key.
 
 import dataclasses
 import math
+import numbers
 import tomllib
 import typing
 from dataclasses import dataclass, field
@@ -40,6 +41,21 @@ CONTROLLERS = {"adrc": lambda: ADRCConfig, "adrc-plus": lambda: ADRCPlusConfig,
 
 __all__ = ["Scenario", "SimulationConfig", "InitialState", "load_scenario",
            "list_scenarios", "apply_overrides", "scenario_from_dict"]
+
+
+#: Most control periods one run may have (1e9: about 8 minutes of compiled
+#: closed loop on one core, 230 days at 50 Hz).
+MAX_STEPS = 1e9
+#: Seeds are unsigned 63-bit integers (the batch engine holds them as int64).
+MAX_SEED = 2**63 - 1
+MAX_NAME = 100
+
+
+def check_seed(seed, what="seed"):
+    """Raise ConfigError unless ``seed`` is an integer in [0, 2**63 - 1]."""
+    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or not (
+            0 <= seed <= MAX_SEED):
+        raise ConfigError(f"{what} must be an integer in [0, 2**63 - 1], got {seed!r}")
 
 
 @dataclass(frozen=True)
@@ -81,6 +97,11 @@ class SimulationConfig:
                 raise ConfigError(
                     f"simulation.{name} must be an integer >= "
                     f"{1 if name == 'substeps' else 0}, got {value!r}")
+        check_seed(self.seed, "simulation.seed")
+        if self.duration * self.control_rate > MAX_STEPS:
+            raise ConfigError(
+                f"simulation.duration * control_rate must be at most {MAX_STEPS:.0e} control "
+                f"periods, got {self.duration:g} s x {self.control_rate:g} Hz")
 
     @property
     def period(self):
@@ -134,6 +155,14 @@ class Scenario:
     initial: InitialState = field(default_factory=InitialState)
     controller: typing.Any = field(default_factory=ADRCConfig)
 
+    def __post_init__(self):
+        # The name is a label (report titles, default folder name), never a path.
+        name = self.name
+        if not isinstance(name, str) or not 1 <= len(name) <= MAX_NAME or not name.isprintable():
+            raise ConfigError(f"name must be 1 to {MAX_NAME} printable characters, got "
+                              f"{name if not isinstance(name, str) else name[:40]!r}"
+                              f"{'...' if isinstance(name, str) and len(name) > 40 else ''}")
+
     @property
     def nominal_model(self):
         """The plant parameters the controller assumes."""
@@ -149,6 +178,12 @@ class Scenario:
         if out["model"] is None:
             del out["model"]
         return out
+
+    def to_toml(self):
+        """The fully resolved scenario as TOML text that `load_scenario` reads back
+        to an equal scenario (floats written to the last bit)."""
+        from ._toml import dumps
+        return dumps(self.to_dict())
 
 
 def _plain(obj):
@@ -238,7 +273,7 @@ def _build_tagged(data, path, tag, registry, default):
         raise ConfigError(f"{path} must be a table, got {data!r}")
     data = dict(data)
     name = data.pop(tag, default)
-    if name not in registry:
+    if not isinstance(name, str) or name not in registry:
         raise ConfigError(f"{path}.{tag} must be one of {', '.join(map(repr, registry))}, "
                           f"got {name!r}")
     return name, data
@@ -331,7 +366,13 @@ def load_scenario(name_or_path, overrides=None):
     if path.suffix == ".toml" or path.exists():
         if not path.is_file():
             raise ConfigError(f"scenario file {name!r} does not exist")
-        text = path.read_text(encoding="utf-8")
+        try:
+            text = path.read_text(encoding="utf-8")
+        except UnicodeDecodeError as exc:
+            raise ConfigError(f"scenario file {name!r} is not UTF-8 text (byte {exc.start}); "
+                              "save it as UTF-8 TOML") from None
+        except OSError as exc:
+            raise ConfigError(f"cannot read scenario file {name!r}: {exc.strerror}") from None
         default_name = path.stem
     else:
         builtin = _builtin_dir() / f"{name}.toml"

@@ -5,11 +5,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .errors import ConfigError
 from .kernels import loop as L
 from .kernels import metrics as M
-from .scenario import Scenario
+from .scenario import Scenario, check_seed
 
 __all__ = ["simulate", "SimulationResult", "SUMMARY_KEYS", "scenario_vectors"]
+
+#: Largest trace one run may record [bytes]; beyond it, record less often.
+MAX_TRACE_BYTES = 4 << 30
 
 #: The metrics written to summary.json for each scenario.
 SUMMARY_KEYS = ("ed_ss", "etheta_ss_mean", "etheta_ss_max", "surge_ss", "v_ref",
@@ -144,6 +148,21 @@ class SimulationResult:
                 f"ed_ss={m['ed_ss']:.4f} m, surge_ss={m['surge_ss']:.4f} m/s>")
 
 
+def check_trace_size(scenario, record_every):
+    """Raise ConfigError (before any work) if the trace would not fit in memory."""
+    if not isinstance(record_every, int) or isinstance(record_every, bool) or record_every < 0:
+        raise ConfigError(f"record_every must be an integer >= 0, got {record_every!r}")
+    if record_every == 0:
+        return
+    n_rec = -(-scenario.simulation.n_steps // record_every)
+    size = n_rec * L.N_TRACE * 8
+    if size > MAX_TRACE_BYTES:
+        raise ConfigError(
+            f"recording {scenario.simulation.duration:g} s every {record_every} control "
+            f"period(s) needs {size / 2**30:.1f} GiB (limit {MAX_TRACE_BYTES / 2**30:.0f} GiB); "
+            "shorten simulation.duration or record less often (record_every, or metrics only)")
+
+
 def simulate(scenario, *, seed=None, record_every=1, controller=None, progress=None):
     """Run one closed-loop simulation.
 
@@ -166,9 +185,10 @@ def simulate(scenario, *, seed=None, record_every=1, controller=None, progress=N
         (reference: a row of ``bsrtrack.kernels.reference``).  It runs in a
         loop driven from Python over the same compiled plant, camera,
         propeller and metric kernels.
-    progress : callable, optional
-        For a loop driven from Python (slow controllers): receives a line at
-        every tenth of the run.
+    progress : callable or True, optional
+        Called as ``progress(done, total)`` in control periods while the run
+        goes (the convention of `simulate_batch`); True shows a tqdm bar.  A
+        compiled run reports its start and end only.
 
     Returns
     -------
@@ -177,20 +197,28 @@ def simulate(scenario, *, seed=None, record_every=1, controller=None, progress=N
     if not isinstance(scenario, Scenario):
         from .scenario import load_scenario
         scenario = load_scenario(scenario)
+    if seed is not None:
+        check_seed(seed)
+    check_trace_size(scenario, record_every)
     v = scenario_vectors(scenario, record_every)
     n = scenario.simulation.n_steps
     n_rec = -(-n // record_every) if record_every > 0 else 0
     rec = np.empty((n_rec, L.N_TRACE))
     met = np.zeros(M.N_MET)
     seed = v.seed if seed is None else int(seed)
-    if controller is None and scenario.controller.compiled:
-        ok = L.run_closed_loop(v.x0, v.plant, v.thrusters, v.disturbance, v.camera, v.propellers,
-                               v.reference, v.controller, v.sim, seed, rec, met)
-    else:
-        if controller is None:
-            controller = scenario.controller.make(scenario.thrusters, scenario.simulation.period,
-                                                  scenario.nominal_model, scenario.trajectory)
-        ok = run_python_loop(v, controller, seed, rec, met, progress)
+    from ._progress import callback
+    with callback(progress, n, f"{scenario.name}", unit="step") as report:
+        if controller is None and scenario.controller.compiled:
+            ok = L.run_closed_loop(v.x0, v.plant, v.thrusters, v.disturbance, v.camera,
+                                   v.propellers, v.reference, v.controller, v.sim, seed, rec, met)
+            if report:
+                report(n, n)
+        else:
+            if controller is None:
+                controller = scenario.controller.make(scenario.thrusters,
+                                                      scenario.simulation.period,
+                                                      scenario.nominal_model, scenario.trajectory)
+            ok = run_python_loop(v, controller, seed, rec, met, report)
     metrics = metrics_dict(met, scenario, ok)
     if getattr(controller, "solve_times", None):
         metrics["solve_time_mean"] = float(np.mean(controller.solve_times))
@@ -253,8 +281,8 @@ def run_python_loop(v, controller, seed, rec, met, progress=None):
             L.record_row(rec, k // rec_every, t, xs, v.reference, k, out, tau_d, ed, eth, fa, vcx,
                          vcy, pose)
         k_done = k + 1
-        if progress and k_done % max(n_steps // 10, 1) == 0:
-            progress(f"  t = {k_done * h:.0f} s of {n_steps * h:.0f} s")
+        if progress and k_done % max(n_steps // 200, 1) == 0:
+            progress(k_done, n_steps)
         if L.diverged(x, sp[L.SP_DIV_POS], sp[L.SP_DIV_VEL]):
             ok = False
             met[M.M_DIVERGED_T] = k_done * h

@@ -22,6 +22,17 @@ __all__ = ["Straight", "Circle", "FigureEight", "Sinusoid", "Waypoints", "CsvTra
            "TRAJECTORIES", "reference_table"]
 
 
+#: Largest coordinate a trajectory may reach [m]: far beyond any workspace, far
+#: below where splines and differences of float64 overflow.
+MAX_COORDINATE = 1e6
+
+
+def _check_points(values, what):
+    """Raise ConfigError unless every value is finite and within +-MAX_COORDINATE."""
+    if not np.all(np.isfinite(values)) or np.any(np.abs(values) > MAX_COORDINATE):
+        raise ConfigError(f"{what} must be finite and within +-{MAX_COORDINATE:g} m")
+
+
 def reference_table(x, y, vx, vy, ax, ay):
     """Assemble reference rows from position, velocity and acceleration arrays.
 
@@ -42,6 +53,13 @@ def reference_table(x, y, vx, vy, ax, ay):
     tab[:, PSIR] = heading
     tab[:, RR] = np.where(moving, (vx * ay - vy * ax) / np.where(moving, speed2, 1.0), 0.0)
     return tab
+
+
+def _check_pair(obj, name):
+    value = getattr(obj, name)
+    if len(value) != 2:
+        raise ConfigError(f"trajectory.{name} must be [x, y] (2 numbers), got {list(value)!r}")
+    _check_points(value, f"trajectory.{name}")
 
 
 class _Trajectory:
@@ -73,6 +91,7 @@ class Straight(_Trajectory):
     def __post_init__(self):
         finite(self, "start", "heading")
         nonnegative(self, "speed")
+        _check_pair(self, "start")
 
     def table(self, t):
         t = np.asarray(t, dtype=float)
@@ -99,6 +118,7 @@ class Circle(_Trajectory):
     def __post_init__(self):
         finite(self, "center", "omega", "phase")
         positive(self, "radius")
+        _check_pair(self, "center")
 
     def table(self, t):
         ang = self.omega * np.asarray(t, dtype=float) + self.phase
@@ -120,6 +140,7 @@ class FigureEight(_Trajectory):
     def __post_init__(self):
         finite(self, "center", "omega")
         positive(self, "size")
+        _check_pair(self, "center")
 
     def table(self, t):
         t = np.asarray(t, dtype=float)
@@ -145,6 +166,7 @@ class Sinusoid(_Trajectory):
         finite(self, "start", "heading", "amplitude")
         nonnegative(self, "speed")
         positive(self, "wavelength")
+        _check_pair(self, "start")
 
     def table(self, t):
         t = np.asarray(t, dtype=float)
@@ -182,9 +204,13 @@ class Waypoints(_Trajectory):
     _geom: tuple = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self):
-        pts = np.asarray(self.points, dtype=float)
+        try:
+            pts = np.asarray(self.points, dtype=float)
+        except ValueError:
+            pts = np.zeros(0)  # ragged
         if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < 2 or not np.isfinite(pts).all():
             raise ConfigError(f"trajectory.points must be at least two [x, y] pairs, got {self.points!r}")
+        _check_points(pts, "trajectory.points")
         if np.any(np.hypot(*np.diff(pts, axis=0).T) <= 0):
             raise ConfigError("trajectory.points: consecutive waypoints must differ")
         positive(self, "speed", "accel")
@@ -263,14 +289,19 @@ class CsvTrajectory(_Trajectory):
                 len(header) == 4 and header[3] != "psi"):
             raise ConfigError(f"{self.path}: the header must be 't,x,y' or 't,x,y,psi', "
                               f"got {','.join(header)!r}")
+        for i, row in enumerate(rows[1:], 2):
+            if row and len(row) != len(header):
+                raise ConfigError(f"{self.path}: line {i} has {len(row)} values, the header "
+                                  f"{len(header)}")
         try:
             data = np.array([[float(v) for v in row] for row in rows[1:] if row], dtype=float)
         except ValueError as exc:
             raise ConfigError(f"{self.path}: non-numeric value ({exc})") from None
         if data.ndim != 2 or data.shape[0] < 2 or data.shape[1] != len(header):
             raise ConfigError(f"{self.path}: need at least two rows of {len(header)} numbers")
-        if not np.isfinite(data).all():
-            raise ConfigError(f"{self.path}: values must be finite")
+        _check_points(data[:, 1:3], f"{self.path}: x and y")
+        if not np.isfinite(data).all() or np.abs(data[:, 0]).max() > 1e9:
+            raise ConfigError(f"{self.path}: values must be finite, times within +-1e9 s")
         if np.any(np.diff(data[:, 0]) <= 0):
             raise ConfigError(f"{self.path}: times in column t must increase strictly")
         object.__setattr__(self, "_data", (data, _spline(data[:, 0], data[:, 1:3], "csv")))

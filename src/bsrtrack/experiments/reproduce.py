@@ -7,12 +7,17 @@ reading changed at a time (overrides), so every choice in the presets is
 backed by a measured run.
 """
 
+import contextlib
+import os
 import statistics
 import time
 from datetime import UTC, datetime
 
 from .. import __version__
-from ..io import atomic_write_json, atomic_write_text, prepare_out_dir
+from .._procs import process_pool
+from .._progress import bar, compile_notice, note
+from ..io import atomic_write_json, atomic_write_text, provenance, results_dir
+from ..results import run_status, write_run
 from ..scenario import load_scenario
 from ..simulation import simulate
 
@@ -53,51 +58,50 @@ N_SEEDS = 20
 
 
 def _say(progress, text):
-    if progress:
-        progress(text)
+    if progress is True:
+        note(text)
 
 
-def run_alternatives(progress=None):
+def _tick(ticker):
+    if ticker is not None:
+        ticker.update(1)
+
+
+def run_alternatives(progress=None, ticker=None):
     """Metrics of every alternative reading on both paths (no traces)."""
     rows = []
     for label, base, overrides in ALTERNATIVES:
         row = {"reading": label.replace("{p}", "*"), "overrides": overrides}
         for p in ("straight", "circle"):
             res = simulate(load_scenario(base.format(p=p), overrides), record_every=0)
-            row[p] = {**res.summary(), "success": res.success, "message": res.message}
+            row[p] = {**res.summary(), "success": res.success, "message": res.message,
+                      "status": run_status(res)}
+            _tick(ticker)
         rows.append(row)
     _say(progress, f"  {len(rows)} alternative readings x 2 paths")
     return rows
 
 
-def run_seeds(progress=None, n=N_SEEDS):
+SEED_PRESETS = ("paper-straight", "paper-circle", "paper-straight-los", "paper-circle-los")
+
+
+def run_seeds(progress=None, n=N_SEEDS, ticker=None):
     """ed_ss, e_theta and surge of the reproduction presets over ``n`` seeds."""
     out = {}
-    for name in ("paper-straight", "paper-circle", "paper-straight-los", "paper-circle-los"):
+    for name in SEED_PRESETS:
         sc = load_scenario(name)
-        runs = [simulate(sc, seed=s, record_every=0).metrics for s in range(n)]
+        runs = []
+        for s in range(n):
+            runs.append(simulate(sc, seed=s, record_every=0).metrics)
+            _tick(ticker)
         out[name] = {k: (statistics.fmean(r[k] for r in runs), statistics.stdev(r[k] for r in runs))
                      for k in ("ed_ss", "etheta_ss_mean", "etheta_ss_max", "surge_ss")}
-    _say(progress, f"  {n} seeds x 4 presets")
+    _say(progress, f"  {n} seeds x {len(SEED_PRESETS)} presets")
     return out
 
 
-def _save_figures(res, folder):
-    from ..plots import save_figures
-    save_figures(res, folder)
-
-
-def _figure_pool():
-    """Two worker processes for the figures (they overlap the metric runs), or None."""
-    import multiprocessing
-    import os
-    from concurrent.futures import ProcessPoolExecutor
-    if (os.cpu_count() or 1) < 2 or "fork" not in multiprocessing.get_all_start_methods():
-        return None
-    pool = ProcessPoolExecutor(max_workers=2, mp_context=multiprocessing.get_context("fork"))
-    for _ in range(2):
-        pool.submit(_import_matplotlib)  # while the main process loads the kernels
-    return pool
+def _write_preset(folder, res, options):
+    write_run(folder, res, seed=res.scenario.simulation.seed, write_provenance=False, **options)
 
 
 def _import_matplotlib():
@@ -105,57 +109,80 @@ def _import_matplotlib():
     _plt()
 
 
-def reproduce(out="bsrtrack-results", overwrite=False, figures=True, progress=print):
+def reproduce(out=None, overwrite=False, figures=True, progress=True, fmt="png", dpi=None,
+              unwrap_heading=False):
     """Run the reproduction and write figures, ``summary.json`` and ``REPORT.md``.
 
     Parameters
     ----------
-    out : path
-        Output folder; refused if it already holds a ``summary.json`` unless
-        ``overwrite``.
+    out : path, optional
+        Output folder; refused if it already holds results unless
+        ``overwrite`` (which replaces it as a whole).  Default:
+        ``bsrtrack-results/reproduce/<UTC time>/`` and a ``latest`` link.
     figures : bool
-        Write the PNG figures (needs matplotlib).
-    progress : callable or None
-        Receives one line per stage.
+        Write the figures (needs matplotlib), in ``fmt`` at ``dpi``.
+    progress : bool
+        A progress bar and one line per stage on stderr.
 
     Returns
     -------
     dict
         The summary written to ``summary.json``.
     """
-    out = prepare_out_dir(out, overwrite, "summary.json")
-    t_start = time.perf_counter()
-    results = {}
-    pool = _figure_pool() if figures else None
-    jobs = []
-    for i, name in enumerate(PRESETS, 1):
-        t0 = time.perf_counter()
-        res = simulate(load_scenario(name))
-        results[name] = res
-        if pool is not None:
-            jobs.append(pool.submit(_save_figures, res, out / name))
-        elif figures:
-            _save_figures(res, out / name)
-        _say(progress, f"[{i}/{len(PRESETS)}] {name}: {res.message}, "
-                       f"ed_ss = {res.metrics['ed_ss']:.4f} m ({time.perf_counter() - t0:.1f} s)")
-    alternatives = run_alternatives(progress)
-    seeds = run_seeds(progress)
-    if pool is not None:
-        for job in jobs:
-            job.result()  # re-raises a worker's error
-        pool.shutdown()
-    summary = {
-        "bsrtrack": __version__,
-        "scenarios": {n: r.summary() for n, r in results.items()},
-    }
-    atomic_write_json(out / "summary.json", summary)
-    atomic_write_json(out / "alternatives.json", {"alternatives": alternatives, "seeds": {
-        k: {m: {"mean": v[0], "std": v[1]} for m, v in d.items()} for k, d in seeds.items()}})
-    report = render_report(results, alternatives, seeds, figures,
-                           time.perf_counter() - t_start)
-    atomic_write_text(out / "REPORT.md", report)
-    _say(progress, f"wrote {out / 'REPORT.md'}, {out / 'summary.json'}"
-                   f"{' and figures' if figures else ''}")
+    with results_dir(out, label="reproduce", overwrite=overwrite) as staging:
+        if progress:
+            compile_notice()
+        t_start = time.perf_counter()
+        results = {}
+        options = {"figures": figures, "fmt": fmt, "dpi": dpi, "unwrap_heading": unwrap_heading}
+        n_runs = len(PRESETS) + 2 * len(ALTERNATIVES) + len(SEED_PRESETS) * N_SEEDS
+        ticker = bar(n_runs, "reproduce", unit="run") if progress else None
+        # Figures and traces are written by two workers while the metric runs go on.
+        use_pool = figures and (os.cpu_count() or 1) >= 2 and hasattr(os, "fork")
+        try:
+            with process_pool(2) if use_pool else contextlib.nullcontext() as pool:
+                if pool is not None:
+                    for _ in range(2):
+                        pool.submit(_import_matplotlib)  # while this process loads the kernels
+                jobs = []
+                for name in PRESETS:
+                    t0 = time.perf_counter()
+                    res = simulate(load_scenario(name))
+                    results[name] = res
+                    if pool is not None:
+                        jobs.append(pool.submit(_write_preset, staging / name, res, options))
+                    else:
+                        _write_preset(staging / name, res, options)
+                    _tick(ticker)
+                    _say(progress, f"{name}: {res.message}, ed_ss = "
+                                   f"{_f(res.metrics['ed_ss'])} m "
+                                   f"({time.perf_counter() - t0:.1f} s)")
+                alternatives = run_alternatives(progress, ticker)
+                seeds = run_seeds(progress, ticker=ticker)
+                for job in jobs:
+                    job.result()  # re-raises a worker's error
+        finally:
+            if ticker is not None:
+                ticker.close()
+        statuses = {n: run_status(r) for n, r in results.items()}
+        summary = {
+            "bsrtrack": __version__,
+            "status": "completed",
+            "seeds": {"presets": 0, "statistics": list(range(N_SEEDS))},
+            "statuses": statuses,
+            "scenarios": {n: r.summary() for n, r in results.items()},
+        }
+        atomic_write_json(staging / "summary.json", summary)
+        atomic_write_json(staging / "alternatives.json", {"alternatives": alternatives, "seeds": {
+            k: {m: {"mean": v[0], "std": v[1]} for m, v in d.items()} for k, d in seeds.items()}})
+        report = render_report(results, alternatives, seeds, figures,
+                               time.perf_counter() - t_start, fmt)
+        atomic_write_text(staging / "REPORT.md", report)
+        atomic_write_json(staging / "provenance.json",
+                          provenance("reproduce", "completed", seeds=list(range(N_SEEDS)),
+                                     statuses=statuses))
+    _say(progress, f"REPORT.md, summary.json, traces{' and figures' if figures else ''} "
+                   f"in {time.perf_counter() - t_start:.1f} s")
     return summary
 
 
@@ -169,7 +196,7 @@ def _f(x, nd=4):
     return "n/a" if x is None or x != x else f"{x:.{nd}f}"
 
 
-def render_report(results, alternatives, seeds, figures, elapsed):
+def render_report(results, alternatives, seeds, figures, elapsed, fmt="png"):
     """REPORT.md text."""
     r = {n: res.metrics for n, res in results.items()}
     lines = [
@@ -301,8 +328,8 @@ def render_report(results, alternatives, seeds, figures, elapsed):
         lines += ["", "## Figures", ""]
         for name in results:
             lines.append(f"- `{name}`: " + ", ".join(
-                f"[{stem}]({name}/{stem}.png)" for stem in
+                f"[{stem}]({name}/{stem}.{fmt})" for stem in
                 ("trajectory", "errors", "surge", "yaw", "forces")))
-        lines += ["", "![paper-straight trajectory](paper-straight/trajectory.png)",
-                  "![paper-circle trajectory](paper-circle/trajectory.png)"]
+        lines += ["", f"![paper-straight trajectory](paper-straight/trajectory.{fmt})",
+                  f"![paper-circle trajectory](paper-circle/trajectory.{fmt})"]
     return "\n".join(lines) + "\n"
