@@ -12,6 +12,7 @@ from .checks import check_controller
 from .controller import ADRCConfig, ADRCController, ChannelGains
 from .errors import BsrtrackError, ConfigError
 from .model import BSRParams
+from .results import ExperimentResults, load_results
 from .scenario import Scenario, list_scenarios, load_scenario
 from .simulation import SimulationResult, simulate
 from .thrusters import ThrusterParams
@@ -20,6 +21,6 @@ __version__ = "0.1.0"
 
 __all__ = [
     "ADRCConfig", "ADRCController", "BatchResult", "PIDConfig", "SMCConfig", "check_controller", "BSRParams", "BsrtrackError", "ChannelGains",
-    "ConfigError", "Scenario", "SimulationResult", "ThrusterParams", "list_scenarios",
-    "load_scenario", "simulate", "simulate_batch", "__version__",
+    "ConfigError", "ExperimentResults", "Scenario", "SimulationResult", "ThrusterParams", "list_scenarios",
+    "load_results", "load_scenario", "simulate", "simulate_batch", "__version__",
 ]

@@ -26,12 +26,15 @@ def animate(scenario, out=None, fps=10.0, speed=10.0, overwrite=False, seed=None
         GIF frames per second.
     speed : float
         Simulated seconds per GIF second.
-    progress : callable, optional
-        Receives a line every tenth of the frames.
+    progress : callable or True, optional
+        ``progress(done, total)`` in frames; True shows a tqdm bar.
     """
-    if fps <= 0 or speed <= 0:
-        raise BsrtrackError(f"--fps and --speed must be > 0, got {fps} and {speed}")
-    out = Path(out or f"bsrtrack-results/{scenario.name.replace('/', '-')}.gif")
+    import math
+    for name, value in (("--fps", fps), ("--speed", speed)):
+        if not (math.isfinite(value) and 0 < value <= 1e4):
+            raise BsrtrackError(f"{name} must be a number in (0, 10000], got {value}")
+    from .io import DEFAULT_ROOT, folder_label
+    out = Path(out or f"{DEFAULT_ROOT}/{folder_label(scenario.name)}.gif")
     if out.exists() and not overwrite:
         raise BsrtrackError(f"{out} exists; pass --overwrite or choose another --out")
     period = scenario.simulation.period
@@ -85,13 +88,11 @@ def animate(scenario, out=None, fps=10.0, speed=10.0, overwrite=False, seed=None
     anim = FuncAnimation(fig, frame, frames=frames, blit=False)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.name}.tmp.gif")
+    from ._progress import callback
     try:
-        n = len(frames)
-
-        def report(i, total):
-            if progress and (i + 1) % max(n // 10, 1) == 0:
-                progress(f"  frame {i + 1}/{n}")
-        anim.save(tmp, writer=PillowWriter(fps=fps), progress_callback=report)
+        with callback(progress, len(frames), f"{out.name}", unit="frame") as report:
+            anim.save(tmp, writer=PillowWriter(fps=fps),
+                      progress_callback=(lambda i, n: report(i + 1, n)) if report else None)
         tmp.replace(out)
     finally:
         tmp.unlink(missing_ok=True)

@@ -87,7 +87,7 @@ def cmd_reproduce(args):
     from .experiments.reproduce import reproduce
     _check_dpi(args)
     reproduce(args.out, overwrite=args.overwrite, figures=not args.no_figures,
-              progress=_progress, fmt=args.format, dpi=args.dpi,
+              progress=True, fmt=args.format, dpi=args.dpi,
               unwrap_heading=args.unwrap_heading)
     print(f"wrote {_written(args.out, 'reproduce')}")
     return 0
@@ -100,7 +100,7 @@ def cmd_compare(args):
         if args.seeds < 1:
             raise BsrtrackError(f"--seeds must be >= 1, got {args.seeds}")
         cfg = dataclasses.replace(cfg, seeds=args.seeds)
-    run_compare(cfg, args.out, overwrite=args.overwrite, progress=_progress)
+    run_compare(cfg, args.out, overwrite=args.overwrite, progress=True)
     print(f"wrote {_written(args.out, 'compare')}")
     return 0
 
@@ -110,7 +110,8 @@ def cmd_adrc_plus(args):
     if args.seeds < 2:
         raise BsrtrackError(f"--seeds must be >= 2, got {args.seeds}")
     evaluate(args.out, seeds=args.seeds, nmpc=not args.no_nmpc, overwrite=args.overwrite,
-             progress=_progress)
+             progress=True)
+    print(f"wrote {_written(args.out, 'adrc-plus')}")
     return 0
 
 
@@ -120,7 +121,7 @@ def cmd_animate(args):
     scenario = load_scenario(args.scenario, args.set)
     _compile_notice()
     path = animate(scenario, args.out, fps=args.fps, speed=args.speed, overwrite=args.overwrite,
-                   seed=args.seed, progress=_progress)
+                   seed=args.seed, progress=True)
     print(f"wrote {path}")
     return 0
 
@@ -188,6 +189,8 @@ def main(argv=None):
     """Entry point; returns the exit status."""
     if argv is None and signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
         signal.signal(signal.SIGTERM, _terminate)
+    from . import io
+    io.command_line = ["bsrtrack", *(sys.argv[1:] if argv is None else argv)]
     try:
         args = build_parser().parse_args(argv)
         return args.fn(args)

@@ -304,6 +304,10 @@ def results_dir(out=None, *, label, overwrite=False):
         lock.release()
 
 
+#: The command line `provenance` records; set by the CLI (None: ``sys.argv``).
+command_line = None
+
+
 def provenance(kind, status, seeds=None, **extra):
     """What produced a results folder: versions, command line, seeds, status."""
     import platform
@@ -321,7 +325,7 @@ def provenance(kind, status, seeds=None, **extra):
         "numpy": numpy.__version__,
         "numba": numba.__version__,
         "platform": platform.platform(),
-        "command": [Path(sys.argv[0]).name, *sys.argv[1:]],
+        "command": list(command_line or [Path(sys.argv[0]).name, *sys.argv[1:]]),
         "cwd": os.getcwd(),
         "finished_utc": datetime.now(UTC).isoformat(timespec="seconds"),
         **extra,

@@ -13,9 +13,11 @@ import time
 
 import numpy as np
 
+from .._procs import process_pool
+from .._progress import bar, compile_notice, note
 from ..batch import simulate_batch
 from ..checks import controller_step_time
-from ..io import atomic_write_text, prepare_out_dir
+from ..io import atomic_write_json, atomic_write_text, provenance, results_dir
 from ..model import BSRParams
 from ..scenario import load_scenario
 
@@ -55,16 +57,16 @@ def _summary(metrics):
     return out
 
 
-def run_ablation(seeds, progress=None):
+def run_ablation(seeds, progress=None, ticker=None):
     rows = []
     for label, base, overrides in ABLATION:
         row = {"reading": label.replace("{p}", "*")}
         for p in PATHS:
             b = simulate_batch(load_scenario(base.format(p=p), overrides), seeds)
             row[p] = _summary(b.metrics)
+            if ticker is not None:
+                ticker.update(seeds)
         rows.append(row)
-        if progress:
-            progress(f"  ablation: {row['reading']}")
     return rows
 
 
@@ -75,11 +77,8 @@ def _nmpc_run(args):
     return res.metrics
 
 
-def run_nmpc(seeds, plants, progress=None, workers=2):
+def run_nmpc(seeds, plants, progress=None, workers=2, ticker=None):
     """NMPC (nominal model) on both paths; ``plants`` None or one BSRParams per seed."""
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
-
     from ..nmpc import NMPCConfig
     jobs = []
     for p in PATHS:
@@ -88,9 +87,12 @@ def run_nmpc(seeds, plants, progress=None, workers=2):
         for i in range(seeds):
             sc = base if plants is None else dataclasses.replace(base, plant=plants[i])
             jobs.append((sc, i))
-    with ProcessPoolExecutor(max_workers=workers,
-                             mp_context=multiprocessing.get_context("fork")) as pool:
-        mets = list(pool.map(_nmpc_run, jobs))
+    mets = []
+    with process_pool(workers) as pool:
+        for m in pool.map(_nmpc_run, jobs):
+            mets.append(m)
+            if ticker is not None:
+                ticker.update(1)
     out = {}
     for j, p in enumerate(PATHS):
         chunk = mets[j * seeds:(j + 1) * seeds]
@@ -99,7 +101,7 @@ def run_nmpc(seeds, plants, progress=None, workers=2):
                             "solve_time_max")}
         out[p]["solve_times_median"] = float(np.median([m["solve_time_mean"] for m in chunk]))
     if progress:
-        progress(f"  nmpc: {len(jobs)} runs")
+        note(f"  nmpc: {len(jobs)} runs")
     return out
 
 
@@ -108,31 +110,46 @@ def step_time_us(name="adrc-plus-circle", n=20000):
     return controller_step_time(name, n)
 
 
-def evaluate(out, seeds=20, nmpc=True, overwrite=False, progress=print):
-    """Run the ADRC+ evaluation; writes ADRC_PLUS.md and adrc_plus.json."""
+def evaluate(out=None, seeds=20, nmpc=True, overwrite=False, progress=True):
+    """Run the ADRC+ evaluation; writes ADRC_PLUS.md and adrc_plus.json.
+
+    ``out`` None writes ``bsrtrack-results/adrc-plus/<UTC time>/``.
+    """
     if nmpc:
         from ..nmpc import require_casadi
         require_casadi()
-    out = prepare_out_dir(out, overwrite, "adrc_plus.json")
-    t0 = time.perf_counter()
-    ablation = run_ablation(seeds, progress)
-    over = mismatch_overrides(seeds)
-    mismatch = {p: _summary(simulate_batch(load_scenario(f"adrc-plus-{p}"), seeds, over).metrics)
-                for p in PATHS}
+    with results_dir(out, label="adrc-plus", overwrite=overwrite) as staging:
+        if progress:
+            compile_notice(batch=True)
+        t0 = time.perf_counter()
+        n_runs = (len(ABLATION) + 1) * len(PATHS) * seeds + (2 * len(PATHS) * seeds if nmpc else 0)
+        ticker = bar(n_runs, "adrc-plus", unit="run") if progress else None
+        try:
+            ablation = run_ablation(seeds, progress, ticker)
+            over = mismatch_overrides(seeds)
+            mismatch = {}
+            for p in PATHS:
+                mismatch[p] = _summary(
+                    simulate_batch(load_scenario(f"adrc-plus-{p}"), seeds, over).metrics)
+                if ticker is not None:
+                    ticker.update(seeds)
+            result = {"seeds": seeds, "ablation": ablation, "adrc_plus_mismatch": mismatch,
+                      "adrc_plus_step_us": step_time_us()}
+            if nmpc:
+                plants = [BSRParams(**{f: float(over[f"plant.{f}"][i]) for f in PLANT_FIELDS})
+                          for i in range(seeds)]
+                result["nmpc_nominal"] = run_nmpc(seeds, None, progress, ticker=ticker)
+                result["nmpc_mismatch"] = run_nmpc(seeds, plants, progress, ticker=ticker)
+        finally:
+            if ticker is not None:
+                ticker.close()
+        result["elapsed_s"] = time.perf_counter() - t0
+        atomic_write_text(staging / "adrc_plus.json", json.dumps(result, indent=2) + "\n")
+        atomic_write_text(staging / "ADRC_PLUS.md", render(result))
+        atomic_write_json(staging / "provenance.json",
+                          provenance("adrc-plus", "completed", seeds=list(range(seeds))))
     if progress:
-        progress("  ADRC+ under mismatch")
-    result = {"seeds": seeds, "ablation": ablation, "adrc_plus_mismatch": mismatch,
-              "adrc_plus_step_us": step_time_us()}
-    if nmpc:
-        plants = [BSRParams(**{f: float(over[f"plant.{f}"][i]) for f in PLANT_FIELDS})
-                  for i in range(seeds)]
-        result["nmpc_nominal"] = run_nmpc(seeds, None, progress)
-        result["nmpc_mismatch"] = run_nmpc(seeds, plants, progress)
-    result["elapsed_s"] = time.perf_counter() - t0
-    atomic_write_text(out / "adrc_plus.json", json.dumps(result, indent=2) + "\n")
-    atomic_write_text(out / "ADRC_PLUS.md", render(result))
-    if progress:
-        progress(f"wrote {out / 'ADRC_PLUS.md'} in {result['elapsed_s']:.0f} s")
+        note(f"ADRC_PLUS.md in {result['elapsed_s']:.0f} s")
     return result
 
 

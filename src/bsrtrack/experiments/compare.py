@@ -19,15 +19,16 @@ import dataclasses
 import io
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor
 from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
+from .._procs import process_pool
+from .._progress import bar, compile_notice, note
 from ..checks import controller_step_time
 from ..errors import ConfigError
-from ..io import atomic_savefig, atomic_write_text, prepare_out_dir
+from ..io import atomic_savefig, atomic_write_json, atomic_write_text, provenance, results_dir
 from ..scenario import (
     _build_controller,
     _build_trajectory,
@@ -56,6 +57,7 @@ class CompareConfig:
     controllers: dict
     trajectories: dict  # name -> (trajectory table, initial pose)
     conditions: dict  # name -> list of overrides
+    source: str = ""  # the file's text, copied into the results folder
 
 
 def default_config_path():
@@ -68,8 +70,11 @@ def load_compare_config(path=None):
     source = str(path) if path else "compare_default.toml"
     if path and not Path(path).is_file():
         raise ConfigError(f"comparison file {str(path)!r} does not exist")
-    text = Path(path).read_text(encoding="utf-8") if path else default_config_path().read_text(
-        encoding="utf-8")
+    try:
+        text = (Path(path) if path else default_config_path()).read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"comparison file {source!r} is not UTF-8 text (byte {exc.start})") \
+            from None
     data = _read_toml(text, source)
     unknown = set(data) - _ALLOWED
     if unknown:
@@ -104,7 +109,7 @@ def load_compare_config(path=None):
                         duration=float(c.get("duration", 80.0)),
                         steady_window=float(c.get("steady_window", 20.0)),
                         decimate=int(c.get("decimate", 10)), controllers=controllers,
-                        trajectories=trajectories, conditions=conditions)
+                        trajectories=trajectories, conditions=conditions, source=text)
     for tname in trajectories:  # every cell must build
         for cond in conditions:
             cell_scenario(cfg, next(iter(controllers.values())), tname, cond)
@@ -147,53 +152,87 @@ def run_cell_compiled(sc, seeds, decimate):
     return met, batch.traces[:, :, cols], batch.success
 
 
-def run_compare(cfg, out, overwrite=False, progress=print, workers=None):
-    """Run every cell, write compare.csv, compare.md and the plots; returns the rows."""
+def run_compare(cfg, out=None, overwrite=False, progress=True, workers=None):
+    """Run every cell, write compare.csv, compare.md and the plots; returns the rows.
+
+    ``out`` None writes ``bsrtrack-results/compare/<UTC time>/``; ``progress``
+    True shows a bar over the runs and a line per stage on stderr.
+    """
     if any(not c.compiled for c in cfg.controllers.values()):
         from ..nmpc import require_casadi
         require_casadi()
-    out = prepare_out_dir(out, overwrite, "compare.csv")
+    with results_dir(out, label="compare", overwrite=overwrite) as staging:
+        if progress:
+            compile_notice(batch=True)
+        rows, elapsed = _run_cells(cfg, staging, progress, workers)
+    if progress:
+        note(f"compare.csv, compare.md and plots in {elapsed:.0f} s")
+    return rows
+
+
+def _run_cells(cfg, out, progress, workers):
     t_start = time.perf_counter()
     cells = [(c, t, k) for c in cfg.controllers for t in cfg.trajectories for k in cfg.conditions]
     results = {}
     python_jobs = []
-    for i, (cname, tname, kname) in enumerate(cells, 1):
-        sc = cell_scenario(cfg, cfg.controllers[cname], tname, kname)
-        if sc.controller.compiled:
-            t0 = time.perf_counter()
-            results[(cname, tname, kname)] = run_cell_compiled(sc, cfg.seeds, cfg.decimate)
+    ticker = bar(len(cells) * cfg.seeds, "compare", unit="run") if progress else None
+    try:
+        for cname, tname, kname in cells:
+            sc = cell_scenario(cfg, cfg.controllers[cname], tname, kname)
+            if sc.controller.compiled:
+                results[(cname, tname, kname)] = run_cell_compiled(sc, cfg.seeds, cfg.decimate)
+                if ticker is not None:
+                    ticker.update(cfg.seeds)
+            else:
+                python_jobs.append(((cname, tname, kname), sc))
+        if python_jobs:
+            workers = workers or min(os.cpu_count() or 1, 2)
+            args = [(sc, seed, cfg.decimate) for _, sc in python_jobs for seed in range(cfg.seeds)]
             if progress:
-                progress(f"[{i}/{len(cells)}] {cname} {tname} {kname}: {cfg.seeds} seeds "
-                         f"({time.perf_counter() - t0:.1f} s)")
-        else:
-            python_jobs.append(((cname, tname, kname), sc))
-    if python_jobs:
-        workers = workers or min(os.cpu_count() or 1, 2)
-        args = [(sc, seed, cfg.decimate) for _, sc in python_jobs for seed in range(cfg.seeds)]
-        if progress:
-            progress(f"{len(args)} runs of uncompiled controllers on {workers} processes...")
-        t0 = time.perf_counter()
-        import multiprocessing
-        ctx = multiprocessing.get_context("fork") if hasattr(os, "fork") else None
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-            outs = []
-            for j, o in enumerate(pool.map(_run_python_seed, args, chunksize=1), 1):
-                outs.append(o)
-                if progress and (j % max(len(args) // 10, 1) == 0 or j == len(args)):
-                    progress(f"  {j}/{len(args)} ({time.perf_counter() - t0:.0f} s)")
-        for n, (key, _) in enumerate(python_jobs):
-            chunk = outs[n * cfg.seeds:(n + 1) * cfg.seeds]
-            met = {k: np.array([c[0][k] if c[0][k] is not None else np.nan for c in chunk],
-                               dtype=float) for k in chunk[0][0] if k in METRICS}
-            traces = np.array([c[1] for c in chunk])
-            results[key] = (met, traces, np.array([c[2] for c in chunk]))
+                note(f"{len(args)} runs of uncompiled controllers on {workers} processes")
+            with process_pool(workers) as pool:
+                outs = []
+                for o in pool.map(_run_python_seed, args, chunksize=1):
+                    outs.append(o)
+                    if ticker is not None:
+                        ticker.update(1)
+            for n, (key, _) in enumerate(python_jobs):
+                chunk = outs[n * cfg.seeds:(n + 1) * cfg.seeds]
+                met = {k: np.array([c[0][k] if c[0][k] is not None else np.nan for c in chunk],
+                                   dtype=float) for k in chunk[0][0] if k in METRICS}
+                traces = np.array([c[1] for c in chunk])
+                results[key] = (met, traces, np.array([c[2] for c in chunk]))
+    finally:
+        if ticker is not None:
+            ticker.close()
     rows = _rows(cfg, results)
-    _write_tables(out, rows, cfg, time.perf_counter() - t_start)
+    elapsed = time.perf_counter() - t_start
+    _write_tables(out, rows, cfg, elapsed)
+    _write_runs(out, cfg, results)
     _plots(out, cfg, results)
-    if progress:
-        progress(f"wrote {out / 'compare.csv'}, {out / 'compare.md'} and plots in "
-                 f"{time.perf_counter() - t_start:.0f} s")
-    return rows
+    atomic_write_text(out / "compare.toml", cfg.source)
+    atomic_write_json(out / "provenance.json", provenance(
+        "compare", "completed", seeds=list(range(cfg.seeds)), base=cfg.base,
+        diverged_runs=int(sum(r["n_diverged"] for r in rows))))
+    return rows, elapsed
+
+
+def _write_runs(out, cfg, results):
+    """Every run's metrics, one row per controller, trajectory, condition and seed (Parquet)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+    cols = {"controller": [], "scenario": [], "condition": [], "seed": [], "success": []}
+    cols.update({m: [] for m in METRICS})
+    for (cname, tname, kname), (met, _, ok) in results.items():
+        n = len(ok)
+        cols["controller"] += [cname] * n
+        cols["scenario"] += [tname] * n
+        cols["condition"] += [kname] * n
+        cols["seed"] += list(range(n))
+        cols["success"] += [bool(v) for v in ok]
+        for m in METRICS:
+            cols[m] += [float(v) for v in np.asarray(met.get(m, np.full(n, np.nan)), dtype=float)]
+    pq.write_table(pa.table(cols), out / "runs.parquet", compression="zstd")
 
 
 def _rows(cfg, results):
@@ -248,37 +287,42 @@ def render_markdown(rows, cfg, elapsed=None):
     return "\n".join(lines) + "\n"
 
 
-def _plots(out, cfg, results):
-    from ..plots import _plt
+def _plots(out, cfg, results, fmt="png", dpi=120):
+    from ..plots import REFERENCE, _plt, line_style
     plt = _plt()
     pdir = out / "plots"
     pdir.mkdir(exist_ok=True)
+    styles = {c: line_style(i) for i, c in enumerate(cfg.controllers)}  # same in every plot
     for tname in cfg.trajectories:
         for kname in cfg.conditions:
             keys = [(c, tname, kname) for c in cfg.controllers if (c, tname, kname) in results]
-            fig, axs = plt.subplots(1, 3, figsize=(15, 4.2))
-            fig.subplots_adjust(left=0.05, right=0.98, top=0.88, bottom=0.13, wspace=0.25)
+            fig, axs = plt.subplots(1, 3, figsize=(15, 4.6), layout="constrained")
             for key in keys:
                 tr = results[key][1]  # (seeds, rows, [t, x, y, xr, yr, e_d, f1..f4])
+                st = styles[key[0]]
                 t = tr[0, :, 0]
-                axs[0].plot(tr[0, :, 1], tr[0, :, 2], lw=0.9, label=key[0])
+                axs[0].plot(tr[0, :, 1], tr[0, :, 2], lw=0.9, label=key[0], **st)
                 ed = tr[:, :, 5]
-                line, = axs[1].plot(t, ed.mean(axis=0), lw=0.9, label=key[0])
-                axs[1].fill_between(t, ed.min(axis=0), ed.max(axis=0), color=line.get_color(),
-                                    alpha=0.2, lw=0)
-                axs[2].plot(t, tr[0, :, 6], lw=0.6, color=line.get_color(), label=f"{key[0]} f1")
+                axs[1].plot(t, ed.mean(axis=0), lw=0.9, label=key[0], **st)
+                axs[1].fill_between(t, ed.min(axis=0), ed.max(axis=0), color=st["color"],
+                                    alpha=0.15, lw=0)
+                axs[2].plot(t, tr[0, :, 6], lw=0.7, label=key[0], **st)
             ref = results[keys[0]][1][0]
-            axs[0].plot(ref[:, 3], ref[:, 4], "k--", lw=0.8, label="reference")
+            axs[0].plot(ref[:, 3], ref[:, 4], lw=0.8, label="reference", **REFERENCE)
             axs[0].set_aspect("equal", adjustable="datalim")
             axs[0].set_title("path (seed 0)")
+            axs[0].set_xlabel("x [m]")
+            axs[0].set_ylabel("y [m]")
             axs[1].set_yscale("log")
             axs[1].set_title(f"e_d: mean, band = min..max over {cfg.seeds} seeds")
             axs[1].set_xlabel("t [s]")
+            axs[1].set_ylabel("e_d [m]")
             axs[2].set_title("propeller 1 force (seed 0)")
             axs[2].set_xlabel("t [s]")
+            axs[2].set_ylabel("f1 [N]")
             for a in axs:
                 a.grid(True, lw=0.3)
                 a.legend(fontsize=7, loc="upper right")
             fig.suptitle(f"{tname}, {kname}")
-            atomic_savefig(fig, pdir / f"{tname}-{kname}.png", dpi=80)
+            atomic_savefig(fig, pdir / f"{tname}-{kname}.{fmt}", dpi=dpi)
             plt.close(fig)
