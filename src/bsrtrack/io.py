@@ -88,12 +88,10 @@ def folder_label(name):
 
 
 def _describe(exc, path):
-    reason = exc.strerror or str(exc)
-    if exc.errno == errno.ENOTDIR or (exc.errno == errno.EEXIST and path.exists()
-                                      and not path.is_dir()):
-        blocker = next((p for p in [path, *path.parents] if p.exists() and not p.is_dir()), path)
+    blocker = next((p for p in [path, *path.parents] if p.exists() and not p.is_dir()), None)
+    if blocker is not None and exc.errno in (errno.ENOTDIR, errno.EEXIST):
         return f"cannot write results to {path}: {blocker} is a file, not a folder"
-    return f"cannot write results to {path}: {reason}"
+    return f"cannot write results to {path}: {exc.strerror or exc}"
 
 
 @contextlib.contextmanager
