@@ -155,6 +155,21 @@ def test_kill_9_at_any_moment_of_overwrite_leaves_old_or_new_never_a_mix(tmp_pat
     assert not all(outcomes)  # some kills landed before the swap
 
 
+def test_a_killed_default_run_leaves_nothing_the_next_one_keeps(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    proc = _cli("run", "paper-circle", "--set", "simulation.duration=3000", cwd=tmp_path)
+    root = tmp_path / "bsrtrack-results" / "paper-circle"
+    deadline = time.monotonic() + 60
+    while not list(root.glob(".*.staging-*")) and time.monotonic() < deadline:
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=30)
+    assert list(root.glob(".*.staging-*"))  # killed while writing: its staging folder stays
+    assert main(["run", "paper-circle", *SHORT, "--no-figures"]) == 0
+    assert sorted(p.name for p in root.iterdir())[1:] == ["latest"]  # one run folder, no litter
+    assert _consistent(root / "latest") == 0
+
+
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM, signal.SIGINT])
 def test_reproduce_workers_die_with_their_parent(tmp_path, sig):

@@ -153,7 +153,7 @@ class BatchResult:
 
 
 def simulate_batch(scenario, seeds, overrides=None, keep="metrics", *, decimate=10,
-                   threads=None, progress=None):
+                   threads=None, progress=True):
     """Run many closed loops in compiled code on all cores.
 
     Parameters
@@ -176,7 +176,8 @@ def simulate_batch(scenario, seeds, overrides=None, keep="metrics", *, decimate=
         Worker threads (default: numba's, all cores).
     progress : callable or True, optional
         Called as ``progress(done, total)`` in runs while the batch goes (the
-        convention of `simulate`); True shows a tqdm bar.
+        convention of `simulate`).  True (default): a tqdm bar on stderr once
+        the batch has run 2 s; None: quiet.
 
     Returns
     -------

@@ -50,7 +50,7 @@ def check_controller(controller, scenario="paper-circle-los", duration=20.0, see
                                   sc.trajectory)
         else:
             obj = controller
-        res = simulate(sc, seed=seed, controller=obj)
+        res = simulate(sc, seed=seed, controller=obj, progress=None)
         runs.append(res)
     a, b = runs
     forces = np.column_stack([a[f"f{i}"] for i in range(1, 5)])

@@ -211,8 +211,23 @@ def _commit(staging, target):
     shutil.rmtree(old)
 
 
+def _clean_root(root):
+    """Remove what killed runs left under ``root`` (default folders are never reused,
+    so their own next run would not find it): every staging folder whose target's
+    lock is free."""
+    for stale in root.glob(".*.staging-*"):
+        name = stale.name[1:].rsplit(".staging-", 1)[0]
+        lock = _Lock(root / name)
+        if lock.acquire() is None:
+            try:
+                _clean_leftovers(root / name)
+            finally:
+                lock.release()
+
+
 def _claim_timestamped(root):
     """Lock a new folder name under ``root``: the UTC time, then -2, -3... if taken."""
+    _clean_root(root)
     stamp = datetime.now(UTC).strftime(_TIMESTAMP)
     for i in range(1, 1000):
         target = root / (stamp if i == 1 else f"{stamp}-{i}")

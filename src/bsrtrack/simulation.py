@@ -163,7 +163,7 @@ def check_trace_size(scenario, record_every):
             "shorten simulation.duration or record less often (record_every, or metrics only)")
 
 
-def simulate(scenario, *, seed=None, record_every=1, controller=None, progress=None):
+def simulate(scenario, *, seed=None, record_every=1, controller=None, progress=True):
     """Run one closed-loop simulation.
 
     The camera samples the plant, the controller runs every ``1 /
@@ -187,8 +187,9 @@ def simulate(scenario, *, seed=None, record_every=1, controller=None, progress=N
         propeller and metric kernels.
     progress : callable or True, optional
         Called as ``progress(done, total)`` in control periods while the run
-        goes (the convention of `simulate_batch`); True shows a tqdm bar.  A
-        compiled run reports its start and end only.
+        goes (the convention of `simulate_batch`).  True (default): a tqdm bar
+        on stderr for a loop driven from Python that lasts over 2 s; None:
+        quiet.  A compiled run is one kernel call: a callable hears only its end.
 
     Returns
     -------
@@ -207,8 +208,10 @@ def simulate(scenario, *, seed=None, record_every=1, controller=None, progress=N
     met = np.zeros(M.N_MET)
     seed = v.seed if seed is None else int(seed)
     from ._progress import callback
-    with callback(progress, n, f"{scenario.name}", unit="step") as report:
-        if controller is None and scenario.controller.compiled:
+    compiled = controller is None and scenario.controller.compiled
+    with callback(None if compiled and progress is True else progress, n, scenario.name,
+                  unit="step") as report:
+        if compiled:
             ok = L.run_closed_loop(v.x0, v.plant, v.thrusters, v.disturbance, v.camera,
                                    v.propellers, v.reference, v.controller, v.sim, seed, rec, met)
             if report:

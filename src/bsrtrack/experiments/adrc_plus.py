@@ -62,7 +62,7 @@ def run_ablation(seeds, progress=None, ticker=None):
     for label, base, overrides in ABLATION:
         row = {"reading": label.replace("{p}", "*")}
         for p in PATHS:
-            b = simulate_batch(load_scenario(base.format(p=p), overrides), seeds)
+            b = simulate_batch(load_scenario(base.format(p=p), overrides), seeds, progress=None)
             row[p] = _summary(b.metrics)
             if ticker is not None:
                 ticker.update(seeds)
@@ -73,7 +73,7 @@ def run_ablation(seeds, progress=None, ticker=None):
 def _nmpc_run(args):
     from ..simulation import simulate
     sc, seed = args
-    res = simulate(sc, seed=seed, record_every=0)
+    res = simulate(sc, seed=seed, record_every=0, progress=None)
     return res.metrics
 
 
@@ -130,7 +130,8 @@ def evaluate(out=None, seeds=20, nmpc=True, overwrite=False, progress=True):
             mismatch = {}
             for p in PATHS:
                 mismatch[p] = _summary(
-                    simulate_batch(load_scenario(f"adrc-plus-{p}"), seeds, over).metrics)
+                    simulate_batch(load_scenario(f"adrc-plus-{p}"), seeds, over,
+                                   progress=None).metrics)
                 if ticker is not None:
                     ticker.update(seeds)
             result = {"seeds": seeds, "ablation": ablation, "adrc_plus_mismatch": mismatch,

@@ -136,7 +136,7 @@ def cell_scenario(cfg, controller, trajectory, condition):
 
 def _run_python_seed(args):
     sc, seed, decimate = args
-    res = simulate(sc, seed=seed, record_every=decimate)
+    res = simulate(sc, seed=seed, record_every=decimate, progress=None)
     met = dict(res.metrics)
     met["compute_us_per_step"] = met.get("controller_us_per_step", float("nan"))
     cols = [res.names.index(c) for c in ("t", "x", "y", "xr", "yr", "e_d", "f1", "f2", "f3", "f4")]
@@ -145,7 +145,8 @@ def _run_python_seed(args):
 
 def run_cell_compiled(sc, seeds, decimate):
     from ..batch import simulate_batch
-    batch = simulate_batch(sc, np.arange(seeds), keep="decimated", decimate=decimate)
+    batch = simulate_batch(sc, np.arange(seeds), keep="decimated", decimate=decimate,
+                           progress=None)
     met = {k: np.asarray(v, dtype=float) for k, v in batch.metrics.items()}
     met["compute_us_per_step"] = np.full(seeds, controller_step_time(sc, 2000))
     cols = [batch.names.index(c) for c in ("t", "x", "y", "xr", "yr", "e_d", "f1", "f2", "f3", "f4")]
