@@ -161,3 +161,8 @@ def test_compare_axes_have_labels_with_units(monkeypatch):
         assert "[" in ax.get_ylabel() and "]" in ax.get_ylabel()
     colours = {ln.get_color() for ln in fig.axes[1].get_lines()}
     assert len(colours) == 2
+
+
+def test_cli_offers_the_formats_save_figures_writes():
+    from bsrtrack import cli
+    assert cli.FORMATS == plots.FORMATS

@@ -205,6 +205,9 @@ def test_scenario_toml_reproduces_a_seeded_run_bit_for_bit(tmp_path):
     assert prov["bsrtrack"] == bsrtrack.__version__ and prov["seeds"] == [3]
     assert prov["numpy"] == np.__version__ and prov["status"] == sa["status"]
     assert "--seed" in prov["command"]
+    c = tmp_path / "c"  # the folder itself names its scenario
+    assert main(["run", str(a), "--no-figures", "--out", str(c)]) == 0
+    assert json.loads((c / "summary.json").read_text())["metrics"] == sa["metrics"]
 
 
 def test_every_shipped_scenario_round_trips_through_toml(tmp_path):

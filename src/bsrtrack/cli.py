@@ -13,6 +13,7 @@ import time
 from .errors import BsrtrackError
 
 EXIT_USAGE = 2
+FORMATS = ("png", "pdf", "svg")  # bsrtrack.plots.FORMATS, without importing matplotlib
 
 
 class _Parser(argparse.ArgumentParser):
@@ -30,7 +31,6 @@ def _compile_notice():
 
 
 def _figure_options(s):
-    from .plots import FORMATS
     s.add_argument("--no-figures", action="store_true", help="skip the figures")
     s.add_argument("--format", choices=FORMATS, default="png", help="figure format (default png)")
     s.add_argument("--dpi", type=float, help="figure resolution (default 150)")
@@ -100,7 +100,9 @@ def cmd_compare(args):
         if args.seeds < 1:
             raise BsrtrackError(f"--seeds must be >= 1, got {args.seeds}")
         cfg = dataclasses.replace(cfg, seeds=args.seeds)
-    run_compare(cfg, args.out, overwrite=args.overwrite, progress=True)
+    _check_dpi(args)
+    run_compare(cfg, args.out, overwrite=args.overwrite, progress=True, fmt=args.format,
+                dpi=args.dpi)
     print(f"wrote {_written(args.out, 'compare')}")
     return 0
 
@@ -157,7 +159,9 @@ def build_parser():
     s.add_argument("config", nargs="?", help="comparison TOML (default: the shipped one)")
     s.add_argument("--out", help="output folder (default bsrtrack-results/compare/<UTC time>/)")
     s.add_argument("--seeds", type=int, help="override the number of seeds")
-    s.add_argument("--overwrite", action="store_true", help="replace earlier results in --out")
+    s.add_argument("--format", choices=FORMATS, default="png", help="plot format (default png)")
+    s.add_argument("--dpi", type=float, help="plot resolution (default 120)")
+    s.add_argument("--overwrite", action="store_true", help="replace the results in --out")
     s.set_defaults(fn=cmd_compare)
 
     s = sub.add_parser("adrc-plus", help="evaluate ADRC+: ablation, mismatch vs NMPC, compute")

@@ -114,10 +114,10 @@ class ExperimentResults:
     Attributes
     ----------
     kind : str
-        "reproduce" or "compare".
+        "reproduce", "compare" or "adrc-plus".
     path : pathlib.Path
     summary : dict
-        summary.json (reproduce) or {} (compare).
+        summary.json (reproduce), adrc_plus.json (adrc-plus) or {} (compare).
     provenance : dict
         provenance.json ({} for folders of earlier versions).
     runs : dict of str -> SimulationResult
@@ -186,7 +186,7 @@ def _load_compare(folder):
 
 
 def load_results(path):
-    """Read back a folder written by `bsrtrack run`, `reproduce` or `compare`.
+    """Read back a folder written by `bsrtrack run`, `reproduce`, `compare` or `adrc-plus`.
 
     Parameters
     ----------
@@ -198,8 +198,8 @@ def load_results(path):
     SimulationResult or ExperimentResults
         A run folder (also each preset folder inside a reproduce folder)
         gives a `SimulationResult` with its scenario, trace (named
-        signals), metrics, ``status``, ``message`` and ``seed``; a reproduce
-        or compare folder gives an `ExperimentResults`.
+        signals), metrics, ``status``, ``message`` and ``seed``; the other
+        folders give an `ExperimentResults`.
     """
     folder = Path(path)
     if not folder.is_dir():
@@ -210,10 +210,12 @@ def load_results(path):
         return _load_run(folder)
     if (folder / "compare.csv").is_file():
         return ExperimentResults("compare", folder, {}, prov, {}, _load_compare(folder))
+    if (folder / "adrc_plus.json").is_file():
+        return ExperimentResults("adrc-plus", folder, _read_json(folder / "adrc_plus.json"), prov)
     if (folder / "REPORT.md").is_file() and (folder / "summary.json").is_file():
         runs = {sub.name: _load_run(sub) for sub in sorted(folder.iterdir())
                 if (sub / TRACE_FILE).is_file()}
         return ExperimentResults("reproduce", folder, _read_json(folder / "summary.json"), prov,
                                  runs)
-    raise BsrtrackError(f"{folder} holds no bsrtrack results (no {TRACE_FILE}, compare.csv "
-                        "or REPORT.md)")
+    raise BsrtrackError(f"{folder} holds no bsrtrack results (no {TRACE_FILE}, compare.csv, "
+                        "adrc_plus.json or REPORT.md)")

@@ -352,8 +352,8 @@ def load_scenario(name_or_path, overrides=None):
     Parameters
     ----------
     name_or_path : str or Path
-        A name from `list_scenarios` (e.g. ``"paper-circle"``) or a path to
-        a ``.toml`` file.
+        A name from `list_scenarios` (e.g. ``"paper-circle"``), a path to
+        a ``.toml`` file, or a results folder (its ``scenario.toml``).
     overrides : list of str, optional
         ``KEY=VALUE`` strings, e.g. ``["controller.yaw.kp=0.09"]``.
 
@@ -363,6 +363,12 @@ def load_scenario(name_or_path, overrides=None):
     """
     name = str(name_or_path)
     path = Path(name)
+    if path.is_dir() and (path / "scenario.toml").is_file():  # a results folder
+        path = path / "scenario.toml"
+        name = str(path)
+    if path.suffix == ".json":
+        raise ConfigError(f"scenario files are TOML, got {name!r}; a results folder's "
+                          "scenario.toml re-runs it")
     if path.suffix == ".toml" or path.exists():
         if not path.is_file():
             raise ConfigError(f"scenario file {name!r} does not exist")

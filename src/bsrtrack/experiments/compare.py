@@ -153,11 +153,13 @@ def run_cell_compiled(sc, seeds, decimate):
     return met, batch.traces[:, :, cols], batch.success
 
 
-def run_compare(cfg, out=None, overwrite=False, progress=True, workers=None):
+def run_compare(cfg, out=None, overwrite=False, progress=True, workers=None, fmt="png",
+                dpi=None):
     """Run every cell, write compare.csv, compare.md and the plots; returns the rows.
 
     ``out`` None writes ``bsrtrack-results/compare/<UTC time>/``; ``progress``
-    True shows a bar over the runs and a line per stage on stderr.
+    True shows a bar over the runs and a line per stage on stderr; plots in
+    ``fmt`` (png, pdf, svg) at ``dpi`` (default 120).
     """
     if any(not c.compiled for c in cfg.controllers.values()):
         from ..nmpc import require_casadi
@@ -165,13 +167,13 @@ def run_compare(cfg, out=None, overwrite=False, progress=True, workers=None):
     with results_dir(out, label="compare", overwrite=overwrite) as staging:
         if progress:
             compile_notice(batch=True)
-        rows, elapsed = _run_cells(cfg, staging, progress, workers)
+        rows, elapsed = _run_cells(cfg, staging, progress, workers, fmt, dpi or 120)
     if progress:
         note(f"compare.csv, compare.md and plots in {elapsed:.0f} s")
     return rows
 
 
-def _run_cells(cfg, out, progress, workers):
+def _run_cells(cfg, out, progress, workers, fmt, dpi):
     t_start = time.perf_counter()
     cells = [(c, t, k) for c in cfg.controllers for t in cfg.trajectories for k in cfg.conditions]
     results = {}
@@ -210,7 +212,7 @@ def _run_cells(cfg, out, progress, workers):
     elapsed = time.perf_counter() - t_start
     _write_tables(out, rows, cfg, elapsed)
     _write_runs(out, cfg, results)
-    _plots(out, cfg, results)
+    _plots(out, cfg, results, fmt, dpi)
     atomic_write_text(out / "compare.toml", cfg.source)
     atomic_write_json(out / "provenance.json", provenance(
         "compare", "completed", seeds=list(range(cfg.seeds)), base=cfg.base,
