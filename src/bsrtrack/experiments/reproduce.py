@@ -135,8 +135,9 @@ def reproduce(out=None, overwrite=False, figures=True, progress=True, fmt="png",
         t_start = time.perf_counter()
         results = {}
         options = {"figures": figures, "fmt": fmt, "dpi": dpi, "unwrap_heading": unwrap_heading}
-        n_runs = len(PRESETS) + 2 * len(ALTERNATIVES) + len(SEED_PRESETS) * N_SEEDS
-        ticker = bar(n_runs, "reproduce", unit="run") if progress else None
+        # One unit per run, plus one per preset folder written (trace and figures).
+        n_units = 2 * len(PRESETS) + 2 * len(ALTERNATIVES) + len(SEED_PRESETS) * N_SEEDS
+        ticker = bar(n_units, "reproduce", unit="run") if progress else None
         # Figures and traces are written by two workers while the metric runs go on.
         use_pool = figures and (os.cpu_count() or 1) >= 2 and hasattr(os, "fork")
         try:
@@ -153,6 +154,7 @@ def reproduce(out=None, overwrite=False, figures=True, progress=True, fmt="png",
                         jobs.append(pool.submit(_write_preset, staging / name, res, options))
                     else:
                         _write_preset(staging / name, res, options)
+                        _tick(ticker)
                     _tick(ticker)
                     _say(progress, f"{name}: {res.message}, ed_ss = "
                                    f"{_f(res.metrics['ed_ss'])} m "
@@ -161,6 +163,7 @@ def reproduce(out=None, overwrite=False, figures=True, progress=True, fmt="png",
                 seeds = run_seeds(progress, ticker=ticker)
                 for job in jobs:
                     job.result()  # re-raises a worker's error
+                    _tick(ticker)
         finally:
             if ticker is not None:
                 ticker.close()
