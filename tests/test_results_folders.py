@@ -66,6 +66,16 @@ def test_overwrite_replaces_the_whole_folder(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["res"]
 
 
+def test_overwrite_through_the_latest_link_replaces_the_folder_it_names(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", "paper-circle", *SHORT, "--no-figures", "--seed", "1"]) == 0
+    latest = tmp_path / "bsrtrack-results" / "paper-circle" / "latest"
+    folder = latest.resolve()
+    assert main(["run", "paper-circle", *SHORT, "--no-figures", "--seed", "2", "--out",
+                 str(latest), "--overwrite"]) == 0
+    assert latest.is_symlink() and latest.resolve() == folder and _consistent(folder) == 2
+
+
 def test_overwrite_never_replaces_a_folder_of_other_files(tmp_path, capsys):
     (tmp_path / "thesis.tex").write_text("precious")
     code = main(["run", "paper-circle", *SHORT, "--no-figures", "--out", str(tmp_path),
@@ -262,3 +272,20 @@ def test_no_progress_bar_or_compile_notice_for_quick_warm_runs(tmp_path):
                           text=True, env={**os.environ, "COLUMNS": "80"})
     assert proc.returncode == 0
     assert proc.stderr == ""
+
+
+def test_fallback_swap_without_rename_exchange_and_its_recovery(tmp_path, monkeypatch):
+    """Where renameat2 is missing: two renames; a writer killed between them is undone."""
+    import bsrtrack.io as bio
+    monkeypatch.setattr(bio, "_exchange", lambda a, b: False)
+    out = tmp_path / "res"
+    for text in ("old", "new"):
+        with results_dir(out, label="x", overwrite=True) as st:
+            (st / "summary.json").write_text(text)
+    assert (out / "summary.json").read_text() == "new"
+    out.rename(tmp_path / ".res.old-999")  # the state a kill between the renames leaves
+    with pytest.raises(BsrtrackError, match="already holds results"):
+        with results_dir(out, label="x"):
+            pass
+    assert (out / "summary.json").read_text() == "new"  # restored by the next writer
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["res"]

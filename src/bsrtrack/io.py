@@ -288,6 +288,8 @@ def results_dir(out=None, *, label, overwrite=False):
             target, lock = _claim_timestamped(root)
     else:
         target = Path(out)
+        if target.is_symlink():  # e.g. a `latest` link: write the folder it names
+            target = target.resolve()
         _check_target(target, overwrite)
         with _user_os_errors(target):
             target.parent.mkdir(parents=True, exist_ok=True)
