@@ -10,7 +10,9 @@ from pathlib import Path
 
 import pytest
 
+import bsrtrack
 from bsrtrack.cli import build_parser
+from bsrtrack.experiments.reproduce import PRESETS
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 #: Commands of the block that take more than a few seconds: parsed in the default
@@ -46,6 +48,13 @@ def _quick_start_twice(cwd, extra=()):
     assert len(runs) == 2 and all((p / "REPORT.md").is_file() for p in runs)
     latest = (cwd / "bsrtrack-results" / "reproduce" / "latest").resolve()
     assert latest == max(runs)
+    rep = bsrtrack.load_results(latest)
+    assert rep.kind == "reproduce" and rep.status == "completed"
+    assert set(rep.runs) == set(PRESETS)
+    circle = rep.runs["paper-circle"]
+    assert circle.status == "tracking" and circle.seed == 0
+    assert circle.metrics["ed_ss"] == rep.summary["scenarios"]["paper-circle"]["ed_ss"]
+    assert len(circle["e_d"]) == circle.scenario.simulation.n_steps
 
 
 def _run_block(cwd, long):
