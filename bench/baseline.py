@@ -67,7 +67,7 @@ class Params:
                 gains = (1 - b ** 3, 1.5 / self.h * (1 - b) ** 2 * (1 + b), (1 - b) ** 3 / self.h ** 2)
             else:
                 gains = (3 * g.wo * self.h, 3 * g.wo ** 2 * self.h, g.wo ** 3 * self.h)
-            self.channels.append((g.r0 * k, g.h0, g.h, g.v_max * k, g.kp, g.kd, g.b0 * k, gains))
+            self.channels.append((g.r0 * k, g.h0, self.h if g.h is None else g.h, g.v_max * k, g.kp, g.kd, g.b0 * k, gains))
         t = sc.thrusters
         self.a, self.fs, self.fmin, self.fmax = t.a, t.f_static, t.f_min, t.f_max
 

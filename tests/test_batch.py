@@ -78,7 +78,7 @@ def test_diverged_runs_are_flagged():
 
 
 @pytest.mark.parametrize("kwargs,match", [
-    (dict(overrides={"plant.mass": [1.0]}), "unknown override key"),
+    (dict(overrides={"plant.mass": [1.0]}), "unknown key plant.mass; valid keys of plant"),
     (dict(overrides={"plant.m11": [1.0, 2.0]}), "2 values for 1 runs"),
     (dict(overrides={"plant.m11": [-1.0]}), "plant.m11"),
     (dict(overrides={"simulation.duration": [5.0]}), "cannot vary per run"),

@@ -23,8 +23,10 @@ def test_shipped_scenarios_load():
 def test_as_printed_presets_hold_the_printed_values():
     sc = load_scenario("paper-straight-as-printed")
     y = sc.controller.yaw
-    assert (y.r0, y.h0, y.h, y.kp, y.kd, y.wo, y.b0, y.units) == (
-        200.0, 0.5, 0.02, 25.0, 10.0, 20.0, 16.55, "rad")
+    assert (y.r0, y.h0, y.kp, y.kd, y.wo, y.b0, y.units) == (
+        200.0, 0.5, 25.0, 10.0, 20.0, 16.55, "rad")
+    # Table II's h = 0.02 s is the control period, which the TD step follows.
+    assert y.h is None and sc.simulation.period == 0.02
     x = sc.controller.x
     assert (x.r0, x.h0, x.kp, x.kd, x.wo, x.b0) == (2.0, 0.3, 4.0, 4.0, 8.0, 0.24)
     assert sc.thrusters.a == 0.0275 and sc.thrusters.f_max == 2.0
@@ -41,7 +43,7 @@ def test_override_changes_value():
 @pytest.mark.parametrize("overrides,match", [
     (["controller.yaw.kp=abc"], "controller.yaw.kp must be a number"),
     (["plant.m11=-4"], "plant.m11 must be a finite number > 0"),
-    (["thrusters.f_max=1.0"], "f_min < f_static < f_max"),
+    (["thrusters.f_max=1.0"], "thrusters.f_static must lie strictly between f_min and f_max"),
     (["controller.x.h=0"], "controller.x.h must be"),
     (["controller.yaw.kpp=1"], "unknown key controller.yaw.kpp"),
     (["trajectory.kind=spiral"], "trajectory.kind must be one of"),
@@ -93,7 +95,7 @@ def test_cli_run_writes_results_and_refuses_to_overwrite(capsys, tmp_path):
     out = tmp_path / "res"
     code, stdout, _ = _run_cli(capsys, "run", "paper-circle", "--out", str(out),
                                "--set", "simulation.duration=40", "--no-figures")
-    assert code == 0
+    assert code == 3  # 40 s is too short to converge: status "lost"
     summary = json.loads((out / "summary.json").read_text())
     assert summary["scenarios"]["paper-circle"]["duration"] == pytest.approx(40.0)
     assert (out / "trace.csv").read_text().startswith("t,x,y,psi")

@@ -44,7 +44,7 @@ def test_los_reading_matches_paper_heading_on_the_line(paper):
 def test_as_printed_runs_to_the_end_without_converging(paper):
     for name in ("paper-straight-as-printed", "paper-circle-as-printed"):
         res = paper[name]
-        assert res.success
+        assert res.status == "lost" and not res.success
         assert res.metrics["duration"] == pytest.approx(150.0)
         assert not res.metrics["converged"]
         assert res.metrics["ed_ss"] > 0.3
@@ -52,7 +52,9 @@ def test_as_printed_runs_to_the_end_without_converging(paper):
 
 
 def test_summary_has_the_documented_keys(paper):
-    assert set(paper["paper-circle"].summary()) == set(SUMMARY_KEYS)
+    summary = paper["paper-circle"].summary()
+    assert set(summary) == {"status", "message", *SUMMARY_KEYS}
+    assert summary["status"] == "tracking" and summary["message"].startswith("tracking: ")
 
 
 def test_same_seed_same_run_other_seed_other_run():

@@ -156,4 +156,4 @@ def test_python_loop_handles_every_seed():
     small = [s for s in range(40) if max(int(k) for k in stream_keys(s)) < 2 ** 63]
     sc = load_scenario("paper-circle", ["simulation.duration=1", "camera.noise=[0.01, 0.01, 0.01]"])
     for seed in (small[0], big[0]):
-        assert simulate(sc, seed=seed, controller=Hold()).success
+        assert simulate(sc, seed=seed, controller=Hold()).status == "lost"  # finished

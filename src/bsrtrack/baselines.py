@@ -77,6 +77,8 @@ class PIDConfig(_GuidedConfig):
     y: PIDGains = field(default_factory=PIDGains)
     yaw: PIDGains = field(default_factory=_pid_yaw)
 
+    reference_size = 4  # the derivative term uses the reference velocity
+
     def as_array(self, period, model=None):
         cp = np.zeros(KC.N_CTRL_PARAMS)
         cp[0] = KC.TYPE_PID
@@ -125,6 +127,8 @@ class SMCConfig(_GuidedConfig):
     x: SMCGains = field(default_factory=SMCGains)
     y: SMCGains = field(default_factory=SMCGains)
     yaw: SMCGains = field(default_factory=_smc_yaw)
+
+    reference_size = 6  # the sliding surface uses the reference acceleration
 
     def as_array(self, period, model=None):
         m = model or BSRParams()

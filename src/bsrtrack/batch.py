@@ -5,7 +5,6 @@ Every run is ``bsrtrack.kernels.loop.run_closed_loop``, the kernel
 seed and overrides, bit for bit, whatever the batch size or thread count.
 """
 
-import dataclasses
 import math
 from contextlib import contextmanager
 
@@ -15,8 +14,14 @@ from .errors import ConfigError
 from .kernels import loop as L
 from .kernels import metrics as M
 from .kernels.batch import run_batch
-from .scenario import Scenario, load_scenario
-from .simulation import SimulationResult, reference_for, scenario_vectors
+from .scenario import MAX_SEED, Scenario, ScenarioEditor, load_scenario
+from .simulation import (
+    SimulationResult,
+    check_memory,
+    reference_for,
+    run_status,
+    scenario_vectors,
+)
 
 __all__ = ["simulate_batch", "BatchResult", "KEEP"]
 
@@ -26,49 +31,32 @@ _MAX_TRACE_BYTES = 4 << 30
 _CHUNK = 512  # runs per kernel call: progress granularity only
 
 
-def _replace_path(obj, parts, value, path):
-    """``dataclasses.replace`` along a dotted path, validating on the way."""
-    name = parts[0]
-    if not dataclasses.is_dataclass(obj) or name not in {f.name for f in dataclasses.fields(obj)}:
-        raise ConfigError(f"unknown override key {path!r}")
-    if len(parts) == 1:
-        current = getattr(obj, name)
-        if isinstance(current, tuple):
-            value = tuple(float(v) for v in np.atleast_1d(value))
-        elif isinstance(current, bool):
-            value = bool(value)
-        elif isinstance(current, int):
-            value = int(value)
-        elif isinstance(current, float):
-            value = float(value)
-        new = value
-    else:
-        new = _replace_path(getattr(obj, name), parts[1:], value, path)
-    try:
-        return dataclasses.replace(obj, **{name: new})
-    except ConfigError as exc:
-        raise ConfigError(f"override {path}: {exc}") from None
-
-
 def _per_run_scenarios(scenario, n, overrides):
+    """One scenario per run, each built and checked by `ScenarioEditor` (the TOML path)."""
     if not overrides:
         return None
+    if not isinstance(overrides, dict):
+        raise ConfigError(f"overrides must be a dict of dotted key -> values, got "
+                          f"{type(overrides).__name__}")
     cols = {}
     for key, values in overrides.items():
+        if not isinstance(key, str):
+            raise ConfigError(f"override key {key!r} must be a dotted name")
         if (key.startswith(("simulation.", "trajectory.")) and key != "simulation.seed") or (
-                key.startswith("controller.") and key.endswith(".type")):
+                key.startswith("controller.") and key.endswith(".type")) or key in (
+                "simulation", "trajectory", "controller"):
             raise ConfigError(f"override {key!r} cannot vary per run; set it on the scenario")
-        values = np.asarray(values)
+        if key == "simulation.seed":
+            raise ConfigError("override 'simulation.seed' cannot vary per run; pass seeds")
+        if isinstance(values, (str, bytes)) or not hasattr(values, "__len__"):
+            raise ConfigError(f"override {key!r} needs one value per run (a sequence), "
+                              f"got {values!r}")
         if len(values) != n:
             raise ConfigError(f"override {key!r} has {len(values)} values for {n} runs")
         cols[key] = values
-    runs = []
-    for i in range(n):
-        sc = scenario
-        for key, values in cols.items():
-            sc = _replace_path(sc, key.split("."), values[i], key)
-        runs.append(sc)
-    return runs
+    editor = ScenarioEditor(scenario, cols)
+    return [editor.with_values({key: values[i] for key, values in cols.items()})
+            for i in range(n)]
 
 
 @contextmanager
@@ -98,8 +86,12 @@ class BatchResult:
     metrics : dict of str -> ndarray, shape (n,)
         Every metric of ``SimulationResult.metrics``, one value per run
         (NaN where a run had none); ``converged`` is boolean.
+    status : ndarray of str, shape (n,)
+        Each run's status (``bsrtrack.simulation.STATUSES``).
+    message : ndarray of str, shape (n,)
+        Each run's one-line message.
     success : ndarray of bool, shape (n,)
-        False where a run diverged.
+        ``status == "tracking"``.
     traces : ndarray, shape (n, n_rec, len(names)), or None
         Kept traces (``keep`` "decimated" or "full").
     record_every : int
@@ -108,11 +100,14 @@ class BatchResult:
 
     names = L.TRACE_NAMES
 
-    def __init__(self, scenario, seeds, metrics, success, traces, record_every, scenarios):
+    def __init__(self, scenario, seeds, metrics, status, message, traces, record_every,
+                 scenarios):
         self.scenario = scenario
         self.seeds = seeds
         self.metrics = metrics
-        self.success = success
+        self.status = status
+        self.message = message
+        self.success = status == "tracking"
         self.traces = traces
         self.record_every = record_every
         self._scenarios = scenarios
@@ -127,9 +122,7 @@ class BatchResult:
         sc = self._scenarios[i] if self._scenarios else self.scenario
         met = {k: (None if isinstance(v[i], float) and math.isnan(v[i]) else v[i].item())
                for k, v in self.metrics.items()}
-        ok = bool(self.success[i])
-        msg = "completed" if ok else f"diverged at t = {met['diverged_t']:.2f} s"
-        return SimulationResult(sc, self.traces[i], met, ok, msg)
+        return SimulationResult(sc, self.traces[i], met, str(self.status[i]), str(self.message[i]))
 
     def summary(self):
         """Mean and standard deviation of each metric over the runs."""
@@ -144,12 +137,13 @@ class BatchResult:
     def to_pandas(self):
         """Metrics as a `pandas.DataFrame`, one row per run (needs pandas)."""
         import pandas as pd
-        return pd.DataFrame({"seed": self.seeds, "success": self.success, **self.metrics})
+        return pd.DataFrame({"seed": self.seeds, "status": self.status, "success": self.success,
+                             **self.metrics})
 
     def __repr__(self):
         ed = self.metrics["ed_ss"]
         return (f"<BatchResult {self.scenario.name!r}: {len(self)} runs, "
-                f"{int(self.success.sum())} completed, ed_ss mean {np.nanmean(ed):.4f} m>")
+                f"{int(self.success.sum())} tracking, ed_ss mean {np.nanmean(ed):.4f} m>")
 
 
 def simulate_batch(scenario, seeds, overrides=None, keep="metrics", *, decimate=10,
@@ -185,19 +179,19 @@ def simulate_batch(scenario, seeds, overrides=None, keep="metrics", *, decimate=
         scenario = load_scenario(scenario)
     if keep not in KEEP:
         raise ConfigError(f"keep must be one of {', '.join(map(repr, KEEP))}, got {keep!r}")
-    seeds = np.arange(seeds, dtype=np.int64) if np.ndim(seeds) == 0 else np.asarray(seeds, dtype=np.int64)
+    seeds = _seeds(seeds)
     n = len(seeds)
-    if n == 0:
-        raise ConfigError("a batch needs at least one seed")
+    if keep == "decimated" and (isinstance(decimate, bool) or not isinstance(
+            decimate, (int, np.integer)) or decimate < 1):
+        raise ConfigError(f"decimate must be an integer >= 1, got {decimate!r}")
     record_every = {"metrics": 0, "decimated": int(decimate), "full": 1}[keep]
-    if keep == "decimated" and record_every < 1:
-        raise ConfigError(f"decimate must be >= 1, got {decimate!r}")
     steps = scenario.simulation.n_steps
     n_rec = -(-steps // record_every) if record_every else 0
     if n * n_rec * L.N_TRACE * 8 > _MAX_TRACE_BYTES:
         raise ConfigError(
             f"keeping {keep} traces of {n} runs needs {n * n_rec * L.N_TRACE * 8 / 2**30:.1f} GiB; "
             "use keep='metrics' or a larger decimate")
+    check_memory(scenario, record_every, n)
 
     if not scenario.controller.compiled:
         raise ConfigError(f"simulate_batch needs a compiled controller (adrc, pid, smc), got "
@@ -230,8 +224,27 @@ def simulate_batch(scenario, seeds, overrides=None, keep="metrics", *, decimate=
                 progress(hi, n)
 
     metrics = {name: mets[:, j].copy() for j, name in enumerate(M.METRIC_NAMES)}
-    # Same derived metrics as a single run (simulation.metrics_dict).
-    metrics["converged"] = oks & (mets[:, M.M_ED_SS_MAX] < scenario.simulation.converged_tol)
+    # Same status and derived metrics as a single run (simulation.simulate).
+    outcome = [run_status(bool(oks[i]), mets[i, M.M_ED_SS_MAX], mets[i, M.M_DIVERGED_T],
+                          scenario.simulation) for i in range(n)]
+    status = np.array([o[0] for o in outcome])
+    message = np.array([o[1] for o in outcome], dtype=object)
+    metrics["converged"] = status == "tracking"
     metrics["duration"] = mets[:, M.M_STEPS_DONE] * scenario.simulation.period
-    return BatchResult(scenario, seeds, metrics, oks, recs if n_rec else None, record_every,
-                       scenarios)
+    return BatchResult(scenario, seeds, metrics, status, message, recs if n_rec else None,
+                       record_every, scenarios)
+
+
+def _seeds(seeds):
+    """Seeds as int64 (``n``: 0 .. n-1), each checked like ``simulation.seed``."""
+    if np.ndim(seeds) == 0:
+        if isinstance(seeds, bool) or not isinstance(seeds, (int, np.integer)) or seeds < 1:
+            raise ConfigError(f"seeds must be a number of runs >= 1 or a list of seeds, "
+                              f"got {seeds!r}")
+        return np.arange(int(seeds), dtype=np.int64)
+    arr = np.asarray(seeds)
+    if arr.ndim != 1 or arr.size == 0:
+        raise ConfigError(f"seeds must be a 1-d list of at least one seed, got shape {arr.shape}")
+    if arr.dtype.kind not in "iu" or arr.min() < 0 or arr.max() > MAX_SEED:
+        raise ConfigError(f"seeds must be integers from 0 to {MAX_SEED}, got {seeds!r}"[:200])
+    return arr.astype(np.int64)

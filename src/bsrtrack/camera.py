@@ -4,11 +4,26 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._validate import finite, nonnegative
+from ._validate import fail, finite, integer, length, nonnegative
 from .errors import ConfigError
 from .kernels import camera as C
 
-__all__ = ["Camera"]
+__all__ = ["Camera", "check_camera_rate"]
+
+
+def check_camera_rate(rate, control_rate):
+    """Samples per control period for a camera at ``rate`` [Hz] (0: every period).
+
+    Raises ConfigError (naming ``camera.rate``) unless the control rate is
+    a whole multiple of the camera rate.
+    """
+    if rate == 0:
+        return 1
+    ratio = control_rate / rate
+    if ratio < 1 or abs(ratio - round(ratio)) > 1e-9 * ratio:
+        raise ConfigError(f"camera.rate must divide the control rate {control_rate:g} Hz "
+                          f"(e.g. {control_rate / 2:g} or {control_rate:g}), got {rate!r}")
+    return round(ratio)
 
 
 @dataclass(frozen=True)
@@ -37,22 +52,17 @@ class Camera:
     def __post_init__(self):
         finite(self, "noise", "rate")
         nonnegative(self, "rate", "dropout")
-        if len(self.noise) != 3 or min(self.noise) < 0:
-            raise ConfigError(f"camera.noise must be 3 numbers >= 0, got {self.noise!r}")
-        if not (isinstance(self.latency, int) and 0 <= self.latency <= C.MAX_LATENCY):
-            raise ConfigError(f"camera.latency must be an integer from 0 to {C.MAX_LATENCY}, "
-                              f"got {self.latency!r}")
+        length(self, "noise", 3, "3 numbers >= 0 [x, y, psi]")
+        if min(self.noise) < 0:
+            fail(self, "noise", "must be 3 numbers >= 0 [x, y, psi]", self.noise)
+        integer(self, "latency", 0, C.MAX_LATENCY)
         if self.dropout >= 1:
-            raise ConfigError(f"camera.dropout must be < 1, got {self.dropout!r}")
+            fail(self, "dropout", "must be < 1", self.dropout)
 
     def as_array(self, control_rate):
         """Kernel vector for a controller running at ``control_rate`` [Hz]."""
-        ratio = 1 if self.rate == 0 else control_rate / self.rate
-        if self.rate and (ratio < 1 or abs(ratio - round(ratio)) > 1e-9):
-            raise ConfigError(f"camera.rate {self.rate} Hz must divide the control rate "
-                              f"{control_rate} Hz (e.g. {control_rate / 2:g} or {control_rate:g})")
         cam = np.zeros(C.N_CAM)
-        cam[C.CAM_RATIO] = round(ratio)
+        cam[C.CAM_RATIO] = check_camera_rate(self.rate, control_rate)
         cam[C.CAM_SX:C.CAM_SPSI + 1] = self.noise
         cam[C.CAM_LATENCY] = self.latency
         cam[C.CAM_DROP] = self.dropout

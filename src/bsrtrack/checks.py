@@ -62,7 +62,7 @@ def check_controller(controller, scenario="paper-circle-los", duration=20.0, see
         raise ControllerCheckError(
             f"forces leave [{thr.f_min}, {thr.f_max}] N: range [{forces.min():.4g}, "
             f"{forces.max():.4g}] N")
-    if not a.success:
+    if a.status in ("diverged", "failed"):
         raise ControllerCheckError(f"the closed loop diverged: {a.message}")
     if a.trace.shape != b.trace.shape or not np.array_equal(
             np.nan_to_num(a.trace, nan=1e300), np.nan_to_num(b.trace, nan=1e300)):

@@ -1,7 +1,9 @@
-"""Command line: ``bsrtrack list | run | reproduce``.
+"""Command line: ``bsrtrack list | run | reproduce | compare | adrc-plus | animate``.
 
-Every user error (unknown scenario, malformed file, bad value, existing
-results) prints one line and exits with status 2.
+Exit status: 0 when the run tracks, 3 when it finished but lost the path, 1
+when it diverged or failed (`EXIT_STATUS`), 2 for a user error (unknown
+scenario, malformed file, bad value, existing results), which prints one
+line and no traceback.
 """
 
 import argparse
@@ -12,6 +14,8 @@ import time
 from .errors import BsrtrackError
 
 EXIT_USAGE = 2
+#: Exit status of ``bsrtrack run`` by the run's status.
+EXIT_STATUS = {"tracking": 0, "lost": 3, "diverged": 1, "failed": 1}
 
 
 class _Parser(argparse.ArgumentParser):
@@ -60,12 +64,12 @@ def cmd_run(args):
         from .plots import save_figures
         save_figures(res, out)
     atomic_write_json(out / "summary.json", {"scenarios": {scenario.name: res.summary()},
-                                             "metrics": res.metrics, "success": res.success,
-                                             "message": res.message})
+                                             "metrics": res.metrics, "status": res.status,
+                                             "success": res.success, "message": res.message})
     for k, v in res.summary().items():
         print(f"  {k:20s} {v}")
     print(f"wrote {out}")
-    return 0 if res.success else 1
+    return EXIT_STATUS[res.status]
 
 
 def cmd_reproduce(args):

@@ -7,18 +7,19 @@ simulator and the batch engine run, so ``step`` can be called at 50 Hz on a
 real robot.
 """
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._validate import choice, nonnegative, positive
+from ._validate import choice, fail, finite, nonnegative, positive
 from .adrc import ESO_METHODS
-from .errors import ConfigError
+from .errors import ConfigError, InputError
 from .kernels import controllers as KC
 from .kernels import tracking as K
 from .kernels.adrc import LAW_FAL, LAW_PD
 from .kernels.guidance import YAW_AZIMUTH, YAW_LOS
-from .kernels.reference import N_REF, PSIR, VXR, VYR
+from .kernels.reference import AXR, AYR, N_REF, PSIR, RR, VXR, VYR
 from .thrusters import ThrusterParams
 from .units import to_radians
 
@@ -31,24 +32,62 @@ YAW_MODES = {"azimuth": YAW_AZIMUTH, "los": YAW_LOS}
 _TD_INITS = {"measured": K.TD_INIT_MEASURED, "reference": K.TD_INIT_REFERENCE}
 
 
+#: What each short reference form gives (the full row gives everything).
+_REFERENCE_FORMS = {2: "(xr, yr)", 4: "(xr, yr, vxr, vyr)", 6: "(xr, yr, vxr, vyr, axr, ayr)"}
+
+
 def reference_row(reference, out=None):
     """Reference row (``bsrtrack.kernels.reference``) from a short tuple.
 
     ``reference`` is ``(xr, yr)``, ``(xr, yr, vxr, vyr)``, ``(xr, yr, vxr,
-    vyr, axr, ayr)`` or a full row; missing velocities and accelerations are
-    zero and the path heading is ``atan2(vyr, vxr)``.
+    vyr, axr, ayr)`` or a full row of 8.  What a short form leaves out is
+    zero, and the path heading and its rate are derived from what it gives,
+    as `bsrtrack.trajectories.reference_table` does: ``psi_r = atan2(vyr,
+    vxr)`` (0 at rest) and, from the 6-number form, ``r_r = (vxr ayr - vyr
+    axr) / (vxr^2 + vyr^2)`` (0 at rest; the 4-number form has no
+    acceleration, so ``r_r = 0``).  A controller that needs what a form
+    leaves out refuses it (`CompiledController.step`).
+
+    Raises
+    ------
+    InputError
+        For another length or a non-finite number.
     """
     row = np.zeros(N_REF) if out is None else out
-    n = len(reference)
+    try:
+        n = len(reference)
+    except TypeError:
+        raise InputError(f"reference must be a sequence of 2, 4, 6 or {N_REF} numbers, "
+                         f"got {reference!r}") from None
+    if n != N_REF and n not in _REFERENCE_FORMS:
+        raise InputError(f"reference must have 2, 4, 6 or {N_REF} numbers, got {n}")
+    try:
+        row[:n] = reference
+    except (TypeError, ValueError):
+        raise InputError(f"reference must be numbers, got {reference!r}") from None
+    if not np.isfinite(row[:n]).all():
+        raise InputError(f"reference must be finite, got {tuple(reference)!r}")
     if n == N_REF:
-        row[:] = reference
         return row
-    if n not in (2, 4, 6):
-        raise ConfigError(f"reference must have 2, 4, 6 or {N_REF} numbers, got {n}")
-    row[:] = 0.0
-    row[:n] = reference
-    row[PSIR] = np.arctan2(row[VYR], row[VXR])
+    row[n:] = 0.0
+    vx, vy = row[VXR], row[VYR]
+    speed2 = vx * vx + vy * vy
+    row[PSIR] = math.atan2(vy, vx)
+    if speed2 > 1e-18:
+        row[RR] = (vx * row[AYR] - vy * row[AXR]) / speed2
     return row
+
+
+def _pose(pose):
+    """``(x, y, psi)`` as floats, or InputError (nothing else is touched)."""
+    try:
+        x, y, psi = pose
+        x, y, psi = float(x), float(y), float(psi)
+    except (TypeError, ValueError):
+        raise InputError(f"pose must be 3 numbers (x, y, psi), got {pose!r}") from None
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(psi)):
+        raise InputError(f"pose must be finite, got {(x, y, psi)!r}")
+    return x, y, psi
 
 
 @dataclass(frozen=True)
@@ -61,8 +100,8 @@ class ChannelGains:
         TD speed factor [unit/s^2].
     h0 : float
         TD filter factor [s].
-    h : float
-        TD integration step [s].
+    h : float or None
+        TD integration step [s]; None (the default): the control period.
     v_max : float
         Bound on the TD's derivative output [unit/s]; 0 for none.
     kp, kd : float
@@ -82,7 +121,7 @@ class ChannelGains:
 
     r0: float = 2.0
     h0: float = 0.3
-    h: float = 0.02
+    h: float | None = None
     v_max: float = 0.0
     kp: float = 4.0
     kd: float = 4.0
@@ -95,18 +134,27 @@ class ChannelGains:
     units: str = "rad"
 
     def __post_init__(self):
-        positive(self, "r0", "h0", "h", "wo", "delta", "a1", "a2")
+        positive(self, "r0", "h0", "wo", "delta", "a1", "a2")
+        if self.h is not None:
+            positive(self, "h")
         nonnegative(self, "v_max", "kp", "kd")
         choice(self, "feedback", tuple(_LAWS))
         choice(self, "units", ("rad", "deg"))
-        if self.b0 == 0 or not np.isfinite(self.b0):
-            raise ConfigError(f"ChannelGains.b0 must be a finite nonzero number, got {self.b0!r}")
+        finite(self, "b0")
+        if self.b0 == 0:
+            fail(self, "b0", "must be a finite nonzero number", self.b0)
 
-    def as_array(self):
-        """Kernel block (``bsrtrack.kernels.tracking`` fields ``R0 .. DELTA``)."""
+    def as_array(self, period=None):
+        """Kernel block (``bsrtrack.kernels.tracking`` fields ``R0 .. DELTA``).
+
+        ``period`` [s] is the TD step when ``h`` is None.
+        """
         u = self.units
+        h = period if self.h is None else self.h
+        if h is None:
+            raise ConfigError("ChannelGains.h is None (the control period): pass the period")
         return np.array([
-            to_radians(self.r0, u), self.h0, self.h, to_radians(self.v_max, u),
+            to_radians(self.r0, u), self.h0, h, to_radians(self.v_max, u),
             self.kp, self.kd, self.wo, to_radians(self.b0, u), _LAWS[self.feedback],
             self.a1, self.a2, to_radians(self.delta, u), 0.0, 0.0, 0.0,  # ESO gains
         ])
@@ -161,6 +209,18 @@ class ADRCConfig:
 
     compiled = True
 
+    @property
+    def reference_size(self):
+        """Shortest reference form `CompiledController.step` accepts (2, 4 or 6).
+
+        Feed-forward needs the reference acceleration (and yaw feed-forward
+        the path heading rate derived from it); the line-of-sight yaw
+        reference needs the velocity; the azimuth reading the position only.
+        """
+        if self.feedforward or self.yaw_feedforward:
+            return 6
+        return 4 if self.yaw_reference == "los" else 2
+
     def __post_init__(self):
         choice(self, "eso", tuple(ESO_METHODS))
         choice(self, "eso_input", tuple(_INPUTS))
@@ -175,9 +235,9 @@ class ADRCConfig:
         """
         cp = np.zeros(KC.N_CTRL_PARAMS)
         cp[0] = KC.TYPE_ADRC
-        cp[K.CH_X:K.CH_X + K.N_CHANNEL] = self.x.as_array()
-        cp[K.CH_Y:K.CH_Y + K.N_CHANNEL] = self.y.as_array()
-        cp[K.CH_YAW:K.CH_YAW + K.N_CHANNEL] = self.yaw.as_array()
+        cp[K.CH_X:K.CH_X + K.N_CHANNEL] = self.x.as_array(period)
+        cp[K.CH_Y:K.CH_Y + K.N_CHANNEL] = self.y.as_array(period)
+        cp[K.CH_YAW:K.CH_YAW + K.N_CHANNEL] = self.yaw.as_array(period)
         cp[K.G_H] = period
         cp[K.G_ESO_METHOD] = ESO_METHODS[self.eso]
         cp[K.G_ESO_INPUT] = _INPUTS[self.eso_input]
@@ -226,6 +286,7 @@ class CompiledController:
         self.state = np.zeros(KC.N_CTRL_STATE)
         self.output = np.zeros(K.N_CTRL_OUT)
         self._row = np.zeros((1, N_REF))
+        self._needs = getattr(config, "reference_size", 2)
         self._initialised = False
 
     def reset(self, pose, reference):
@@ -237,11 +298,19 @@ class CompiledController:
             Measured ``(x, y, psi)`` [m, m, rad].
         reference : sequence
             ``(xr, yr)`` [m], optionally with ``(xr', yr')`` [m/s] and
-            ``(xr'', yr'')`` [m/s^2], or a full reference row.
+            ``(xr'', yr'')`` [m/s^2], or a full reference row (see
+            `reference_row`; ``config.reference_size`` is the shortest form
+            this controller accepts).
+
+        Raises
+        ------
+        InputError
+            For a malformed or non-finite pose or reference, or a reference
+            shorter than the controller needs; the state is left as it was.
         """
-        x, y, psi = pose
-        reference_row(reference, self._row[0])
-        KC.controller_reset(self.state, self.params, float(x), float(y), float(psi), self._row, 0)
+        x, y, psi = _pose(pose)
+        self._reference(reference)
+        KC.controller_reset(self.state, self.params, x, y, psi, self._row, 0)
         self._initialised = True
 
     def step(self, t, pose, reference):
@@ -249,15 +318,25 @@ class CompiledController:
 
         ``t`` [s] is accepted for the common controller interface; the
         compiled controllers do not use it.  The first call resets the
-        controller if `reset` was not called.
+        controller if `reset` was not called.  A malformed or non-finite
+        pose or reference raises `InputError` before anything changes, so
+        the next good sample continues from the same state.
         """
         if not self._initialised:
             self.reset(pose, reference)
-        x, y, psi = pose
-        reference_row(reference, self._row[0])
-        KC.controller_step(self.state, self.params, self.q, float(x), float(y), float(psi),
-                           self._row, 0, self.output)
+        x, y, psi = _pose(pose)
+        self._reference(reference)
+        KC.controller_step(self.state, self.params, self.q, x, y, psi, self._row, 0, self.output)
         return self.output[:4].copy()
+
+    def _reference(self, reference):
+        n = len(reference) if hasattr(reference, "__len__") else 0
+        if 0 < n < self._needs:
+            uses = "acceleration" if self._needs == 6 else "velocity"
+            raise InputError(
+                f"{type(self.config).__name__} uses the reference {uses}: give at least "
+                f"{_REFERENCE_FORMS[self._needs]} or a full row of {N_REF}, got {n} numbers")
+        reference_row(reference, self._row[0])
 
     @property
     def demanded_wrench(self):

@@ -9,11 +9,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._validate import choice, finite, nonnegative, positive
-from .errors import ConfigError
+from ._validate import choice, fail, finite, integer, length, nonnegative, positive
 from .kernels import environment as E
 
-__all__ = ["Current", "Wave", "ForceEvent", "Disturbance"]
+__all__ = ["Current", "Wave", "ForceEvent", "Disturbance", "MAX_HOLD"]
+
+#: Largest ``disturbance.hold`` [control periods]; a hold longer than the run
+#: is one draw for the whole run.
+MAX_HOLD = 2**53
 
 
 @dataclass(frozen=True)
@@ -37,8 +40,7 @@ class Current:
 
     def __post_init__(self):
         finite(self, "velocity")
-        if len(self.velocity) != 2:
-            raise ConfigError(f"current.velocity must be [vcx, vcy], got {self.velocity!r}")
+        length(self, "velocity", 2, "2 numbers [vcx, vcy]")
         nonnegative(self, "gm_sigma")
         positive(self, "gm_tau")
 
@@ -63,8 +65,7 @@ class Wave:
 
     def __post_init__(self):
         finite(self, "amplitude", "omega", "phase")
-        if len(self.amplitude) != 3:
-            raise ConfigError(f"wave.amplitude must have 3 numbers, got {self.amplitude!r}")
+        length(self, "amplitude", 3, "3 numbers [surge, sway, yaw]")
 
 
 @dataclass(frozen=True)
@@ -91,8 +92,7 @@ class ForceEvent:
         choice(self, "kind", ("step", "impulse"))
         finite(self, "t", "tau")
         nonnegative(self, "duration")
-        if len(self.tau) != 3:
-            raise ConfigError(f"event.tau must have 3 numbers, got {self.tau!r}")
+        length(self, "tau", 3, "3 numbers [surge, sway, yaw]")
 
 
 @dataclass(frozen=True)
@@ -130,10 +130,10 @@ class Disturbance:
     def __post_init__(self):
         nonnegative(self, "tau_u", "tau_v", "tau_r")
         choice(self, "kind", ("uniform", "none"))
-        if not (isinstance(self.hold, int) and self.hold >= 1):
-            raise ConfigError(f"disturbance.hold must be an integer >= 1, got {self.hold!r}")
+        # The kernel keeps hold in a float64 vector: exact up to 2**53.
+        integer(self, "hold", 1, MAX_HOLD)
         if len(self.events) > E.MAX_EVENTS:
-            raise ConfigError(f"disturbance.events: at most {E.MAX_EVENTS}, got {len(self.events)}")
+            fail(self, "events", f"must be at most {E.MAX_EVENTS} events", len(self.events))
 
     def as_array(self):
         """Kernel vector (``bsrtrack.kernels.environment``)."""

@@ -10,3 +10,11 @@ class ConfigError(BsrtrackError, ValueError):
 
     The message names the offending field and what would be valid.
     """
+
+
+class InputError(BsrtrackError, ValueError):
+    """A value given to a public function (a pose, a state, a demand) is unusable.
+
+    Raised before anything is computed or any state is changed, so a caller
+    (a hardware loop, for one) can skip the sample and carry on.
+    """

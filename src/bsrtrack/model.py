@@ -4,7 +4,8 @@ from dataclasses import astuple, dataclass
 
 import numpy as np
 
-from ._validate import positive
+from ._validate import positive, scalar, vector
+from .errors import InputError
 from .kernels.model import bsr_rhs, rk4_step
 
 __all__ = ["BSRParams", "rhs", "rk4"]
@@ -60,16 +61,34 @@ def rhs(x, tau, params=BSRParams(), current=(0.0, 0.0)):
     Returns
     -------
     ndarray, shape (6,)
+
+    Raises
+    ------
+    InputError
+        (a ValueError) when an argument has the wrong shape or is not finite.
     """
+    xa, ta, p, cur = _arguments(x, tau, params, current)
     out = np.empty(6)
-    bsr_rhs(np.asarray(x, dtype=np.float64), np.asarray(tau, dtype=np.float64),
-            params.as_array(), out, float(current[0]), float(current[1]))
+    bsr_rhs(xa, ta, p, out, cur[0], cur[1])
     return out
 
 
 def rk4(x, tau, dt, params=BSRParams(), current=(0.0, 0.0)):
-    """One classical RK4 step of ``dt`` [s] with ``tau`` held; returns the new state."""
-    xn = np.array(x, dtype=np.float64)
-    tu, tv, tr = (float(v) for v in tau)
-    rk4_step(xn, tu, tv, tr, params.as_array(), float(dt), float(current[0]), float(current[1]))
-    return xn
+    """One classical RK4 step of ``dt`` [s] with ``tau`` held; returns the new state.
+
+    Arguments as in `rhs`; ``dt`` must be finite (negative steps integrate
+    backward).
+    """
+    xa, ta, p, cur = _arguments(x, tau, params, current)
+    step = scalar(dt, "dt")
+    rk4_step(xa, ta[0], ta[1], ta[2], p, step, cur[0], cur[1])
+    return xa
+
+
+def _arguments(x, tau, params, current):
+    # The kernels index without bounds checks: shapes are checked first.
+    if not isinstance(params, BSRParams):
+        raise InputError(f"params must be a BSRParams, got {type(params).__name__}")
+    return (vector(x, 6, "x", "[x, y, psi, u, v, r]"),
+            vector(tau, 3, "tau", "[tau_u, tau_v, tau_r]"), params.as_array(),
+            vector(current, 2, "current", "[vcx, vcy]"))

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._validate import nonnegative, positive
+from ._validate import fail, integer, nonnegative, positive
 from .errors import BsrtrackError, ConfigError
 from .kernels.guidance import filtered_rate
 from .kernels.reference import VXR, VYR, XR, YR
@@ -47,7 +47,7 @@ class NMPCConfig:
     ----------
     horizon : float
         Prediction horizon [s]; about 8 s is needed on the as-printed robot
-        (DESIGN.md fact 5: shorter horizons limit-cycle).
+        (shorter horizons limit-cycle: the 0.11 N m yaw torque limit turns it slowly).
     dt : float
         Shooting interval [s].
     substeps : int
@@ -81,11 +81,9 @@ class NMPCConfig:
         positive(self, "horizon", "dt")
         nonnegative(self, "q_pos", "q_vel", "r_force", "r_rate", "derivative_filter")
         for name in ("substeps", "resolve_every", "max_iter"):
-            v = getattr(self, name)
-            if not isinstance(v, int) or v < 1:
-                raise ConfigError(f"controller.{name} must be an integer >= 1, got {v!r}")
+            integer(self, name, 1, 10_000)
         if self.horizon < self.dt:
-            raise ConfigError(f"controller.horizon ({self.horizon} s) must be >= dt ({self.dt} s)")
+            fail(self, "horizon", f"must be >= dt ({self.dt} s)", self.horizon)
 
     @property
     def intervals(self):

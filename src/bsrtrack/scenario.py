@@ -10,6 +10,7 @@ each mapping onto a frozen dataclass.  Missing keys take the defaults (the paper
 keys and bad values raise `ConfigError` naming the key.
 """
 
+import copy
 import dataclasses
 import math
 import tomllib
@@ -18,9 +19,11 @@ from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 
-from ._validate import finite, positive
+import numpy as np
+
+from ._validate import fail, finite, integer, length, positive
 from .baselines import PIDConfig, SMCConfig
-from .camera import Camera
+from .camera import Camera, check_camera_rate
 from .controller import ADRCConfig, ADRCPlusConfig
 from .disturbances import Disturbance, ForceEvent
 from .errors import ConfigError
@@ -39,27 +42,35 @@ CONTROLLERS = {"adrc": lambda: ADRCConfig, "adrc-plus": lambda: ADRCPlusConfig,
                "pid": lambda: PIDConfig, "smc": lambda: SMCConfig, "nmpc": _nmpc_config}
 
 __all__ = ["Scenario", "SimulationConfig", "InitialState", "load_scenario",
-           "list_scenarios", "apply_overrides", "scenario_from_dict"]
+           "list_scenarios", "apply_overrides", "scenario_from_dict", "ScenarioEditor"]
+
+
+#: Upper bounds that keep every count exact in the kernels' float64 vectors
+#: and int64 arithmetic (and a run's work finite).
+MAX_SUBSTEPS = 10_000
+MAX_STEPS = 2**31 - 1
+MAX_SEED = 2**63 - 1
 
 
 @dataclass(frozen=True)
 class SimulationConfig:
-    """How to run: rate, length, integration, seed and metric windows.
+    """How to run: rate, length, integration, seed, metric windows and status.
 
     Attributes
     ----------
     duration : float
-        Simulated time [s].
+        Simulated time [s]: a whole number (at least one) of control periods.
     control_rate : float
         Controller rate [Hz]; the control period is ``1 / control_rate``.
     substeps : int
-        RK4 steps of the plant per control period.
+        RK4 steps of the plant per control period (1 to 10,000).
     seed : int
-        Disturbance seed.
+        Disturbance seed (0 to 2**63 - 1).
     steady_window : float
         Final part of the run the ``*_ss`` metrics average over [s].
-    converged_tol : float
-        A run converged when e_d stays below this over the steady window [m].
+    lost_distance : float
+        A finished run is ``"tracking"`` when e_d stays at most this over
+        the steady window, ``"lost"`` when it does not [m].
     settle_tol : float
         Threshold of the settling time metric [m].
     """
@@ -69,18 +80,26 @@ class SimulationConfig:
     substeps: int = 2
     seed: int = 0
     steady_window: float = 30.0
-    converged_tol: float = 0.15
+    lost_distance: float = 0.15
     settle_tol: float = 0.1
 
     def __post_init__(self):
-        positive(self, "duration", "control_rate", "steady_window", "converged_tol",
+        positive(self, "duration", "control_rate", "steady_window", "lost_distance",
                  "settle_tol")
-        for name in ("substeps", "seed"):
-            value = getattr(self, name)
-            if not isinstance(value, int) or value < (1 if name == "substeps" else 0):
-                raise ConfigError(
-                    f"simulation.{name} must be an integer >= "
-                    f"{1 if name == 'substeps' else 0}, got {value!r}")
+        integer(self, "substeps", 1, MAX_SUBSTEPS)
+        integer(self, "seed", 0, MAX_SEED)
+        periods = self.duration * self.control_rate
+        nearest = round(periods)
+        if nearest < 1:
+            fail(self, "duration", f"must be at least one control period ({self.period:g} s)",
+                 self.duration)
+        if nearest > MAX_STEPS:
+            fail(self, "duration", f"must be at most {MAX_STEPS} control periods "
+                 f"({MAX_STEPS * self.period:.6g} s)", self.duration)
+        if abs(periods - nearest) > 1e-9 * nearest:
+            fail(self, "duration", f"must be a whole number of control periods "
+                 f"({self.period:g} s); nearest valid: {nearest * self.period:.10g}",
+                 self.duration)
 
     @property
     def period(self):
@@ -102,13 +121,10 @@ class InitialState:
 
     def __post_init__(self):
         finite(self, "pose", "velocity")
-        for name in ("pose", "velocity"):
-            if len(getattr(self, name)) != 3:
-                raise ConfigError(f"initial.{name} must have 3 numbers, got "
-                                  f"{getattr(self, name)!r}")
+        length(self, "pose", 3, "3 numbers [x, y, psi]")
+        length(self, "velocity", 3, "3 numbers [u, v, r]")
 
     def as_array(self):
-        import numpy as np
         return np.array(self.pose + self.velocity, dtype=np.float64)
 
 
@@ -133,6 +149,11 @@ class Scenario:
     trajectory: typing.Any = field(default_factory=Straight)
     initial: InitialState = field(default_factory=InitialState)
     controller: typing.Any = field(default_factory=ADRCConfig)
+
+    def __post_init__(self):
+        # Rules that tie sections together (the sections check themselves).
+        # Messages name full key paths: they are not rewritten.
+        check_camera_rate(self.camera.rate, self.simulation.control_rate)
 
     @property
     def nominal_model(self):
@@ -163,12 +184,37 @@ def _plain(obj):
 
 # --- building dataclasses from dicts, with errors that name the key ---------
 
+def _number(value, path, what):
+    try:
+        return float(value)
+    except OverflowError:
+        raise ConfigError(f"{path} must be {what} within +-1.8e308, got {value!r}") from None
+
+
 def _coerce(value, tp, path):
+    """``value`` as type ``tp`` for key ``path``, or ConfigError naming the key.
+
+    The one place where TOML values, ``--set`` overrides and
+    `simulate_batch` overrides (numpy scalars and rows included) are given
+    their type: ``"false"`` is not a boolean, 2.7 is not an integer.  An
+    integer field takes an integral float (``2.0``); nothing else is rounded.
+    """
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
+    elif isinstance(value, np.generic):
+        value = value.item()
+    args = typing.get_args(tp)
+    if type(None) in args:  # ``float | None``: None means "derived" (documented per field)
+        if value is None:
+            return None
+        tp = next(a for a in args if a is not type(None))
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{path} must be a number, got {value!r}")
-        return float(value)
+        return _number(value, path, "a number")
     if tp is int:
+        if isinstance(value, float) and value.is_integer():
+            value = int(value)
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(f"{path} must be an integer, got {value!r}")
         return value
@@ -186,7 +232,7 @@ def _coerce(value, tp, path):
                 return tuple(numbers(x) for x in v)
             if isinstance(v, bool) or not isinstance(v, (int, float)):
                 raise ConfigError(f"{path} must be a list of numbers, got {value!r}")
-            return float(v)
+            return _number(v, path, "a list of numbers")
         if not isinstance(value, (list, tuple)):
             raise ConfigError(f"{path} must be a list of numbers, got {value!r}")
         return numbers(value)
@@ -198,16 +244,18 @@ def _build(cls, data, path):
         raise ConfigError(f"{path or 'scenario'} must be a table, got {data!r}")
     hints = typing.get_type_hints(cls)
     fields = {f.name for f in dataclasses.fields(cls) if f.init and not f.name.startswith("_")}
-    unknown = sorted(set(data) - fields)
+    unknown = sorted(set(data) - fields, key=str)
     if unknown:
         raise ConfigError(
-            f"unknown key {(path + '.' if path else '') + unknown[0]!s}; "
+            f"unknown key {(path + '.' if path else '') + str(unknown[0])}; "
             f"valid keys{' of ' + path if path else ''}: {', '.join(sorted(fields))}")
     kwargs = {}
     for name, value in data.items():
         key = f"{path}.{name}" if path else name
         tp = hints[name]
-        if cls is Scenario and name == "trajectory":
+        if dataclasses.is_dataclass(value) and not isinstance(value, type):
+            kwargs[name] = value  # an already validated section (`with_values`)
+        elif cls is Scenario and name == "trajectory":
             kwargs[name] = _build_trajectory(value, key)
         elif cls is Scenario and name == "controller":
             kwargs[name] = _build_controller(value, key)
@@ -289,26 +337,62 @@ def _parse_value(text):
         return text
 
 
+def _set_key(data, key, value):
+    """Set dotted ``key`` in nested dict ``data`` (sections created as needed)."""
+    parts = key.strip().split(".")
+    if not all(parts):
+        raise ConfigError(f"override key {key!r} is not a dotted name")
+    node = data
+    for part in parts[:-1]:
+        child = node.setdefault(part, {})
+        if not isinstance(child, dict):
+            raise ConfigError(f"override {key!r}: {part!r} is not a section")
+        node = child
+    node[parts[-1]] = value
+
+
 def apply_overrides(data, overrides):
     """Apply ``KEY=VALUE`` strings (dotted keys) to a nested dict; returns a copy."""
-    import copy
     data = copy.deepcopy(data)
     for item in overrides or ():
         if "=" not in item:
             raise ConfigError(f"override {item!r} must look like KEY=VALUE, "
                               "e.g. controller.yaw.kp=0.09")
         key, text = item.split("=", 1)
-        parts = key.strip().split(".")
-        if not all(parts):
-            raise ConfigError(f"override key {key!r} is not a dotted name")
-        node = data
-        for part in parts[:-1]:
-            child = node.setdefault(part, {})
-            if not isinstance(child, dict):
-                raise ConfigError(f"override {key!r}: {part!r} is not a section")
-            node = child
-        node[parts[-1]] = _parse_value(text.strip())
+        _set_key(data, key, _parse_value(text.strip()))
     return data
+
+
+class ScenarioEditor:
+    """Copies of a scenario with some dotted keys set, validated like a file.
+
+    ``editor.with_values({"plant.m11": 5.0})`` builds the scenario through
+    the same `scenario_from_dict` path as a TOML file, so it coerces and
+    checks the values with the same rules and messages; sections no key
+    touches are reused as they are.  Used by `bsrtrack.simulate_batch`.
+    """
+
+    def __init__(self, scenario, keys):
+        self.scenario = scenario
+        self._sections = {}
+        plain = scenario.to_dict()
+        for key in keys:
+            top = key.split(".", 1)[0]
+            if top not in plain and top != "model":
+                raise ConfigError(f"unknown override key {key!r}; valid sections: "
+                                  f"{', '.join(f.name for f in dataclasses.fields(Scenario))}")
+            self._sections[top] = plain.get(top, {})
+
+    def with_values(self, values):
+        """The scenario with ``values`` (dotted key -> value) set."""
+        data = {f.name: getattr(self.scenario, f.name) for f in dataclasses.fields(Scenario)}
+        if data["model"] is None:
+            del data["model"]
+        for top, section in self._sections.items():
+            data[top] = copy.deepcopy(section)
+        for key, value in values.items():
+            _set_key(data, key, value)
+        return scenario_from_dict(data)
 
 
 def load_scenario(name_or_path, overrides=None):

@@ -5,15 +5,72 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .errors import ConfigError
 from .kernels import loop as L
 from .kernels import metrics as M
 from .scenario import Scenario
 
-__all__ = ["simulate", "SimulationResult", "SUMMARY_KEYS", "scenario_vectors"]
+__all__ = ["simulate", "SimulationResult", "SUMMARY_KEYS", "STATUSES", "scenario_vectors",
+           "run_status"]
 
 #: The metrics written to summary.json for each scenario.
 SUMMARY_KEYS = ("ed_ss", "etheta_ss_mean", "etheta_ss_max", "surge_ss", "v_ref",
                 "converged", "saturated_fraction", "duration")
+
+#: What became of a run: finished within ``simulation.lost_distance`` of the
+#: reference over the steady window, finished farther, diverged (non-finite
+#: or absurd state), or failed (a controller or solver error).
+STATUSES = ("tracking", "lost", "diverged", "failed")
+
+
+def run_status(finished, ed_ss_max, diverged_t, sim, error=None):
+    """``(status, message)`` of one run (one of `STATUSES`).
+
+    Parameters
+    ----------
+    finished : bool
+        The loop ran every period (no divergence, no error).
+    ed_ss_max : float or None
+        Largest e_d over the steady window [m].
+    diverged_t : float or None
+        When the run diverged [s].
+    sim : SimulationConfig
+    error : str, optional
+        The controller's error message (status ``"failed"``).
+    """
+    if error is not None:
+        return "failed", f"failed: {error}"
+    if not finished:
+        return "diverged", f"diverged at t = {diverged_t:.2f} s (non-finite or absurd state)"
+    tol, window = sim.lost_distance, min(sim.steady_window, sim.duration)
+    if ed_ss_max is not None and ed_ss_max <= tol:
+        return "tracking", (f"tracking: e_d <= {ed_ss_max:.4g} m over the final {window:g} s "
+                            f"(lost_distance {tol:g} m)")
+    return "lost", (f"lost: e_d up to {ed_ss_max:.4g} m over the final {window:g} s "
+                    f"(lost_distance {tol:g} m)")
+
+
+def check_memory(scenario, record_every, runs=1, columns=None):
+    """Refuse a run whose trace and reference table would not fit in memory.
+
+    Raises ConfigError with the size needed, before anything is allocated.
+    """
+    import os
+    columns = L.N_TRACE if columns is None else columns
+    n = scenario.simulation.n_steps
+    n_rec = -(-n // record_every) if record_every > 0 else 0
+    need = 8 * (runs * n_rec * columns + n * 8)  # trace rows + reference rows (N_REF = 8)
+    try:
+        avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        avail = 64 << 30
+    if need > avail:
+        raise ConfigError(
+            f"simulation.duration = {scenario.simulation.duration:g} s ({n} control periods"
+            f"{f', {runs} runs' if runs > 1 else ''}) needs {need / 2**30:.1f} GiB for its trace "
+            f"and reference, {avail / 2**30:.1f} GiB is free: shorten the run or record fewer "
+            "rows (record_every, keep='metrics')")
+    return need
 
 
 @dataclass(frozen=True)
@@ -65,12 +122,11 @@ def scenario_vectors(scenario, record_every=1, reference=None):
         controller=cp, sim=sp, seed=s.seed)
 
 
-def metrics_dict(met, scenario, success):
+def metrics_dict(met, scenario, status):
     """Named metrics from the kernel's metric vector."""
     # Non-finite values (no steady window, no divergence) become None (JSON null).
     out = {name: float(v) if math.isfinite(v) else None for name, v in zip(M.METRIC_NAMES, met, strict=False)}
-    out["converged"] = bool(success and out["ed_ss_max"] is not None
-                            and out["ed_ss_max"] < scenario.simulation.converged_tol)
+    out["converged"] = status == "tracking"
     out["duration"] = out["steps_done"] * scenario.simulation.period
     return out
 
@@ -95,20 +151,30 @@ class SimulationResult:
     scenario : Scenario
     trace : ndarray, shape (n, len(names))
     metrics : dict
-    success : bool
-        False when the run diverged.
+    status : {"tracking", "lost", "diverged", "failed"}
+        See `STATUSES` and `run_status`.
     message : str
+        One line saying what the status means for this run.
+    success : bool
+        ``status == "tracking"``.
     """
 
     names = L.TRACE_NAMES
 
-    def __init__(self, scenario, trace, metrics, success, message):
+    def __init__(self, scenario, trace, metrics, status, message):
+        if status not in STATUSES:
+            raise ValueError(f"status must be one of {STATUSES}, got {status!r}")
         self.scenario = scenario
         self.trace = trace
         self.metrics = metrics
-        self.success = success
+        self.status = status
         self.message = message
         self._index = {n: i for i, n in enumerate(self.names)}
+
+    @property
+    def success(self):
+        """True when the run finished tracking (``status == "tracking"``)."""
+        return self.status == "tracking"
 
     def __getitem__(self, name):
         try:
@@ -122,8 +188,9 @@ class SimulationResult:
         return self[name]
 
     def summary(self):
-        """The summary.json entry: ``SUMMARY_KEYS`` of ``metrics``."""
-        return {k: self.metrics[k] for k in SUMMARY_KEYS}
+        """The summary.json entry: status, message and ``SUMMARY_KEYS`` of ``metrics``."""
+        return {"status": self.status, "message": self.message,
+                **{k: self.metrics[k] for k in SUMMARY_KEYS}}
 
     def to_pandas(self):
         """The trace as a `pandas.DataFrame` indexed by time (needs pandas)."""
@@ -177,11 +244,21 @@ def simulate(scenario, *, seed=None, record_every=1, controller=None, progress=N
     if not isinstance(scenario, Scenario):
         from .scenario import load_scenario
         scenario = load_scenario(scenario)
+    if isinstance(record_every, bool) or not isinstance(record_every, (int, np.integer)) or (
+            record_every < 0):
+        raise ConfigError(f"record_every must be an integer >= 0, got {record_every!r}")
+    record_every = int(record_every)
+    check_memory(scenario, record_every)
     v = scenario_vectors(scenario, record_every)
     n = scenario.simulation.n_steps
     n_rec = -(-n // record_every) if record_every > 0 else 0
     rec = np.empty((n_rec, L.N_TRACE))
     met = np.zeros(M.N_MET)
+    if seed is not None:
+        from .scenario import MAX_SEED
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not (
+                0 <= seed <= MAX_SEED):
+            raise ConfigError(f"seed must be an integer from 0 to {MAX_SEED}, got {seed!r}")
     seed = v.seed if seed is None else int(seed)
     if controller is None and scenario.controller.compiled:
         ok = L.run_closed_loop(v.x0, v.plant, v.thrusters, v.disturbance, v.camera, v.propellers,
@@ -191,7 +268,9 @@ def simulate(scenario, *, seed=None, record_every=1, controller=None, progress=N
             controller = scenario.controller.make(scenario.thrusters, scenario.simulation.period,
                                                   scenario.nominal_model, scenario.trajectory)
         ok = run_python_loop(v, controller, seed, rec, met, progress)
-    metrics = metrics_dict(met, scenario, ok)
+    status, message = run_status(ok, _finite_or_none(met[M.M_ED_SS_MAX]),
+                                 met[M.M_DIVERGED_T], scenario.simulation)
+    metrics = metrics_dict(met, scenario, status)
     if getattr(controller, "solve_times", None):
         metrics["solve_time_mean"] = float(np.mean(controller.solve_times))
         metrics["solve_time_max"] = float(np.max(controller.solve_times))
@@ -199,13 +278,14 @@ def simulate(scenario, *, seed=None, record_every=1, controller=None, progress=N
         metrics["controller_us_per_step"] = controller.compute_time / max(
             metrics["steps_done"], 1) * 1e6
     if ok:
-        message = "completed"
         rows = rec
     else:
-        t_div = met[M.M_DIVERGED_T]
-        message = f"diverged at t = {t_div:.2f} s (non-finite or absurd state)"
         rows = rec[: int(math.ceil(metrics["steps_done"] / max(record_every, 1)))]
-    return SimulationResult(scenario, rows, metrics, ok, message)
+    return SimulationResult(scenario, rows, metrics, status, message)
+
+
+def _finite_or_none(v):
+    return float(v) if math.isfinite(v) else None
 
 
 def run_python_loop(v, controller, seed, rec, met, progress=None):

@@ -5,8 +5,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._validate import choice, finite, nonnegative, positive
-from .errors import ConfigError
+from ._validate import choice, fail, finite, integer, nonnegative, positive, scalar, vector
+from .errors import InputError
 from .kernels.thrust import allocate_kernel, wrench_kernel
 
 __all__ = ["ThrusterParams", "Propellers", "Allocation", "allocate", "allocate_report", "wrench"]
@@ -36,9 +36,8 @@ class ThrusterParams:
         positive(self, "a")
         finite(self, "f_static", "f_min", "f_max")
         if not self.f_min < self.f_static < self.f_max:
-            raise ConfigError(
-                "ThrusterParams needs f_min < f_static < f_max, got "
-                f"f_min={self.f_min}, f_static={self.f_static}, f_max={self.f_max}")
+            fail(self, "f_static", "must lie strictly between f_min and f_max",
+                 f"f_min={self.f_min}, f_static={self.f_static}, f_max={self.f_max}")
 
     def as_array(self):
         """Kernel vector ``[a, f_static, f_min, f_max]``."""
@@ -74,8 +73,12 @@ def allocate_report(tau_u, tau_r, params=ThrusterParams()):
 
     See `allocate`.
     """
+    if not isinstance(params, ThrusterParams):
+        raise InputError(f"params must be a ThrusterParams, got {type(params).__name__}")
+    tu_dem = scalar(tau_u, "tau_u", finite_only=False)
+    tr_dem = scalar(tau_r, "tau_r", finite_only=False)
     forces = np.empty(4)
-    scale = allocate_kernel(float(tau_u), float(tau_r), params.as_array(), forces)
+    scale = allocate_kernel(tu_dem, tr_dem, params.as_array(), forces)
     tu, tr = wrench_kernel(forces, params.a)
     return Allocation(forces, scale, tu, tr)
 
@@ -86,7 +89,9 @@ def allocate(tau_u, tau_r, a=0.0275, f_static=1.0, f_min=0.0, f_max=2.0):
     A demand outside the feasible set ``|tau_u| + |tau_r/a| <= 4c``, with
     ``c = min(f_max - f_static, f_static - f_min)``, is scaled
     proportionally (direction kept) onto its boundary.  With the paper's
-    bounds ``c = f_static`` and this is eq. (8).
+    bounds ``c = f_static`` and this is eq. (8).  Infinite or huge demands
+    saturate the same way (an infinite component takes the whole margin,
+    its sign kept); a NaN demand raises `InputError`.
 
     Parameters
     ----------
@@ -105,8 +110,15 @@ def allocate(tau_u, tau_r, a=0.0275, f_static=1.0, f_min=0.0, f_max=2.0):
 
 
 def wrench(forces, a=0.0275):
-    """Surge force [N] and yaw moment [N m] of four propeller forces, eq. (5)."""
-    return wrench_kernel(np.asarray(forces, dtype=np.float64), float(a))
+    """Surge force [N] and yaw moment [N m] of four propeller forces, eq. (5).
+
+    ``forces`` must be 4 finite numbers and ``a`` finite and > 0 [m].
+    """
+    f = vector(forces, 4, "forces", "[f1, f2, f3, f4]")
+    arm = scalar(a, "a")
+    if arm <= 0:
+        raise InputError(f"a must be > 0 m, got {a!r}")
+    return wrench_kernel(f, arm)
 
 
 @dataclass(frozen=True)
@@ -145,8 +157,7 @@ class Propellers:
         nonnegative(self, "time_constant", "rate_limit", "deadzone", "fail_time")
         finite(self, "fail_value")
         choice(self, "fail_mode", ("dead", "stuck"))
-        if self.fail_index not in (0, 1, 2, 3, 4):
-            raise ConfigError(f"propellers.fail_index must be 0 (none) or 1-4, got {self.fail_index!r}")
+        integer(self, "fail_index", 0, 4)  # 0: none
 
     def as_array(self):
         """Kernel vector (``bsrtrack.kernels.actuators``)."""

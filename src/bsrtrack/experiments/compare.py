@@ -135,7 +135,7 @@ def _run_python_seed(args):
     met = dict(res.metrics)
     met["compute_us_per_step"] = met.get("controller_us_per_step", float("nan"))
     cols = [res.names.index(c) for c in ("t", "x", "y", "xr", "yr", "e_d", "f1", "f2", "f3", "f4")]
-    return met, res.trace[:, cols], res.success
+    return met, res.trace[:, cols], res.status not in ("diverged", "failed")
 
 
 def run_cell_compiled(sc, seeds, decimate):
@@ -144,7 +144,7 @@ def run_cell_compiled(sc, seeds, decimate):
     met = {k: np.asarray(v, dtype=float) for k, v in batch.metrics.items()}
     met["compute_us_per_step"] = np.full(seeds, controller_step_time(sc, 2000))
     cols = [batch.names.index(c) for c in ("t", "x", "y", "xr", "yr", "e_d", "f1", "f2", "f3", "f4")]
-    return met, batch.traces[:, :, cols], batch.success
+    return met, batch.traces[:, :, cols], ~np.isin(batch.status, ("diverged", "failed"))
 
 
 def run_compare(cfg, out, overwrite=False, progress=print, workers=None):

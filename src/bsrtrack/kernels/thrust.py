@@ -5,6 +5,8 @@ Allocator parameter vector ``q`` (see ``bsrtrack.thrusters.ThrusterParams``)::
     q = [a, f_static, f_min, f_max]   [m, N, N, N]
 """
 
+import math
+
 from numba import njit
 
 A_ARM, F_STATIC, F_MIN, F_MAX = range(4)
@@ -44,8 +46,21 @@ def allocate_kernel(tau_u, tau_r, q, forces):
     scale = 1.0
     if need > margin:
         scale = margin / need
-        p *= scale
-        s *= scale
+        if math.isinf(need):
+            # An infinite (or overflowing) demand: saturate along its
+            # direction, an infinite component taking the whole margin.
+            if math.isinf(p) or math.isinf(s):
+                p = math.copysign(1.0, p) if math.isinf(p) else 0.0
+                s = math.copysign(1.0, s) if math.isinf(s) else 0.0
+            else:
+                big = max(abs(p), abs(s))
+                p, s = p / big, s / big
+            shrink = margin / (abs(p) + abs(s))
+            p *= shrink
+            s *= shrink
+        else:
+            p *= scale
+            s *= scale
     forces[0] = fs - p - s
     forces[1] = fs + p + s
     forces[2] = fs + p - s
