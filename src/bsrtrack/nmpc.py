@@ -12,6 +12,14 @@ solution, and the first interval's forces are held in between.
 Like the other controllers it sees only the camera: the velocities come
 from filtered finite differences of the camera pose.  Wall time of every
 solve is kept in ``solve_times``.
+
+Every solve's IPOPT return status is checked.  A solve that does not end in
+``Solve_Succeeded`` or ``Solved_To_Acceptable_Level`` is not used: the
+controller falls back on the next interval of the last good plan (the plan
+shifted by one interval, as the warm start does), and once that plan is used
+up holds every propeller at ``f_static`` (no thrust beyond the static
+force).  Failed solves are counted in ``failed_solves`` (the metric
+``nmpc_failed_solves``) and their statuses kept in ``failed_statuses``.
 """
 
 import math
@@ -37,6 +45,9 @@ from .model import BSRParams
 from .thrusters import ThrusterParams
 
 __all__ = ["NMPCConfig", "NMPCController", "require_casadi"]
+
+#: IPOPT return statuses whose solution is used.
+_SOLVED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
 
 @dataclass(frozen=True)
@@ -177,9 +188,12 @@ class NMPCController:
         self.solver, self.lbw, self.ubw, self.N = _build_solver(config, self.thrusters, self.model)
         self.output = np.full(N_CTRL_OUT, np.nan)
         self.solve_times = []
+        self.failed_solves = 0
+        self.failed_statuses = []
         self.compute_time = 0.0  # wall time spent in step() [s]
         self._k = 0
         self._w = self._lam_x = self._lam_g = None
+        self._plan = None  # forces of the last good plan, one row per interval
 
     def reset(self, pose, reference):
         """Start the velocity estimate at rest and the plan at f_static."""
@@ -190,7 +204,10 @@ class NMPCController:
         self._forces = np.full(4, self.thrusters.f_static)
         self._k = 0
         self._w = None
+        self._plan = None
         self.solve_times = []
+        self.failed_solves = 0
+        self.failed_statuses = []
         self.compute_time = 0.0
 
     def _estimate(self, pose):
@@ -214,22 +231,44 @@ class NMPCController:
             xs = np.tile(x0, self.N + 1)
             us = np.tile(self._forces, self.N)
             self._w = np.concatenate([xs, us])
-        else:
+        elif self._lam_x is not None:
             ca_args = {"lam_x0": self._lam_x, "lam_g0": self._lam_g}
         t0 = time.perf_counter()
         sol = self.solver(x0=self._w, p=p, lbx=self.lbw, ubx=self.ubw, lbg=0.0, ubg=0.0, **ca_args)
         self.solve_times.append(time.perf_counter() - t0)
+        status = self.solver.stats().get("return_status", "unknown")
         w = np.array(sol["x"]).ravel()
+        if status not in _SOLVED or not np.isfinite(w).all():
+            self._fallback(status)
+            return
         nx = 6 * (self.N + 1)
         X = w[:nx].reshape(self.N + 1, 6)
         U = w[nx:].reshape(self.N, 4)
         self._forces = np.clip(U[0], self.thrusters.f_min, self.thrusters.f_max)
+        self._plan = U[1:]
         # Warm start: shift the plan one interval.
         Xs = np.vstack([X[1:], X[-1:]])
         Us = np.vstack([U[1:], U[-1:]])
         self._w = np.concatenate([Xs.ravel(), Us.ravel()])
         self._lam_x = np.array(sol["lam_x"]).ravel()
         self._lam_g = np.array(sol["lam_g"]).ravel()
+
+    def _fallback(self, status):
+        """A failed solve: the last good plan's next interval, else f_static."""
+        self.failed_solves += 1
+        self.failed_statuses.append(status)
+        if self._plan is not None and len(self._plan):
+            self._forces = np.clip(self._plan[0], self.thrusters.f_min, self.thrusters.f_max)
+            self._plan = self._plan[1:]
+        else:
+            self._forces = np.full(4, self.thrusters.f_static)
+            self._plan = None
+        if self._w is not None:  # warm start from the shifted guess, not the failed iterate
+            X = self._w[:6 * (self.N + 1)].reshape(self.N + 1, 6)
+            U = self._w[6 * (self.N + 1):].reshape(self.N, 4)
+            self._w = np.concatenate([np.vstack([X[1:], X[-1:]]).ravel(),
+                                      np.vstack([U[1:], U[-1:]]).ravel()])
+        self._lam_x = self._lam_g = None
 
     def step(self, t, pose, reference):
         """One control period: returns the propeller forces ``[f1..f4]`` [N]."""

@@ -274,6 +274,8 @@ def simulate(scenario, *, seed=None, record_every=1, controller=None, progress=N
     if getattr(controller, "solve_times", None):
         metrics["solve_time_mean"] = float(np.mean(controller.solve_times))
         metrics["solve_time_max"] = float(np.max(controller.solve_times))
+    if hasattr(controller, "failed_solves"):  # solves whose result was not used (NMPC)
+        metrics["nmpc_failed_solves"] = int(controller.failed_solves)
     if hasattr(controller, "compute_time"):
         metrics["controller_us_per_step"] = controller.compute_time / max(
             metrics["steps_done"], 1) * 1e6

@@ -47,14 +47,17 @@ def allocate_kernel(tau_u, tau_r, q, forces):
     if need > margin:
         scale = margin / need
         if math.isinf(need):
-            # An infinite (or overflowing) demand: saturate along its
-            # direction, an infinite component taking the whole margin.
+            # An infinite or overflowing demand: saturate along its direction
+            # (found at a scale where it is finite; an infinite component
+            # takes the whole margin).
+            if not (math.isinf(tau_u) or math.isinf(tau_r)):
+                p = 0.25 * (tau_u * 2.0**-600)
+                s = 0.25 * (tau_r * 2.0**-600) / a
             if math.isinf(p) or math.isinf(s):
                 p = math.copysign(1.0, p) if math.isinf(p) else 0.0
                 s = math.copysign(1.0, s) if math.isinf(s) else 0.0
-            else:
-                big = max(abs(p), abs(s))
-                p, s = p / big, s / big
+            big = max(abs(p), abs(s))
+            p, s = p / big, s / big
             shrink = margin / (abs(p) + abs(s))
             p *= shrink
             s *= shrink
