@@ -331,7 +331,7 @@ class CompiledController:
 
     def _reference(self, reference):
         n = len(reference) if hasattr(reference, "__len__") else 0
-        if 0 < n < self._needs:
+        if n in _REFERENCE_FORMS and n < self._needs:
             uses = "acceleration" if self._needs == 6 else "velocity"
             raise InputError(
                 f"{type(self.config).__name__} uses the reference {uses}: give at least "
