@@ -17,9 +17,15 @@ def _number(value):
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
+def show(value, limit=80):
+    """``repr(value)`` on one line, at most about ``limit`` characters (for messages)."""
+    text = " ".join(repr(value).split())
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
 def fail(obj, name, text, value):
     """Raise ConfigError ``"ClassName.name <text>, got <value>"``."""
-    raise ConfigError(f"{type(obj).__name__}.{name} {text}, got {value!r}")
+    raise ConfigError(f"{type(obj).__name__}.{name} {text}, got {show(value)}")
 
 
 def positive(obj, *names):
@@ -80,11 +86,12 @@ def vector(value, n, name, what):
     try:
         arr = np.array(value, dtype=np.float64)
     except (TypeError, ValueError, OverflowError):
-        raise InputError(f"{name} must be {n} numbers {what}, got {value!r}") from None
+        raise InputError(f"{name} must be {n} numbers {what}, got {show(value)}") from None
     if arr.shape != (n,):
-        raise InputError(f"{name} must be {n} numbers {what}, got shape {arr.shape}: {value!r}")
+        raise InputError(f"{name} must be {n} numbers {what}, got shape {arr.shape}: "
+                         f"{show(value)}")
     if not np.isfinite(arr).all():
-        raise InputError(f"{name} must be finite, got {value!r}")
+        raise InputError(f"{name} must be finite, got {show(value)}")
     return arr
 
 
@@ -92,12 +99,12 @@ def scalar(value, name, finite_only=True):
     """``value`` as a float (finite unless ``finite_only`` is False), or InputError."""
     from .errors import InputError
     if isinstance(value, bool):
-        raise InputError(f"{name} must be a number, got {value!r}")
+        raise InputError(f"{name} must be a number, got {show(value)}")
     try:
         out = float(value)
     except (TypeError, ValueError, OverflowError):
-        raise InputError(f"{name} must be a number, got {value!r}") from None
+        raise InputError(f"{name} must be a number, got {show(value)}") from None
     if math.isnan(out) or (finite_only and not math.isfinite(out)):
         raise InputError(f"{name} must be {'finite' if finite_only else 'a number, not NaN'}, "
-                         f"got {value!r}")
+                         f"got {show(value)}")
     return out

@@ -11,8 +11,9 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
-from ._validate import choice, fail, finite, nonnegative, positive
+from ._validate import choice, fail, finite, nonnegative, positive, show
 from .adrc import ESO_METHODS
 from .errors import ConfigError, InputError
 from .kernels import controllers as KC
@@ -36,6 +37,27 @@ _TD_INITS = {"measured": K.TD_INIT_MEASURED, "reference": K.TD_INIT_REFERENCE}
 _REFERENCE_FORMS = {2: "(xr, yr)", 4: "(xr, yr, vxr, vyr)", 6: "(xr, yr, vxr, vyr, axr, ayr)"}
 
 
+@njit(cache=True, error_model="numpy")
+def _load_reference(src, n, row):
+    """Copy ``src[:n]`` into ``row``, derive what a short form leaves out.
+
+    Returns False (``row`` then undefined) if any given number is not finite.
+    """
+    for i in range(n):
+        if not math.isfinite(src[i]):
+            return False
+        row[i] = src[i]
+    if n < N_REF:
+        for i in range(n, N_REF):
+            row[i] = 0.0
+        vx, vy = row[VXR], row[VYR]
+        speed2 = vx * vx + vy * vy
+        row[PSIR] = math.atan2(vy, vx)
+        if speed2 > 1e-18:
+            row[RR] = (vx * row[AYR] - vy * row[AXR]) / speed2
+    return True
+
+
 def reference_row(reference, out=None):
     """Reference row (``bsrtrack.kernels.reference``) from a short tuple.
 
@@ -54,27 +76,21 @@ def reference_row(reference, out=None):
         For another length or a non-finite number.
     """
     row = np.zeros(N_REF) if out is None else out
-    try:
-        n = len(reference)
-    except TypeError:
-        raise InputError(f"reference must be a sequence of 2, 4, 6 or {N_REF} numbers, "
-                         f"got {reference!r}") from None
+    src = reference
+    if not (isinstance(src, np.ndarray) and src.dtype == np.float64 and src.ndim == 1):
+        try:
+            src = np.asarray(reference, dtype=np.float64)
+        except (TypeError, ValueError, OverflowError):
+            raise InputError(f"reference must be 2, 4, 6 or {N_REF} numbers, "
+                             f"got {show(reference)}") from None
+        if src.ndim != 1:
+            raise InputError(f"reference must be 2, 4, 6 or {N_REF} numbers, "
+                             f"got shape {src.shape}")
+    n = len(src)
     if n != N_REF and n not in _REFERENCE_FORMS:
         raise InputError(f"reference must have 2, 4, 6 or {N_REF} numbers, got {n}")
-    try:
-        row[:n] = reference
-    except (TypeError, ValueError):
-        raise InputError(f"reference must be numbers, got {reference!r}") from None
-    if not np.isfinite(row[:n]).all():
-        raise InputError(f"reference must be finite, got {tuple(reference)!r}")
-    if n == N_REF:
-        return row
-    row[n:] = 0.0
-    vx, vy = row[VXR], row[VYR]
-    speed2 = vx * vx + vy * vy
-    row[PSIR] = math.atan2(vy, vx)
-    if speed2 > 1e-18:
-        row[RR] = (vx * row[AYR] - vy * row[AXR]) / speed2
+    if not _load_reference(src, n, row):
+        raise InputError(f"reference must be finite, got {show(tuple(src.tolist()), 200)}")
     return row
 
 
@@ -84,8 +100,9 @@ def _pose(pose):
         x, y, psi = pose
         x, y, psi = float(x), float(y), float(psi)
     except (TypeError, ValueError):
-        raise InputError(f"pose must be 3 numbers (x, y, psi), got {pose!r}") from None
-    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(psi)):
+        raise InputError(f"pose must be 3 numbers (x, y, psi), got {show(pose)}") from None
+    if not math.isfinite(x + y + psi) and not (
+            math.isfinite(x) and math.isfinite(y) and math.isfinite(psi)):
         raise InputError(f"pose must be finite, got {(x, y, psi)!r}")
     return x, y, psi
 

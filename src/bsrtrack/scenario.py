@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._validate import fail, finite, integer, length, positive
+from ._validate import fail, finite, integer, length, positive, show
 from .baselines import PIDConfig, SMCConfig
 from .camera import Camera, check_camera_rate
 from .controller import ADRCConfig, ADRCPlusConfig
@@ -89,13 +89,13 @@ class SimulationConfig:
         integer(self, "substeps", 1, MAX_SUBSTEPS)
         integer(self, "seed", 0, MAX_SEED)
         periods = self.duration * self.control_rate
+        if not periods < MAX_STEPS + 0.5:  # also inf
+            fail(self, "duration", f"must be at most {MAX_STEPS} control periods "
+                 f"({MAX_STEPS * self.period:.6g} s)", self.duration)
         nearest = round(periods)
         if nearest < 1:
             fail(self, "duration", f"must be at least one control period ({self.period:g} s)",
                  self.duration)
-        if nearest > MAX_STEPS:
-            fail(self, "duration", f"must be at most {MAX_STEPS} control periods "
-                 f"({MAX_STEPS * self.period:.6g} s)", self.duration)
         if abs(periods - nearest) > 1e-9 * nearest:
             fail(self, "duration", f"must be a whole number of control periods "
                  f"({self.period:g} s); nearest valid: {nearest * self.period:.10g}",
@@ -188,7 +188,7 @@ def _number(value, path, what):
     try:
         return float(value)
     except OverflowError:
-        raise ConfigError(f"{path} must be {what} within +-1.8e308, got {value!r}") from None
+        raise ConfigError(f"{path} must be {what} within +-1.8e308, got {show(value)}") from None
 
 
 def _coerce(value, tp, path):
@@ -210,38 +210,38 @@ def _coerce(value, tp, path):
         tp = next(a for a in args if a is not type(None))
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"{path} must be a number, got {value!r}")
+            raise ConfigError(f"{path} must be a number, got {show(value)}")
         return _number(value, path, "a number")
     if tp is int:
         if isinstance(value, float) and value.is_integer():
             value = int(value)
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{path} must be an integer, got {value!r}")
+            raise ConfigError(f"{path} must be an integer, got {show(value)}")
         return value
     if tp is str:
         if not isinstance(value, str):
-            raise ConfigError(f"{path} must be a string, got {value!r}")
+            raise ConfigError(f"{path} must be a string, got {show(value)}")
         return value
     if tp is bool:
         if not isinstance(value, bool):
-            raise ConfigError(f"{path} must be true or false, got {value!r}")
+            raise ConfigError(f"{path} must be true or false, got {show(value)}")
         return value
     if tp is tuple:
         def numbers(v):
             if isinstance(v, (list, tuple)):
                 return tuple(numbers(x) for x in v)
             if isinstance(v, bool) or not isinstance(v, (int, float)):
-                raise ConfigError(f"{path} must be a list of numbers, got {value!r}")
+                raise ConfigError(f"{path} must be a list of numbers, got {show(value)}")
             return _number(v, path, "a list of numbers")
         if not isinstance(value, (list, tuple)):
-            raise ConfigError(f"{path} must be a list of numbers, got {value!r}")
+            raise ConfigError(f"{path} must be a list of numbers, got {show(value)}")
         return numbers(value)
     raise TypeError(tp)
 
 
 def _build(cls, data, path):
     if not isinstance(data, dict):
-        raise ConfigError(f"{path or 'scenario'} must be a table, got {data!r}")
+        raise ConfigError(f"{path or 'scenario'} must be a table, got {show(data)}")
     hints = typing.get_type_hints(cls)
     fields = {f.name for f in dataclasses.fields(cls) if f.init and not f.name.startswith("_")}
     unknown = sorted(set(data) - fields, key=str)
@@ -283,12 +283,12 @@ def _build(cls, data, path):
 def _build_tagged(data, path, tag, registry, default):
     """A table whose ``tag`` key (``kind``, ``type``) picks its dataclass from ``registry``."""
     if not isinstance(data, dict):
-        raise ConfigError(f"{path} must be a table, got {data!r}")
+        raise ConfigError(f"{path} must be a table, got {show(data)}")
     data = dict(data)
     name = data.pop(tag, default)
-    if name not in registry:
+    if not isinstance(name, str) or name not in registry:
         raise ConfigError(f"{path}.{tag} must be one of {', '.join(map(repr, registry))}, "
-                          f"got {name!r}")
+                          f"got {show(name)}")
     return name, data
 
 
@@ -414,13 +414,13 @@ def load_scenario(name_or_path, overrides=None):
     path = Path(name)
     if path.suffix == ".toml" or path.exists():
         if not path.is_file():
-            raise ConfigError(f"scenario file {name!r} does not exist")
+            raise ConfigError(f"scenario file {show(name)} does not exist")
         text = path.read_text(encoding="utf-8")
         default_name = path.stem
     else:
         builtin = _builtin_dir() / f"{name}.toml"
         if not builtin.is_file():
-            raise ConfigError(f"unknown scenario {name!r}; known: {', '.join(list_scenarios())} "
+            raise ConfigError(f"unknown scenario {show(name)}; known: {', '.join(list_scenarios())} "
                               "(or give a path to a .toml file)")
         text = builtin.read_text(encoding="utf-8")
         default_name = name
