@@ -90,9 +90,10 @@ def test_controller_object_reproduces_simulation_bit_for_bit():
 
 def test_channel_units_deg_converts_per_degree_values():
     g = ChannelGains(r0=200.0, b0=16.55, units="deg")
-    arr = g.as_array()
-    assert arr[0] == pytest.approx(200.0 * math.pi / 180)
-    assert arr[7] == pytest.approx(16.55 * math.pi / 180)
+    fields = g.as_fields()
+    assert fields["r0"] == pytest.approx(200.0 * math.pi / 180)
+    assert fields["b0"] == pytest.approx(16.55 * math.pi / 180)
+    assert fields["kp"] == 4.0  # not an angle: unchanged
 
 
 def test_bad_controller_values():

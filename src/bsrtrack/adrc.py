@@ -10,6 +10,7 @@ from ._validate import nonnegative, positive
 from .errors import ConfigError
 from .kernels.adrc import (
     ESO_EULER,
+    ESO_TEXTBOOK,
     ESO_ZOH,
     LAW_FAL,
     LAW_PD,
@@ -23,8 +24,9 @@ from .kernels.adrc import (
 __all__ = ["fhan", "fal", "TrackingDifferentiator", "LinearESO", "pd_law", "fal_law",
            "ESO_METHODS"]
 
-#: ESO discretisations by name.
-ESO_METHODS = {"euler": ESO_EULER, "zoh": ESO_ZOH}
+#: ESO discretisations by name ("textbook": the Euler update, run after the
+#: law with this step's input; see ``bsrtrack.kernels.tracking.adrc_step``).
+ESO_METHODS = {"euler": ESO_EULER, "zoh": ESO_ZOH, "textbook": ESO_TEXTBOOK}
 
 
 class TrackingDifferentiator:
@@ -76,14 +78,16 @@ class LinearESO:
         Input gain estimate [unit/s^2 per input unit].
     h : float
         Sampling period [s].
-    method : {"euler", "zoh"}
+    method : {"euler", "zoh", "textbook"}
         Explicit Euler of the continuous observer, or the zero-order-hold
-        current estimator (Miklosovic and Gao, 2006).
+        current estimator (Miklosovic and Gao, 2006); "textbook" is the
+        Euler update (the order, law before update, is the caller's).
     """
 
     def __init__(self, wo, b0, h, method="euler"):
         if method not in ESO_METHODS:
-            raise ConfigError(f"LinearESO method must be 'euler' or 'zoh', got {method!r}")
+            raise ConfigError(f"LinearESO method must be one of {', '.join(ESO_METHODS)}, "
+                              f"got {method!r}")
         self.wo, self.b0, self.h = float(wo), float(b0), float(h)
         positive(self, "wo", "h")
         self.method = method

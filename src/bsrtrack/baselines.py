@@ -78,14 +78,13 @@ class PIDConfig(_GuidedConfig):
     yaw: PIDGains = field(default_factory=_pid_yaw)
 
     def as_array(self, period, model=None):
-        cp = np.zeros(KC.N_CTRL_PARAMS)
-        cp[0] = KC.TYPE_PID
-        for base, g in ((P.P_X, self.x), (P.P_Y, self.y), (P.P_YAW, self.yaw)):
-            cp[base + P.KP], cp[base + P.KI], cp[base + P.KD], cp[base + P.ILIM] = (
-                g.kp, g.ki, g.kd, g.i_limit)
-        cp[P.P_H], cp[P.P_TF] = period, self.derivative_filter
-        cp[P.P_YAW_MODE], cp[P.P_LOS_GAIN] = YAW_MODES[self.yaw_reference], self.los_gain
-        return cp
+        values = {"type": KC.TYPE_PID, "h": period, "tf": self.derivative_filter,
+                  "yaw_mode": YAW_MODES[self.yaw_reference], "los_gain": self.los_gain}
+        for name in ("x", "y", "yaw"):
+            g = getattr(self, name)
+            values.update({f"{name}_kp": g.kp, f"{name}_ki": g.ki, f"{name}_kd": g.kd,
+                           f"{name}_i_limit": g.i_limit})
+        return P.PID_PARAMS.pack(values, np.zeros(KC.N_CTRL_PARAMS))
 
 
 @dataclass(frozen=True)
@@ -128,11 +127,10 @@ class SMCConfig(_GuidedConfig):
 
     def as_array(self, period, model=None):
         m = model or BSRParams()
-        cp = np.zeros(KC.N_CTRL_PARAMS)
-        cp[0] = KC.TYPE_SMC
-        for base, g in ((S.M_X, self.x), (S.M_Y, self.y), (S.M_YAW, self.yaw)):
-            cp[base + S.LAM], cp[base + S.GAIN], cp[base + S.PHI] = g.lam, g.gain, g.phi
-        cp[S.M_M11], cp[S.M_D11], cp[S.M_M33], cp[S.M_D33] = m.m11, m.d11, m.m33, m.d33
-        cp[S.M_H], cp[S.M_TF] = period, self.derivative_filter
-        cp[S.M_YAW_MODE], cp[S.M_LOS_GAIN] = YAW_MODES[self.yaw_reference], self.los_gain
-        return cp
+        values = {"type": KC.TYPE_SMC, "m11": m.m11, "d11": m.d11, "m33": m.m33,
+                  "d33": m.d33, "h": period, "tf": self.derivative_filter,
+                  "yaw_mode": YAW_MODES[self.yaw_reference], "los_gain": self.los_gain}
+        for name in ("x", "y", "yaw"):
+            g = getattr(self, name)
+            values.update({f"{name}_lam": g.lam, f"{name}_gain": g.gain, f"{name}_phi": g.phi})
+        return S.SMC_PARAMS.pack(values, np.zeros(KC.N_CTRL_PARAMS))

@@ -219,19 +219,22 @@ def simulate_batch(scenario, seeds, overrides=None, keep="metrics", *, decimate=
     cps = stack("controller")
     recs = np.full((n, n_rec, L.N_TRACE), np.nan) if n_rec else np.zeros((n, 0, L.N_TRACE))
     mets = np.zeros((n, M.N_MET))
-    oks = np.zeros(n, dtype=np.bool_)
+    outcomes = np.zeros(n, dtype=np.int64)  # kernels.loop.OUTCOME_*
     with _threads(threads):
         for lo in range(0, n, _CHUNK):
             hi = min(lo + _CHUNK, n)
             run_batch(x0s[lo:hi], plants[lo:hi], qs[lo:hi], dps[lo:hi], cams[lo:hi], aps[lo:hi],
                       ref, cps[lo:hi], base.sim, seeds[lo:hi], recs[lo:hi], mets[lo:hi],
-                      oks[lo:hi])
+                      outcomes[lo:hi])
             if progress:
                 progress(hi, n)
 
+    oks = outcomes == L.OUTCOME_COMPLETED
     metrics = {name: mets[:, j].copy() for j, name in enumerate(M.METRIC_NAMES)}
     # Same derived metrics as a single run (simulation.metrics_dict).
     metrics["converged"] = oks & (mets[:, M.M_ED_SS_MAX] < scenario.simulation.converged_tol)
     metrics["duration"] = mets[:, M.M_STEPS_DONE] * scenario.simulation.period
-    return BatchResult(scenario, seeds, metrics, oks, recs if n_rec else None, record_every,
-                       scenarios)
+    result = BatchResult(scenario, seeds, metrics, oks, recs if n_rec else None, record_every,
+                         scenarios)
+    result.outcomes = outcomes
+    return result

@@ -2,8 +2,6 @@
 
 from dataclasses import dataclass
 
-import numpy as np
-
 from ._validate import finite, nonnegative
 from .errors import ConfigError
 from .kernels import camera as C
@@ -51,9 +49,6 @@ class Camera:
         if self.rate and (ratio < 1 or abs(ratio - round(ratio)) > 1e-9):
             raise ConfigError(f"camera.rate {self.rate} Hz must divide the control rate "
                               f"{control_rate} Hz (e.g. {control_rate / 2:g} or {control_rate:g})")
-        cam = np.zeros(C.N_CAM)
-        cam[C.CAM_RATIO] = round(ratio)
-        cam[C.CAM_SX:C.CAM_SPSI + 1] = self.noise
-        cam[C.CAM_LATENCY] = self.latency
-        cam[C.CAM_DROP] = self.dropout
-        return cam
+        sx, sy, spsi = self.noise
+        return C.CAMERA.pack({"ratio": round(ratio), "sx": sx, "sy": sy, "spsi": spsi,
+                              "latency": self.latency, "dropout": self.dropout})

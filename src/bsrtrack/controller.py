@@ -102,14 +102,18 @@ class ChannelGains:
         if self.b0 == 0 or not np.isfinite(self.b0):
             raise ConfigError(f"ChannelGains.b0 must be a finite nonzero number, got {self.b0!r}")
 
-    def as_array(self):
-        """Kernel block (``bsrtrack.kernels.tracking`` fields ``R0 .. DELTA``)."""
+    def as_fields(self):
+        """Kernel block by field name (``bsrtrack.kernels.tracking.ADRC_CHANNEL``).
+
+        The ESO gains ``l1 .. l3`` are 0 here; `ADRCConfig.as_array` computes them.
+        """
         u = self.units
-        return np.array([
-            to_radians(self.r0, u), self.h0, self.h, to_radians(self.v_max, u),
-            self.kp, self.kd, self.wo, to_radians(self.b0, u), _LAWS[self.feedback],
-            self.a1, self.a2, to_radians(self.delta, u), 0.0, 0.0, 0.0,  # ESO gains
-        ])
+        return {
+            "r0": to_radians(self.r0, u), "h0": self.h0, "td_h": self.h,
+            "v_max": to_radians(self.v_max, u), "kp": self.kp, "kd": self.kd, "wo": self.wo,
+            "b0": to_radians(self.b0, u), "law": _LAWS[self.feedback], "a1": self.a1,
+            "a2": self.a2, "delta": to_radians(self.delta, u), "l1": 0.0, "l2": 0.0, "l3": 0.0,
+        }
 
 
 def _yaw_defaults():
@@ -173,20 +177,15 @@ class ADRCConfig:
 
         ``model`` (the nominal plant) is not used: the ADRC needs only b0.
         """
-        cp = np.zeros(KC.N_CTRL_PARAMS)
-        cp[0] = KC.TYPE_ADRC
-        cp[K.CH_X:K.CH_X + K.N_CHANNEL] = self.x.as_array()
-        cp[K.CH_Y:K.CH_Y + K.N_CHANNEL] = self.y.as_array()
-        cp[K.CH_YAW:K.CH_YAW + K.N_CHANNEL] = self.yaw.as_array()
-        cp[K.G_H] = period
-        cp[K.G_ESO_METHOD] = ESO_METHODS[self.eso]
-        cp[K.G_ESO_INPUT] = _INPUTS[self.eso_input]
-        cp[K.G_YAW_MODE] = YAW_MODES[self.yaw_reference]
-        cp[K.G_LOS_GAIN] = self.los_gain
-        cp[K.G_TD_INIT] = _TD_INITS[self.td_init]
-        cp[K.G_FEEDFORWARD] = float(self.feedforward)
-        cp[K.G_SIDESLIP] = float(self.sideslip)
-        cp[K.G_YAW_FF] = float(self.yaw_feedforward)
+        values = {"type": KC.TYPE_ADRC, "h": period, "eso_method": ESO_METHODS[self.eso],
+                  "eso_input": _INPUTS[self.eso_input],
+                  "yaw_mode": YAW_MODES[self.yaw_reference], "los_gain": self.los_gain,
+                  "td_init": _TD_INITS[self.td_init], "feedforward": float(self.feedforward),
+                  "sideslip": float(self.sideslip), "yaw_ff": float(self.yaw_feedforward)}
+        for name in ("x", "y", "yaw"):
+            for f, v in getattr(self, name).as_fields().items():
+                values[f"{name}_{f}"] = v
+        cp = K.ADRC_PARAMS.pack(values, np.zeros(KC.N_CTRL_PARAMS))
         K.fill_eso_gains(cp)
         return cp
 
@@ -258,6 +257,15 @@ class CompiledController:
         KC.controller_step(self.state, self.params, self.q, float(x), float(y), float(psi),
                            self._row, 0, self.output)
         return self.output[:4].copy()
+
+    def diagnostics(self):
+        """The controller's internals now (``bsrtrack.kernels.outputs.DIAGNOSTICS``).
+
+        ADRC: TD outputs, ESO estimates and the unwrapped heading; NaN for
+        controllers that have none.  What a trace records.
+        """
+        KC.controller_diag(self.state, self.params, self.output)
+        return self.output[K.O_DIAG:].copy()
 
     @property
     def demanded_wrench(self):

@@ -137,18 +137,17 @@ class Disturbance:
 
     def as_array(self):
         """Kernel vector (``bsrtrack.kernels.environment``)."""
-        dp = np.zeros(E.N_DIST)
-        if self.kind == "uniform":
-            dp[E.DP_AMP_U:E.DP_AMP_R + 1] = (self.tau_u, self.tau_v, self.tau_r)
-        dp[E.DP_HOLD] = self.hold
-        dp[E.DP_CUR_X], dp[E.DP_CUR_Y] = self.current.velocity
-        dp[E.DP_GM_SIGMA], dp[E.DP_GM_TAU] = self.current.gm_sigma, self.current.gm_tau
-        dp[E.DP_WAVE_U:E.DP_WAVE_R + 1] = self.wave.amplitude
-        dp[E.DP_WAVE_OMEGA], dp[E.DP_WAVE_PHASE] = self.wave.omega, self.wave.phase
-        dp[E.DP_N_EVENTS] = len(self.events)
+        amp = (self.tau_u, self.tau_v, self.tau_r) if self.kind == "uniform" else (0.0,) * 3
+        events = np.zeros((E.MAX_EVENTS, E.N_EVENT))
         for i, ev in enumerate(self.events):
-            b = E.DP_EVENTS + E.N_EVENT * i
-            dp[b + E.EV_KIND] = E.EVENT_STEP if ev.kind == "step" else E.EVENT_IMPULSE
-            dp[b + E.EV_T0], dp[b + E.EV_DURATION] = ev.t, ev.duration
-            dp[b + E.EV_TU:b + E.EV_TR + 1] = ev.tau
-        return dp
+            events[i] = E.EVENT.pack({
+                "kind": E.EVENT_STEP if ev.kind == "step" else E.EVENT_IMPULSE,
+                "t0": ev.t, "duration": ev.duration,
+                "tu": ev.tau[0], "tv": ev.tau[1], "tr": ev.tau[2]})
+        (cx, cy), (wu, wv, wr) = self.current.velocity, self.wave.amplitude
+        return E.DISTURBANCE.pack({
+            "amp_u": amp[0], "amp_v": amp[1], "amp_r": amp[2], "hold": self.hold,
+            "cur_x": cx, "cur_y": cy, "gm_sigma": self.current.gm_sigma,
+            "gm_tau": self.current.gm_tau, "wave_u": wu, "wave_v": wv, "wave_r": wr,
+            "wave_omega": self.wave.omega, "wave_phase": self.wave.phase,
+            "n_events": len(self.events), "events": events.ravel()})

@@ -1,11 +1,11 @@
 """The BSR plant: parameters (Table I) and dynamics (eq. 1-4)."""
 
-from dataclasses import astuple, dataclass
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
 from ._validate import positive
-from .kernels.model import bsr_rhs, rk4_step
+from .kernels.model import PLANT, bsr_rhs, rk4_step
 
 __all__ = ["BSRParams", "rhs", "rk4"]
 
@@ -37,8 +37,8 @@ class BSRParams:
         positive(self, "m11", "m22", "m33", "d11", "d22", "d33")
 
     def as_array(self):
-        """Kernel vector ``[m11, m22, m33, d11, d22, d33]``."""
-        return np.array(astuple(self), dtype=np.float64)
+        """Kernel vector (``bsrtrack.kernels.model.PLANT``), packed by name."""
+        return PLANT.pack(asdict(self))
 
 
 def rhs(x, tau, params=BSRParams(), current=(0.0, 0.0)):

@@ -62,6 +62,12 @@ class SimulationConfig:
         A run converged when e_d stays below this over the steady window [m].
     settle_tol : float
         Threshold of the settling time metric [m].
+    diverge_distance : float
+        A run has diverged when the robot is farther than this from the
+        reference point [m].
+    diverge_speed : float
+        ... or when a body velocity ``u``, ``v`` [m/s] or ``r`` [rad/s] is
+        larger than this.
     """
 
     duration: float = 150.0
@@ -71,10 +77,12 @@ class SimulationConfig:
     steady_window: float = 30.0
     converged_tol: float = 0.15
     settle_tol: float = 0.1
+    diverge_distance: float = 50.0
+    diverge_speed: float = 10.0
 
     def __post_init__(self):
         positive(self, "duration", "control_rate", "steady_window", "converged_tol",
-                 "settle_tol")
+                 "settle_tol", "diverge_distance", "diverge_speed")
         for name in ("substeps", "seed"):
             value = getattr(self, name)
             if not isinstance(value, int) or value < (1 if name == "substeps" else 0):

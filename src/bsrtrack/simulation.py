@@ -46,15 +46,11 @@ def scenario_vectors(scenario, record_every=1, reference=None):
     s = scenario.simulation
     n = s.n_steps
     ss_steps = int(round(s.steady_window * s.control_rate))
-    sp = np.zeros(L.N_SIM)
-    sp[L.SP_H] = s.period
-    sp[L.SP_SUBSTEPS] = s.substeps
-    sp[L.SP_N_STEPS] = n
-    sp[L.SP_SS_START] = max(n - ss_steps, 0)
-    sp[L.SP_REC_EVERY] = record_every
-    sp[L.SP_SETTLE_TOL] = s.settle_tol
-    sp[L.SP_DIV_POS] = 1e3  # [m]: far outside any workspace
-    sp[L.SP_DIV_VEL] = 1e2  # [m/s, rad/s]
+    sp = L.SIM.pack({
+        "h": s.period, "substeps": s.substeps, "n_steps": n,
+        "ss_start": max(n - ss_steps, 0), "rec_every": record_every,
+        "settle_tol": s.settle_tol, "diverge_distance": s.diverge_distance,
+        "diverge_speed": s.diverge_speed})
     ctrl = scenario.controller
     cp = ctrl.as_array(s.period, scenario.nominal_model) if ctrl.compiled else np.zeros(0)
     return LoopVectors(
@@ -183,14 +179,16 @@ def simulate(scenario, *, seed=None, record_every=1, controller=None, progress=N
     rec = np.empty((n_rec, L.N_TRACE))
     met = np.zeros(M.N_MET)
     seed = v.seed if seed is None else int(seed)
+    error = None
     if controller is None and scenario.controller.compiled:
-        ok = L.run_closed_loop(v.x0, v.plant, v.thrusters, v.disturbance, v.camera, v.propellers,
-                               v.reference, v.controller, v.sim, seed, rec, met)
+        outcome = L.run_closed_loop(v.x0, v.plant, v.thrusters, v.disturbance, v.camera,
+                                    v.propellers, v.reference, v.controller, v.sim, seed, rec, met)
     else:
         if controller is None:
             controller = scenario.controller.make(scenario.thrusters, scenario.simulation.period,
                                                   scenario.nominal_model, scenario.trajectory)
-        ok = run_python_loop(v, controller, seed, rec, met, progress)
+        outcome, error = run_python_loop(v, controller, seed, rec, met, progress)
+    ok = outcome == L.OUTCOME_COMPLETED
     metrics = metrics_dict(met, scenario, ok)
     if getattr(controller, "solve_times", None):
         metrics["solve_time_mean"] = float(np.mean(controller.solve_times))
@@ -198,66 +196,90 @@ def simulate(scenario, *, seed=None, record_every=1, controller=None, progress=N
     if hasattr(controller, "compute_time"):
         metrics["controller_us_per_step"] = controller.compute_time / max(
             metrics["steps_done"], 1) * 1e6
-    if ok:
-        message = "completed"
-        rows = rec
-    else:
-        t_div = met[M.M_DIVERGED_T]
-        message = f"diverged at t = {t_div:.2f} s (non-finite or absurd state)"
-        rows = rec[: int(math.ceil(metrics["steps_done"] / max(record_every, 1)))]
-    return SimulationResult(scenario, rows, metrics, ok, message)
+    message = _outcome_message(outcome, met, error)
+    rows = rec if ok else rec[: int(math.ceil(metrics["steps_done"] / max(record_every, 1)))]
+    result = SimulationResult(scenario, rows, metrics, ok, message)
+    result.outcome = L.OUTCOME_NAMES[outcome]
+    return result
+
+
+def _outcome_message(outcome, met, error=None):
+    """One line saying how a run ended, from its outcome code."""
+    t_end = met[M.M_DIVERGED_T]
+    if outcome == L.OUTCOME_COMPLETED:
+        return "completed"
+    if outcome == L.OUTCOME_NONFINITE:
+        return f"diverged at t = {t_end:.2f} s (non-finite state)"
+    if outcome == L.OUTCOME_OUT_OF_BOUNDS:
+        return (f"diverged at t = {t_end:.2f} s (beyond simulation.diverge_distance from the "
+                "reference or faster than simulation.diverge_speed)")
+    step = int(met[M.M_STEPS_DONE])  # the failing step is the one after the last done
+    return f"controller failed at step {step}: {error or 'unknown controller type code'}"
 
 
 def run_python_loop(v, controller, seed, rec, met, progress=None):
-    """``run_closed_loop`` with a Python controller: the same kernels, step by step."""
+    """The closed loop with a controller driven from Python.
+
+    Each period runs the kernels of the compiled loop around the controller
+    (``camera_measure``, then ``finish_period`` on the same work vector), so
+    the trace columns, metrics and divergence rules are the compiled loop's.
+    The controller's ``output`` (if it has one of ``N_CTRL_OUT`` values)
+    supplies the wrench, scale and yaw reference, its ``diagnostics()`` (if
+    it has it) the internals of a recorded row; what it does not supply is
+    NaN.
+
+    Returns
+    -------
+    (int, str or None)
+        The outcome code (``bsrtrack.kernels.loop.OUTCOME_*``) and, when the
+        controller raised or did not return four forces, what went wrong.
+    """
     from .kernels import camera as Kc
-    from .kernels import environment as Ke
-    from .kernels import metrics as Km
-    from .kernels.thrust import F_STATIC
-    from .kernels.tracking import N_CTRL_OUT
+    from .kernels.outputs import N_CTRL_OUT, O_DIAG
 
     sp = v.sim
     h = sp[L.SP_H]
-    n_sub, n_steps = int(sp[L.SP_SUBSTEPS]), int(sp[L.SP_N_STEPS])
-    ss_start, rec_every = int(sp[L.SP_SS_START]), int(sp[L.SP_REC_EVERY])
+    n_steps, rec_every = int(sp[L.SP_N_STEPS]), int(sp[L.SP_REC_EVERY])
     # np.uint64: as a Python int a key >= 2**63 would not fit the int64
     # signature compiled for an earlier, smaller key.
     key_d, key_cam, key_c = (np.uint64(key) for key in L.stream_keys(seed))
-    x = v.x0.copy()
-    out = np.full(N_CTRL_OUT, np.nan)
-    tau_d, pose = np.zeros(3), np.zeros(3)
-    cs = np.zeros(Kc.N_CAMERA_STATE)
-    cur = np.zeros(Ke.N_CURRENT_STATE)
-    fa = np.full(4, v.thrusters[F_STATIC])
-    acc = np.zeros(Km.N_ACC)
-    Km.metrics_reset(acc)
+    work = L.new_work(v.x0, v.thrusters)
+    x = work[L.W_X:L.W_X + 6]
+    out = work[L.W_OUT:L.W_OUT + N_CTRL_OUT]
+    pose = work[L.W_POSE:L.W_POSE + 3]
+    cs = work[L.W_CS:L.W_CS + Kc.N_CAMERA_STATE]
+    M.metrics_reset(work[L.W_ACC:L.W_ACC + M.N_ACC])
     met[M.M_DIVERGED_T] = np.nan
-    ok, k_done = True, 0
+    inner = getattr(controller, "output", None)
+    if inner is not None and np.shape(inner) != (N_CTRL_OUT,):
+        inner = None
+    diagnostics = getattr(controller, "diagnostics", None)
+    outcome, error, k_done = L.OUTCOME_COMPLETED, None, 0
     for k in range(n_steps):
         t = k * h
         r = v.reference[k]
         Kc.camera_measure(v.camera, cs, x, k, key_cam, pose)
-        if k == 0:
-            controller.reset(tuple(pose), r)
-        forces = controller.step(t, tuple(pose), r)
-        inner = getattr(controller, "output", None)
-        if inner is not None and len(inner) == N_CTRL_OUT:
-            out[:] = inner
-        out[:4] = forces
-        ed, eth = Km.metrics_update(acc, x, v.reference, k, out, t, h, ss_start, sp[L.SP_SETTLE_TOL],
-                                    v.thrusters[F_STATIC])
-        xs = x.copy()
-        vcx, vcy = L.advance_period(x, out, v.plant, v.thrusters, v.disturbance, v.propellers,
-                                    cur, fa, key_d, key_c, k, t, h, n_sub, tau_d)
-        if rec_every > 0 and k % rec_every == 0:
-            L.record_row(rec, k // rec_every, t, xs, v.reference, k, out, tau_d, ed, eth, fa, vcx,
-                         vcy, pose)
+        try:
+            p = (float(pose[0]), float(pose[1]), float(pose[2]))
+            if k == 0:
+                controller.reset(p, r)
+            forces = np.asarray(controller.step(t, p, r), dtype=np.float64)
+            if forces.shape != (4,):
+                raise ValueError(f"step() returned {forces.shape} forces, not 4")
+            out[:] = inner if inner is not None else np.nan
+            out[:4] = forces
+            if rec_every > 0 and k % rec_every == 0:
+                out[O_DIAG:] = diagnostics() if diagnostics is not None else np.nan
+        except Exception as exc:  # a controller's failure ends the run with its message
+            outcome, error = L.OUTCOME_CONTROLLER_ERROR, f"{type(exc).__name__}: {exc}"
+            break
+        code = L.finish_period(work, v.plant, v.thrusters, v.disturbance, v.propellers,
+                               v.reference, sp, key_d, key_c, k, rec, met)
         k_done = k + 1
         if progress and k_done % max(n_steps // 10, 1) == 0:
             progress(f"  t = {k_done * h:.0f} s of {n_steps * h:.0f} s")
-        if L.diverged(x, sp[L.SP_DIV_POS], sp[L.SP_DIV_VEL]):
-            ok = False
-            met[M.M_DIVERGED_T] = k_done * h
+        if code != L.RUNNING:
+            outcome = code
             break
-    Km.metrics_finalize(acc, met, k_done, ss_start, h)
-    return ok
+    M.metrics_finalize(work[L.W_ACC:L.W_ACC + M.N_ACC], met, k_done, int(sp[L.SP_SS_START]), h)
+    return outcome, error

@@ -7,7 +7,7 @@ import numpy as np
 
 from ._validate import choice, finite, nonnegative, positive
 from .errors import ConfigError
-from .kernels.thrust import allocate_kernel, wrench_kernel
+from .kernels.thrust import THRUSTERS, allocate_kernel, wrench_kernel
 
 __all__ = ["ThrusterParams", "Propellers", "Allocation", "allocate", "allocate_report", "wrench"]
 
@@ -41,8 +41,9 @@ class ThrusterParams:
                 f"f_min={self.f_min}, f_static={self.f_static}, f_max={self.f_max}")
 
     def as_array(self):
-        """Kernel vector ``[a, f_static, f_min, f_max]``."""
-        return np.array([self.a, self.f_static, self.f_min, self.f_max])
+        """Kernel vector (``bsrtrack.kernels.thrust.THRUSTERS``), packed by name."""
+        return THRUSTERS.pack({"a": self.a, "f_static": self.f_static, "f_min": self.f_min,
+                               "f_max": self.f_max})
 
     @property
     def surge_limit(self):
@@ -151,11 +152,8 @@ class Propellers:
     def as_array(self):
         """Kernel vector (``bsrtrack.kernels.actuators``)."""
         from .kernels import actuators as A
-        ap = np.zeros(A.N_ACT)
-        ap[A.AP_TAU], ap[A.AP_RATE], ap[A.AP_DEADZONE] = (self.time_constant, self.rate_limit,
-                                                          self.deadzone)
-        ap[A.AP_FAIL_INDEX] = self.fail_index - 1
-        ap[A.AP_FAIL_TIME] = self.fail_time
-        ap[A.AP_FAIL_MODE] = A.FAIL_DEAD if self.fail_mode == "dead" else A.FAIL_STUCK
-        ap[A.AP_FAIL_VALUE] = self.fail_value
-        return ap
+        return A.PROPELLERS.pack({
+            "tau": self.time_constant, "rate": self.rate_limit, "deadzone": self.deadzone,
+            "fail_index": self.fail_index - 1, "fail_time": self.fail_time,
+            "fail_mode": A.FAIL_DEAD if self.fail_mode == "dead" else A.FAIL_STUCK,
+            "fail_value": self.fail_value})

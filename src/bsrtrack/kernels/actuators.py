@@ -12,8 +12,13 @@ import math
 
 from numba import njit
 
-AP_TAU, AP_RATE, AP_DEADZONE, AP_FAIL_INDEX, AP_FAIL_TIME, AP_FAIL_MODE, AP_FAIL_VALUE = range(7)
-N_ACT = 7
+from .layout import Layout
+
+PROPELLERS = Layout("propellers",
+                    "tau rate deadzone fail_index fail_time fail_mode fail_value")
+AP_TAU, AP_RATE, AP_DEADZONE, AP_FAIL_INDEX, AP_FAIL_TIME, AP_FAIL_MODE, AP_FAIL_VALUE = (
+    PROPELLERS.at("tau rate deadzone fail_index fail_time fail_mode fail_value"))
+N_ACT = PROPELLERS.size
 FAIL_DEAD, FAIL_STUCK = 0, 1
 
 

@@ -19,6 +19,8 @@ from .common import sign
 
 ESO_EULER = 0
 ESO_ZOH = 1
+#: Forward Euler, advanced after the law with this step's input (``tracking.adrc_step``).
+ESO_TEXTBOOK = 2
 LAW_PD = 0
 LAW_FAL = 1
 
@@ -69,9 +71,9 @@ def td_update(v1, v2, v, r0, h0, h, v_max):
 def eso_gains(wo, h, method):
     """Observer gains ``(l1, l2, l3)`` of `eso_correct`.
 
-    ``ESO_EULER``: ``h beta`` with Gao's ``beta = (3 wo, 3 wo^2, wo^3)``, so
-    the update is explicit Euler of the continuous observer (poles at
-    ``1 - wo h``).
+    ``ESO_EULER`` and ``ESO_TEXTBOOK``: ``h beta`` with Gao's ``beta = (3 wo,
+    3 wo^2, wo^3)``, so the update is explicit Euler of the continuous
+    observer (poles at ``1 - wo h``).
     ``ESO_ZOH``: the current estimator of the ZOH-discretised model
     (Miklosovic and Gao 2006), ``(1 - b^3, 3/(2h) (1-b)^2 (1+b), (1-b)^3/h^2)``
     with ``b = exp(-wo h)``: a triple pole of the error dynamics at ``b``.
@@ -102,8 +104,16 @@ def eso_update(z1, z2, z3, y, u, b0, wo, h, method):
     """One step of the linear (bandwidth-parameterised) ESO.
 
     Observes ``y'' = f + b0 u`` with ``z = (y, y', f)``, from measurement
-    ``y`` at this step and the input ``u`` applied over the last step;
-    ``method`` is ``ESO_EULER`` or ``ESO_ZOH`` (see `eso_gains`).
+    ``y`` and input ``u``; ``method`` is ``ESO_EULER``, ``ESO_TEXTBOOK``
+    (the same forward-Euler update) or ``ESO_ZOH`` (see `eso_gains`).
+
+    ``ESO_ZOH`` predicts over the last period with ``u`` held and corrects
+    with ``y`` (a current estimator: ``y`` at step k, ``u`` the input of step
+    k-1, returns the estimate at step k).  The Euler update returns
+    ``z + h (A z + B u) + L (y - z1)``: fed ``y_k`` and ``u_{k-1}`` (as
+    ``ESO_EULER`` is in the tracking framework) it gives the estimate used
+    at step k; fed ``y_k`` and ``u_k`` after the law (``ESO_TEXTBOOK``) it
+    gives the estimate for step k+1.
 
     Returns ``(z1, z2, z3)``.
     """

@@ -11,14 +11,18 @@ camera (ratio 1, no noise, latency 0, no drops) reports the true pose.
 from numba import njit
 
 from .common import normal01, uniform01, wrap_angle
+from .layout import Layout
 
-CAM_RATIO, CAM_SX, CAM_SY, CAM_SPSI, CAM_LATENCY, CAM_DROP = range(6)
-N_CAM = 6
+CAMERA = Layout("camera", "ratio sx sy spsi latency dropout")
+CAM_RATIO, CAM_SX, CAM_SY, CAM_SPSI, CAM_LATENCY, CAM_DROP = CAMERA.at(
+    "ratio sx sy spsi latency dropout")
+N_CAM = CAMERA.size
 MAX_LATENCY = 15
 _RING = MAX_LATENCY + 1
 # State: held pose, samples taken, ring of (x, y, psi, delivered?) samples.
-CS_HELD, CS_COUNT, CS_RING = 0, 3, 4
-N_CAMERA_STATE = CS_RING + 4 * _RING
+CAMERA_STATE = Layout("camera state", [("held", 3), "count", ("ring", 4 * _RING)])
+CS_HELD, CS_COUNT, CS_RING = CAMERA_STATE.at("held count ring")
+N_CAMERA_STATE = CAMERA_STATE.size
 
 
 @njit(cache=True, error_model="numpy", inline="always")

@@ -1,65 +1,88 @@
-"""Dispatch to the compiled controllers by ``cp[0]``, their type code.
+"""Dispatch to the compiled controllers by their type code, the ``type`` field.
 
 Every compiled controller has ``*_reset(st, cp, x, y, psi, ref, k)`` and
 ``*_step(st, cp, q, x, y, psi, ref, k, out)`` (row ``k`` of the reference
 table ``ref``: indexing, not a row view, keeps threads off the table's
-reference count) with the outputs of
-``bsrtrack.kernels.tracking`` (``O_*``).  Parameter and state vectors are
-sized for the largest of them.
+reference count) with the outputs of ``bsrtrack.kernels.outputs``
+(``O_*``).  Each type has its own parameter and state tables
+(``ADRC_PARAMS``, ``PID_PARAMS``, ``SMC_PARAMS``; ``*_STATE``); every
+parameter table starts with ``type``, and the vectors are sized for the
+largest.
 """
 
 import numpy as np
 from numba import njit
 
-from .pid import N_PID_PARAMS, N_PID_STATE, pid_reset, pid_step
-from .smc import N_SMC_PARAMS, N_SMC_STATE, smc_reset, smc_step
-from .tracking import (  # noqa: F401
+from .layout import require
+from .outputs import N_DIAG, O_DIAG
+from .pid import N_PID_PARAMS, N_PID_STATE, PID_PARAMS, pid_reset, pid_step
+from .smc import N_SMC_PARAMS, N_SMC_STATE, SMC_PARAMS, smc_reset, smc_step
+from .tracking import (
+    ADRC_PARAMS,
     N_ADRC_PARAMS,
     N_ADRC_STATE,
-    N_CTRL_OUT,
-    N_DIAG,
-    O_DIAG,
     adrc_diag,
     adrc_reset,
     adrc_step,
 )
 
 TYPE_ADRC, TYPE_PID, TYPE_SMC = 0, 1, 2
+#: Parameter table of each type code.
+PARAMS = {TYPE_ADRC: ADRC_PARAMS, TYPE_PID: PID_PARAMS, TYPE_SMC: SMC_PARAMS}
 N_CTRL_PARAMS = 64
 N_CTRL_STATE = 32
-assert max(N_ADRC_PARAMS, N_PID_PARAMS, N_SMC_PARAMS) <= N_CTRL_PARAMS
-assert max(N_ADRC_STATE, N_PID_STATE, N_SMC_STATE) <= N_CTRL_STATE
+CP_TYPE = 0
+for _layout in PARAMS.values():
+    require(_layout["type"] == CP_TYPE, f"{_layout.name}: 'type' must be the first field")
+require(max(N_ADRC_PARAMS, N_PID_PARAMS, N_SMC_PARAMS) <= N_CTRL_PARAMS,
+        f"controller parameters need {max(N_ADRC_PARAMS, N_PID_PARAMS, N_SMC_PARAMS)} slots, "
+        f"N_CTRL_PARAMS is {N_CTRL_PARAMS}")
+require(max(N_ADRC_STATE, N_PID_STATE, N_SMC_STATE) <= N_CTRL_STATE,
+        f"controller state needs {max(N_ADRC_STATE, N_PID_STATE, N_SMC_STATE)} slots, "
+        f"N_CTRL_STATE is {N_CTRL_STATE}")
 
 
 @njit(cache=True, error_model="numpy")
 def controller_reset(st, cp, x, y, psi, ref, k):
-    """Initialise the controller of type ``cp[0]`` from the first pose and ``ref[k]``."""
-    kind = int(cp[0])
-    if kind == TYPE_PID:
+    """Initialise the controller of type ``cp[CP_TYPE]`` from the first pose and ``ref[k]``.
+
+    Returns False for an unknown type code (nothing is run).
+    """
+    kind = cp[CP_TYPE]
+    if kind == TYPE_ADRC:
+        adrc_reset(st, cp, x, y, psi, ref, k)
+    elif kind == TYPE_PID:
         pid_reset(st, cp, x, y, psi, ref, k)
     elif kind == TYPE_SMC:
         smc_reset(st, cp, x, y, psi, ref, k)
     else:
-        adrc_reset(st, cp, x, y, psi, ref, k)
+        return False
+    return True
 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def controller_step(st, cp, q, x, y, psi, ref, k, out):
-    """One control period of the controller of type ``cp[0]``."""
-    kind = int(cp[0])
-    if kind == TYPE_PID:
+    """One control period of the controller of type ``cp[CP_TYPE]``.
+
+    Returns False for an unknown type code (``out`` is left as it was).
+    """
+    kind = cp[CP_TYPE]
+    if kind == TYPE_ADRC:
+        adrc_step(st, cp, q, x, y, psi, ref, k, out)
+    elif kind == TYPE_PID:
         pid_step(st, cp, q, x, y, psi, ref, k, out)
     elif kind == TYPE_SMC:
         smc_step(st, cp, q, x, y, psi, ref, k, out)
     else:
-        adrc_step(st, cp, q, x, y, psi, ref, k, out)
+        return False
+    return True
 
 
 @njit(cache=True, error_model="numpy")
 def controller_diag(st, cp, out):
     """Controller internals into ``out[O_DIAG:]`` for a trace row (ADRC: TD and
     ESO states; NaN for controllers that have none)."""
-    if int(cp[0]) == TYPE_ADRC:
+    if cp[CP_TYPE] == TYPE_ADRC:
         adrc_diag(st, out)
     else:
         for j in range(N_DIAG):

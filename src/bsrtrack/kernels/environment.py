@@ -18,17 +18,24 @@ import math
 from numba import njit
 
 from .common import normal01, uniform01
+from .layout import Layout
 
-DP_AMP_U, DP_AMP_V, DP_AMP_R, DP_HOLD = range(4)
-DP_CUR_X, DP_CUR_Y, DP_GM_SIGMA, DP_GM_TAU = range(4, 8)
-DP_WAVE_U, DP_WAVE_V, DP_WAVE_R, DP_WAVE_OMEGA, DP_WAVE_PHASE = range(8, 13)
-DP_N_EVENTS = 13
-DP_EVENTS = 14
-EV_KIND, EV_T0, EV_DURATION, EV_TU, EV_TV, EV_TR = range(6)
-N_EVENT = 6
+EVENT = Layout("disturbance event", "kind t0 duration tu tv tr")
+EV_KIND, EV_T0, EV_DURATION, EV_TU, EV_TV, EV_TR = EVENT.at("kind t0 duration tu tv tr")
+N_EVENT = EVENT.size
 MAX_EVENTS = 8
 EVENT_STEP, EVENT_IMPULSE = 0, 1
-N_DIST = DP_EVENTS + N_EVENT * MAX_EVENTS
+DISTURBANCE = Layout("disturbance", [
+    "amp_u", "amp_v", "amp_r", "hold", "cur_x", "cur_y", "gm_sigma", "gm_tau",
+    "wave_u", "wave_v", "wave_r", "wave_omega", "wave_phase", "n_events",
+    ("events", N_EVENT * MAX_EVENTS),
+])
+DP_AMP_U, DP_AMP_V, DP_AMP_R, DP_HOLD = DISTURBANCE.at("amp_u amp_v amp_r hold")
+DP_CUR_X, DP_CUR_Y, DP_GM_SIGMA, DP_GM_TAU = DISTURBANCE.at("cur_x cur_y gm_sigma gm_tau")
+DP_WAVE_U, DP_WAVE_V, DP_WAVE_R, DP_WAVE_OMEGA, DP_WAVE_PHASE = DISTURBANCE.at(
+    "wave_u wave_v wave_r wave_omega wave_phase")
+DP_N_EVENTS, DP_EVENTS = DISTURBANCE.at("n_events events")
+N_DIST = DISTURBANCE.size
 
 # Current state: the Gauss-Markov fluctuation per axis.
 N_CURRENT_STATE = 2

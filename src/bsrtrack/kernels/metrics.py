@@ -1,8 +1,8 @@
 """Tracking metrics accumulated on the fly, one control period at a time.
 
 ``metrics_update`` adds period ``k`` to an accumulator ``acc`` (``A_*``) and
-``metrics_finalize`` turns it into the metric vector ``met`` (``M_*``, named
-by ``METRIC_NAMES``), so a batch of runs needs no trace memory.  Errors use
+``metrics_finalize`` turns it into the metric vector ``met`` (``METRICS``:
+``M_*``, named by ``METRIC_NAMES``), so a batch of runs needs no trace memory.  Errors use
 the true state: ``e_d`` is the distance to the reference point and
 ``e_theta = wrap(psi_r - psi)`` with ``psi_r`` the path heading.  ``*_ss``
 are over the periods from ``ss_start`` (the final window).
@@ -14,23 +14,33 @@ import numpy as np
 from numba import njit
 
 from .common import wrap_angle
+from .layout import Layout
+from .outputs import O_F1, O_SCALE
 from .reference import PSIR, VXR, VYR, XR, YR
-from .tracking import O_F1, O_SCALE
 
+ACCUMULATOR = Layout("metric accumulator", [
+    "sum_ed_ss", "sum_eth_ss", "sum_u_ss", "sum_vref_ss", "max_ed_ss", "max_eth_ss",
+    "max_eth", "sum_ed2", "iae", "itae", "effort", "tv", "nsat", "last_above", "ed",
+    ("fprev", 4),  # last period's forces
+])
 (A_SUM_ED_SS, A_SUM_ETH_SS, A_SUM_U_SS, A_SUM_VREF_SS, A_MAX_ED_SS, A_MAX_ETH_SS, A_MAX_ETH,
- A_SUM_ED2, A_IAE, A_ITAE, A_EFFORT, A_TV, A_NSAT, A_LAST_ABOVE, A_ED) = range(15)
-A_FPREV = 15  # 4 entries: last period's forces
-N_ACC = 19
+ A_SUM_ED2, A_IAE, A_ITAE, A_EFFORT, A_TV, A_NSAT, A_LAST_ABOVE, A_ED, A_FPREV) = ACCUMULATOR.at(
+    "sum_ed_ss sum_eth_ss sum_u_ss sum_vref_ss max_ed_ss max_eth_ss max_eth sum_ed2 iae itae "
+    "effort tv nsat last_above ed fprev")
+N_ACC = ACCUMULATOR.size
 
-(M_ED_SS, M_ETH_SS_MEAN, M_ETH_SS_MAX, M_SURGE_SS, M_VREF_SS, M_ED_SS_MAX,
- M_SAT_FRAC, M_ED_RMSE, M_IAE, M_ITAE, M_ETH_MAX, M_EFFORT, M_SMOOTHNESS,
- M_SETTLE, M_ED_FINAL, M_STEPS_DONE, M_DIVERGED_T) = range(17)
-N_MET = 17
-METRIC_NAMES = (
+METRICS = Layout("metrics", [
     "ed_ss", "etheta_ss_mean", "etheta_ss_max", "surge_ss", "v_ref", "ed_ss_max",
     "saturated_fraction", "ed_rmse", "iae", "itae", "etheta_max", "effort",
     "smoothness", "settling_time", "ed_final", "steps_done", "diverged_t",
-)
+])
+(M_ED_SS, M_ETH_SS_MEAN, M_ETH_SS_MAX, M_SURGE_SS, M_VREF_SS, M_ED_SS_MAX,
+ M_SAT_FRAC, M_ED_RMSE, M_IAE, M_ITAE, M_ETH_MAX, M_EFFORT, M_SMOOTHNESS,
+ M_SETTLE, M_ED_FINAL, M_STEPS_DONE, M_DIVERGED_T) = METRICS.at(
+    "ed_ss etheta_ss_mean etheta_ss_max surge_ss v_ref ed_ss_max saturated_fraction ed_rmse "
+    "iae itae etheta_max effort smoothness settling_time ed_final steps_done diverged_t")
+N_MET = METRICS.size
+METRIC_NAMES = METRICS.names
 
 
 @njit(cache=True, error_model="numpy")

@@ -9,8 +9,13 @@ import math
 
 from numba import njit
 
-M11, M22, M33, D11, D22, D33 = range(6)
-N_PLANT = 6
+from .layout import Layout
+
+PLANT = Layout("plant", "m11 m22 m33 d11 d22 d33")
+M11, M22, M33, D11, D22, D33 = PLANT.at("m11 m22 m33 d11 d22 d33")
+N_PLANT = PLANT.size
+#: The plant state ``x`` (the kernels read it by position, ``x[0] .. x[5]``).
+STATE = Layout("plant state", "x y psi u v r")
 
 
 @njit(cache=True, error_model="numpy")

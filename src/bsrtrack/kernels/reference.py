@@ -5,5 +5,8 @@ Columns: position ``xr, yr`` [m], velocity ``vxr, vyr`` [m/s], acceleration
 rate ``rr`` [rad/s].
 """
 
-XR, YR, VXR, VYR, AXR, AYR, PSIR, RR = range(8)
-N_REF = 8
+from .layout import Layout
+
+REFERENCE = Layout("reference row", "xr yr vxr vyr axr ayr psir rr")
+XR, YR, VXR, VYR, AXR, AYR, PSIR, RR = REFERENCE.at("xr yr vxr vyr axr ayr psir rr")
+N_REF = REFERENCE.size

@@ -7,8 +7,11 @@ Allocator parameter vector ``q`` (see ``bsrtrack.thrusters.ThrusterParams``)::
 
 from numba import njit
 
-A_ARM, F_STATIC, F_MIN, F_MAX = range(4)
-N_THRUST = 4
+from .layout import Layout
+
+THRUSTERS = Layout("thrusters", "a f_static f_min f_max")
+A_ARM, F_STATIC, F_MIN, F_MAX = THRUSTERS.at("a f_static f_min f_max")
+N_THRUST = THRUSTERS.size
 
 
 @njit(cache=True, error_model="numpy")

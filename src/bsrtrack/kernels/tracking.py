@@ -1,63 +1,90 @@
 """The paper's tracking framework (Section III): X, Y and yaw ADRCs.
 
-Controller parameters ``cp`` are a flat float64 vector: ``cp[0]`` is the
-controller type (``bsrtrack.kernels.controllers``), then three channel
-blocks (X, Y, yaw; ``CH_*`` offsets, fields ``R0 .. L3``) and the global
-options (``G_*``).  Controller state ``st`` is a flat vector (``S_*``).
-``bsrtrack.controller`` builds both from dataclasses.
+Controller parameters ``cp`` follow the field table ``ADRC_PARAMS``: the
+controller type (``bsrtrack.kernels.controllers``), three channel blocks
+(``x``, ``y``, ``yaw``, each an ``ADRC_CHANNEL``: offsets ``CH_*``, fields
+``AC_*``) and the global options (``G_*``).  Controller state ``st``
+follows ``ADRC_STATE`` (``S*``).  ``bsrtrack.controller`` packs both by
+field name from dataclasses.
 """
 
 import math
 
 from numba import njit
 
-from .adrc import eso_correct, eso_gains, feedback, td_update
+from .adrc import ESO_TEXTBOOK, eso_correct, eso_gains, feedback, td_update
 from .common import wrap_angle
 from .guidance import unwrap, unwrap_reset, yaw_reference
+from .layout import Layout
+from .outputs import (  # noqa: F401  (re-exported: every controller's outputs)
+    DIAGNOSTICS,
+    N_CTRL_OUT,
+    N_DIAG,
+    O_DIAG,
+    O_F1,
+    O_PSI_D,
+    O_SCALE,
+    O_TAU_R,
+    O_TAU_R_DEM,
+    O_TAU_U,
+    O_TAU_U_DEM,
+)
 from .reference import AXR, AYR, RR, VXR, VYR, XR, YR
 from .thrust import A_ARM, allocate_kernel, wrench_kernel
 
-# Channel block fields; L1-L3 are the ESO gains, filled by `fill_eso_gains`.
-R0, H0, TD_H, VMAX, KP, KD, WO, B0, LAW, A1, A2, DELTA, L1, L2, L3 = range(15)
-N_CHANNEL = 15
-CH_X, CH_Y, CH_YAW = 1, 1 + N_CHANNEL, 1 + 2 * N_CHANNEL
-# Global options.
-G_H = 1 + 3 * N_CHANNEL  # control period [s]
-G_ESO_METHOD = G_H + 1  # ESO_EULER or ESO_ZOH
-G_ESO_INPUT = G_H + 2  # INPUT_APPLIED or INPUT_COMMANDED
-G_YAW_MODE = G_H + 3  # guidance.YAW_AZIMUTH or YAW_LOS
-G_LOS_GAIN = G_H + 4  # kb [1/s]
-G_TD_INIT = G_H + 5  # TD_INIT_MEASURED or TD_INIT_REFERENCE
-G_FEEDFORWARD = G_H + 6  # 1: track the reference with its velocity and acceleration
-G_SIDESLIP = G_H + 7  # 1: steer the course, not the heading (ESO sideslip estimate)
-G_YAW_FF = G_H + 8  # 1: yaw tracks its reference directly, with the path heading rate
-N_ADRC_PARAMS = G_H + 9
+# One channel's block (Table II); L1-L3 are the ESO gains, filled by `fill_eso_gains`.
+ADRC_CHANNEL = Layout("ADRC channel",
+                      "r0 h0 td_h v_max kp kd wo b0 law a1 a2 delta l1 l2 l3")
+(AC_R0, AC_H0, AC_TD_H, AC_VMAX, AC_KP, AC_KD, AC_WO, AC_B0, AC_LAW, AC_A1, AC_A2, AC_DELTA,
+ AC_L1, AC_L2, AC_L3) = ADRC_CHANNEL.at("r0 h0 td_h v_max kp kd wo b0 law a1 a2 delta l1 l2 l3")
+N_CHANNEL = ADRC_CHANNEL.size
+ADRC_PARAMS = Layout("ADRC parameters", [
+    "type", ("x", ADRC_CHANNEL), ("y", ADRC_CHANNEL), ("yaw", ADRC_CHANNEL),
+    "h",            # control period [s]
+    "eso_method",   # ESO_EULER, ESO_ZOH or ESO_TEXTBOOK
+    "eso_input",    # INPUT_APPLIED or INPUT_COMMANDED
+    "yaw_mode",     # guidance.YAW_AZIMUTH or YAW_LOS
+    "los_gain",     # kb [1/s]
+    "td_init",      # TD_INIT_MEASURED or TD_INIT_REFERENCE
+    "feedforward",  # 1: track the reference with its velocity and acceleration
+    "sideslip",     # 1: steer the course, not the heading (ESO sideslip estimate)
+    "yaw_ff",       # 1: yaw tracks its reference directly, with the path heading rate
+])
+CH_X, CH_Y, CH_YAW = ADRC_PARAMS.at("x y yaw")
+(G_H, G_ESO_METHOD, G_ESO_INPUT, G_YAW_MODE, G_LOS_GAIN, G_TD_INIT, G_FEEDFORWARD, G_SIDESLIP,
+ G_YAW_FF) = ADRC_PARAMS.at("h eso_method eso_input yaw_mode los_gain td_init feedforward "
+                            "sideslip yaw_ff")
+N_ADRC_PARAMS = ADRC_PARAMS.size
 
 INPUT_APPLIED, INPUT_COMMANDED = 0, 1
 MAX_SLIP = 0.3  # [rad] largest sideslip the compensation believes
 TD_INIT_MEASURED, TD_INIT_REFERENCE = 0, 1
 
-# State: per channel [v1, v2, z1, z2, z3] (TD outputs, ESO estimates).
-V1, V2, Z1, Z2, Z3 = range(5)
-SX, SY, SYAW = 0, 5, 10
-S_REF_LAST, S_REF_UNWRAP, S_PSI_LAST, S_PSI_UNWRAP = 15, 16, 17, 18
-S_UX, S_UY, S_UR = 19, 20, 21
-N_ADRC_STATE = 22
+# State: per channel the TD outputs and ESO estimates, then the unwrapping
+# of the yaw reference and of the heading, and the last inputs to the ESOs.
+ADRC_CHANNEL_STATE = Layout("ADRC channel state", "v1 v2 z1 z2 z3")
+V1, V2, Z1, Z2, Z3 = ADRC_CHANNEL_STATE.at("v1 v2 z1 z2 z3")
+ADRC_STATE = Layout("ADRC state", [
+    ("x", ADRC_CHANNEL_STATE), ("y", ADRC_CHANNEL_STATE), ("yaw", ADRC_CHANNEL_STATE),
+    "ref_last", "ref_unwrap", "psi_last", "psi_unwrap", "ux", "uy", "ur",
+])
+SX, SY, SYAW = ADRC_STATE.at("x y yaw")
+S_REF_LAST, S_REF_UNWRAP, S_PSI_LAST, S_PSI_UNWRAP = ADRC_STATE.at(
+    "ref_last ref_unwrap psi_last psi_unwrap")
+S_UX, S_UY, S_UR = ADRC_STATE.at("ux uy ur")
+N_ADRC_STATE = ADRC_STATE.size
 
-# Outputs of one step (shared by every controller type).  The first four
-# are the propeller forces [N], so the allocator writes into ``out`` directly.
-O_F1 = 0
-O_TAU_U_DEM, O_TAU_R_DEM, O_TAU_U, O_TAU_R, O_SCALE, O_PSI_D = 4, 5, 6, 7, 8, 9
-O_DIAG = 10  # 16 controller internals for the trace (ADRC: TD and ESO states)
-N_DIAG = 16
-N_CTRL_OUT = O_DIAG + N_DIAG
+# Where `adrc_diag` puts each channel's TD and ESO states among the internals.
+_D_TD = tuple(DIAGNOSTICS.block(f"td_{c}1 td_{c}2") for c in ("x", "y", "psi"))
+_D_ESO = tuple(DIAGNOSTICS.block(f"eso_{c}1 eso_{c}2 eso_{c}3") for c in ("x", "y", "psi"))
+_D_PSI = DIAGNOSTICS["psi_unwrapped"]
 
 
 @njit(cache=True, error_model="numpy")
 def fill_eso_gains(cp):
     """Compute each channel's ESO gains from its ``WO``, the period and the method."""
     for c in (CH_X, CH_Y, CH_YAW):
-        cp[c + L1], cp[c + L2], cp[c + L3] = eso_gains(cp[c + WO], cp[G_H], cp[G_ESO_METHOD])
+        cp[c + AC_L1], cp[c + AC_L2], cp[c + AC_L3] = eso_gains(cp[c + AC_WO], cp[G_H], cp[G_ESO_METHOD])
 
 
 @njit(cache=True, error_model="numpy")
@@ -95,18 +122,17 @@ def adrc_reset(st, cp, x, y, psi, ref, k):
         start = (ref[k, XR], ref[k, YR], st[S_REF_UNWRAP])
     else:
         start = measured
-    for c in range(3):
-        s = 5 * c
+    for c, s in enumerate((SX, SY, SYAW)):
         st[s + V1] = start[c]
         st[s + Z1] = measured[c]
 
 
 @njit(cache=True, error_model="numpy")
-def _observe(st, s, cp, c, y, u_prev):
-    """ESO update of one channel from measurement ``y`` and last input."""
+def _observe(st, s, cp, c, y, u):
+    """ESO update of one channel from measurement ``y`` and input ``u`` (see `adrc_step`)."""
     z1, z2, z3 = eso_correct(
-        st[s + Z1], st[s + Z2], st[s + Z3], y, u_prev, cp[c + B0], cp[G_H], cp[G_ESO_METHOD],
-        cp[c + L1], cp[c + L2], cp[c + L3],
+        st[s + Z1], st[s + Z2], st[s + Z3], y, u, cp[c + AC_B0], cp[G_H], cp[G_ESO_METHOD],
+        cp[c + AC_L1], cp[c + AC_L2], cp[c + AC_L3],
     )
     st[s + Z1], st[s + Z2], st[s + Z3] = z1, z2, z3
 
@@ -118,15 +144,15 @@ def _control(st, s, cp, c, v, dv, a_ff, wrap_error):
     ``dv`` is added to the TD's rate and ``a_ff`` to the virtual control
     (both zero in the paper's framework).
     """
-    v1, v2 = td_update(st[s + V1], st[s + V2], v, cp[c + R0], cp[c + H0], cp[c + TD_H],
-                       cp[c + VMAX])
+    v1, v2 = td_update(st[s + V1], st[s + V2], v, cp[c + AC_R0], cp[c + AC_H0],
+                       cp[c + AC_TD_H], cp[c + AC_VMAX])
     st[s + V1], st[s + V2] = v1, v2
     e1 = v1 - st[s + Z1]
     if wrap_error:
         e1 = wrap_angle(e1)
-    u0 = feedback(e1, v2 + dv - st[s + Z2], cp[c + KP], cp[c + KD], cp[c + LAW], cp[c + A1],
-                  cp[c + A2], cp[c + DELTA]) + a_ff
-    return (u0 - st[s + Z3]) / cp[c + B0]
+    u0 = feedback(e1, v2 + dv - st[s + Z2], cp[c + AC_KP], cp[c + AC_KD], cp[c + AC_LAW],
+                  cp[c + AC_A1], cp[c + AC_A2], cp[c + AC_DELTA]) + a_ff
+    return (u0 - st[s + Z3]) / cp[c + AC_B0]
 
 
 @njit(cache=True, error_model="numpy")
@@ -138,9 +164,9 @@ def _feedforward_control(st, s, cp, c, pos, vel, acc, wrap_error):
     e1 = pos - st[s + Z1]
     if wrap_error:
         e1 = wrap_angle(e1)
-    u0 = feedback(e1, vel - st[s + Z2], cp[c + KP], cp[c + KD], cp[c + LAW], cp[c + A1],
-                  cp[c + A2], cp[c + DELTA]) + acc
-    return (u0 - st[s + Z3]) / cp[c + B0]
+    u0 = feedback(e1, vel - st[s + Z2], cp[c + AC_KP], cp[c + AC_KD], cp[c + AC_LAW],
+                  cp[c + AC_A1], cp[c + AC_A2], cp[c + AC_DELTA]) + acc
+    return (u0 - st[s + Z3]) / cp[c + AC_B0]
 
 
 @njit(cache=True, error_model="numpy")
@@ -163,12 +189,28 @@ def adrc_step(st, cp, q, x, y, psi, ref, k, out):
         Row of ``ref`` for this step.
     out : ndarray, shape (N_CTRL_OUT,)
         Receives the propeller forces, the demanded and applied wrench, the
-        allocator's scale, the yaw reference and the TD/ESO states.
+        allocator's scale and the yaw reference.
+
+    Notes
+    -----
+    Which measurement and input the ESOs use at step k (``G_ESO_METHOD``),
+    with ``y_k`` the pose measured at step k and ``u_k`` the input computed
+    at step k:
+
+    - ``ESO_ZOH``, ``ESO_EULER``: the ESOs first take ``y_k`` and
+      ``u_{k-1}`` (the input held over the last period) to form the
+      estimate ``z_k``; the law then uses ``z_k``.
+    - ``ESO_TEXTBOOK``: the law uses ``z_k``, the estimate formed at step
+      k-1 (from ``y_{k-1}`` and ``u_{k-1}``); the ESOs then advance by
+      forward Euler with ``y_k`` and ``u_k`` to ``z_{k+1}``: the order of
+      most ADRC papers' code, which leaves the law one measurement behind.
     """
     psi_c = unwrap(st, S_PSI_LAST, S_PSI_UNWRAP, psi)
-    _observe(st, SX, cp, CH_X, x, st[S_UX])  # eq. 9-10
-    _observe(st, SY, cp, CH_Y, y, st[S_UY])  # eq. 14-15
-    _observe(st, SYAW, cp, CH_YAW, psi_c, st[S_UR])  # eq. 17-18
+    textbook = cp[G_ESO_METHOD] == ESO_TEXTBOOK
+    if not textbook:
+        _observe(st, SX, cp, CH_X, x, st[S_UX])  # eq. 9-10
+        _observe(st, SY, cp, CH_Y, y, st[S_UY])  # eq. 14-15
+        _observe(st, SYAW, cp, CH_YAW, psi_c, st[S_UR])  # eq. 17-18
     target = _yaw_target(st, cp, x, y, ref, k)
     ref_c = unwrap(st, S_REF_LAST, S_REF_UNWRAP, target)
     if cp[G_FEEDFORWARD] == 1.0:
@@ -190,6 +232,10 @@ def adrc_step(st, cp, q, x, y, psi, ref, k, out):
     else:
         # What the allocator actually delivers, projected on X and Y (eq. 10, 15).
         st[S_UX], st[S_UY], st[S_UR] = c * tu_app, s * tu_app, tr_app
+    if textbook:
+        _observe(st, SX, cp, CH_X, x, st[S_UX])
+        _observe(st, SY, cp, CH_Y, y, st[S_UY])
+        _observe(st, SYAW, cp, CH_YAW, psi_c, st[S_UR])
     out[O_TAU_U_DEM] = tau_u
     out[O_TAU_R_DEM] = tau_r
     out[O_TAU_U] = tu_app
@@ -201,11 +247,9 @@ def adrc_step(st, cp, q, x, y, psi, ref, k, out):
 @njit(cache=True, error_model="numpy")
 def adrc_diag(st, out):
     """TD outputs, ESO estimates and unwrapped psi into ``out[O_DIAG:]`` (for traces)."""
-    j = O_DIAG
-    for ch in (SX, SY, SYAW):
-        out[j], out[j + 1] = st[ch + V1], st[ch + V2]
-        j += 2
-    for ch in (SX, SY, SYAW):
-        out[j], out[j + 1], out[j + 2] = st[ch + Z1], st[ch + Z2], st[ch + Z3]
-        j += 3
-    out[j] = st[S_PSI_UNWRAP]
+    for c, s in enumerate((SX, SY, SYAW)):
+        d = O_DIAG + _D_TD[c]
+        out[d], out[d + 1] = st[s + V1], st[s + V2]
+        d = O_DIAG + _D_ESO[c]
+        out[d], out[d + 1], out[d + 2] = st[s + Z1], st[s + Z2], st[s + Z3]
+    out[O_DIAG + _D_PSI] = st[S_PSI_UNWRAP]
