@@ -12,7 +12,7 @@ from bsrtrack import load_scenario, simulate
 from bsrtrack.kernels import loop as L
 from bsrtrack.kernels.layout import Layout, LayoutError
 from bsrtrack.kernels.outputs import OUTPUTS
-from bsrtrack.kernels.tracking import ADRC_PARAMS, AC_WO, CH_YAW
+from bsrtrack.kernels.tracking import AC_WO, ADRC_PARAMS, CH_YAW
 
 
 def test_offsets_follow_the_table_by_name():
