@@ -183,12 +183,14 @@ def test_textbook_eso_law_uses_the_previous_estimate_then_advances_with_this_inp
     assert not np.array_equal(f1["euler"], f1["textbook"])
 
 
-@pytest.mark.parametrize("eso", ["zoh", "euler", "textbook"])
-def test_each_eso_timing_tracks_the_straight_line(eso):
-    res = simulate(load_scenario("paper-straight-los", [f"controller.eso=\"{eso}\""]))
+# Final-window e_d [m] of paper-straight-los, seed 0, from `python bench/eso_timing.py`
+# (docs/paper-notes.md): the textbook order equals ZOH here to 1e-4 m, Euler lags 3 mm.
+@pytest.mark.parametrize("eso, ed_ss", [("zoh", 0.0870), ("euler", 0.0900), ("textbook", 0.0870)])
+def test_each_eso_timing_on_the_straight_line(eso, ed_ss):
+    res = simulate(load_scenario("paper-straight-los", [f"controller.eso=\"{eso}\""]),
+                   record_every=0)
     assert res.success
-    # All three keep the paper-straight-los reading near its 0.087 m (docs/paper-notes.md).
-    assert res.metrics["ed_ss"] == pytest.approx(0.087, abs=0.01)
+    assert res.metrics["ed_ss"] == pytest.approx(ed_ss, abs=1e-4)
 
 
 def test_batch_returns_outcome_codes():

@@ -15,6 +15,7 @@ from ._validate import choice, nonnegative, positive
 from .adrc import ESO_METHODS
 from .errors import ConfigError
 from .kernels import controllers as KC
+from .kernels import outputs as KO
 from .kernels import tracking as K
 from .kernels.adrc import LAW_FAL, LAW_PD
 from .kernels.guidance import YAW_AZIMUTH, YAW_LOS
@@ -223,7 +224,7 @@ class CompiledController:
         self.params = config.as_array(self.period, model)
         self.q = self.thrusters.as_array()
         self.state = np.zeros(KC.N_CTRL_STATE)
-        self.output = np.zeros(K.N_CTRL_OUT)
+        self.output = np.zeros(KO.N_CTRL_OUT)
         self._row = np.zeros((1, N_REF))
         self._initialised = False
 
@@ -265,22 +266,22 @@ class CompiledController:
         controllers that have none.  What a trace records.
         """
         KC.controller_diag(self.state, self.params, self.output)
-        return self.output[K.O_DIAG:].copy()
+        return self.output[KO.O_DIAG:].copy()
 
     @property
     def demanded_wrench(self):
         """``(tau_u, tau_r)`` asked of the allocator at the last step [N, N m]."""
-        return self.output[K.O_TAU_U_DEM], self.output[K.O_TAU_R_DEM]
+        return self.output[KO.O_TAU_U_DEM], self.output[KO.O_TAU_R_DEM]
 
     @property
     def applied_wrench(self):
         """``(tau_u, tau_r)`` the propellers deliver after allocation [N, N m]."""
-        return self.output[K.O_TAU_U], self.output[K.O_TAU_R]
+        return self.output[KO.O_TAU_U], self.output[KO.O_TAU_R]
 
     @property
     def scale(self):
         """Allocator scale at the last step (1.0: demand was feasible)."""
-        return self.output[K.O_SCALE]
+        return self.output[KO.O_SCALE]
 
 
 class ADRCController(CompiledController):

@@ -23,8 +23,7 @@ import numpy as np
 from ._validate import nonnegative, positive
 from .errors import BsrtrackError, ConfigError
 from .kernels.guidance import filtered_rate
-from .kernels.reference import VXR, VYR, XR, YR
-from .kernels.tracking import (
+from .kernels.outputs import (
     N_CTRL_OUT,
     O_PSI_D,
     O_SCALE,
@@ -33,6 +32,7 @@ from .kernels.tracking import (
     O_TAU_U,
     O_TAU_U_DEM,
 )
+from .kernels.reference import VXR, VYR, XR, YR
 from .model import BSRParams
 from .thrusters import ThrusterParams
 

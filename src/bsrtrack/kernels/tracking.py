@@ -16,12 +16,9 @@ from .adrc import ESO_TEXTBOOK, eso_correct, eso_gains, feedback, td_update
 from .common import wrap_angle
 from .guidance import unwrap, unwrap_reset, yaw_reference
 from .layout import Layout
-from .outputs import (  # noqa: F401  (re-exported: every controller's outputs)
+from .outputs import (
     DIAGNOSTICS,
-    N_CTRL_OUT,
-    N_DIAG,
     O_DIAG,
-    O_F1,
     O_PSI_D,
     O_SCALE,
     O_TAU_R,

@@ -1,0 +1,145 @@
+"""Closed-loop speed of this tree against an earlier revision, side by side in one process.
+
+    python bench/loop_speed.py --before 1f5fede [--out loop-speed.md]
+
+The earlier revision's package is taken from git (``git archive``) into a
+temporary folder and imported as ``bsrtrack_before``, next to ``bsrtrack``
+from this tree; both compile their own kernels.  Then, interleaved (A, B,
+A, B, ...) so that the load of a shared machine falls on both alike:
+
+- one ``paper-circle`` run with its full trace (``simulate``), median of
+  ``--repeat`` runs;
+- a metrics-only batch (``simulate_batch``) on 1 and on 2 threads, best of
+  ``--repeat``.
+
+It also checks that both revisions give the same trace in every column
+they share (bit for bit), so a speed-up is not a change of behaviour.
+"""
+
+import argparse
+import importlib
+import statistics
+import subprocess
+import sys
+import tarfile
+import tempfile
+import time
+from io import BytesIO
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def import_revision(rev, folder):
+    """The package ``src/bsrtrack`` of git revision ``rev``, imported as ``bsrtrack_before``."""
+    blob = subprocess.run(["git", "archive", rev, "src/bsrtrack"], cwd=ROOT, check=True,
+                          capture_output=True).stdout
+    with tarfile.open(fileobj=BytesIO(blob)) as tar:
+        tar.extractall(folder, filter="data")
+    (Path(folder) / "src" / "bsrtrack").rename(Path(folder) / "bsrtrack_before")
+    sys.path.insert(0, str(folder))
+    return importlib.import_module("bsrtrack_before")
+
+
+def timed(fn):
+    """(wall, CPU) seconds of one call: CPU time is what a loaded machine distorts least."""
+    t, c = time.perf_counter(), time.process_time()
+    fn()
+    return time.perf_counter() - t, time.process_time() - c
+
+
+def kernel_call(pkg, sc, record_every):
+    """``run_closed_loop`` alone on prepared vectors (no Python around it)."""
+    from numpy import empty, zeros
+    L = importlib.import_module(pkg.__name__ + ".kernels.loop")
+    v = importlib.import_module(pkg.__name__ + ".simulation").scenario_vectors(sc, record_every)
+    n_rec = sc.simulation.n_steps if record_every else 0
+    rec, met = empty((n_rec, L.N_TRACE)), zeros(64)
+
+    def call():
+        L.run_closed_loop(v.x0, v.plant, v.thrusters, v.disturbance, v.camera, v.propellers,
+                          v.reference, v.controller, v.sim, v.seed, rec, met)
+    return call
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--before", required=True, help="git revision to compare against")
+    ap.add_argument("--repeat", type=int, default=7)
+    ap.add_argument("--runs", type=int, default=1000, help="runs per batch")
+    ap.add_argument("--out", help="also write the Markdown table here")
+    args = ap.parse_args()
+
+    import bsrtrack as after
+    with tempfile.TemporaryDirectory() as tmp:
+        before = import_revision(args.before, tmp)
+        pkgs = {"before": before, "after": after}
+        scs = {k: p.load_scenario("paper-circle") for k, p in pkgs.items()}
+        steps = scs["after"].simulation.n_steps
+
+        # Same behaviour: every shared column bit for bit.
+        res = {k: pkgs[k].simulate(scs[k]) for k in pkgs}
+        shared = [n for n in res["before"].names if n in res["after"].names]
+        differ = [n for n in shared
+                  if not np.array_equal(res["before"][n], res["after"][n], equal_nan=True)]
+        for k in pkgs:  # compile the batch kernels
+            pkgs[k].simulate_batch(scs[k], 4)
+
+        single = {k: [] for k in pkgs}
+        kernel = {(k, r): [] for k in pkgs for r in (1, 0)}
+        calls = {(k, r): kernel_call(pkgs[k], scs[k], r) for k in pkgs for r in (1, 0)}
+        batch = {(k, t): [] for k in pkgs for t in (1, 2)}
+        for _ in range(args.repeat):
+            for k, p in pkgs.items():
+                single[k].append(timed(lambda p=p, k=k: p.simulate(scs[k])))
+            for _ in range(5):
+                for key, call in calls.items():
+                    kernel[key].append(timed(call))
+            for t in (1, 2):
+                for k, p in pkgs.items():
+                    batch[k, t].append(timed(
+                        lambda p=p, k=k, t=t: p.simulate_batch(scs[k], args.runs, threads=t)))
+
+    def rates(times, n_runs, threads=1):
+        """Steps/s from the best wall time, and per thread from the median CPU time."""
+        wall = n_runs * steps / min(w for w, _ in times)
+        cpu = n_runs * steps * threads / statistics.median(c for _, c in times)
+        return wall, cpu
+
+    rows = [("`simulate`, one run, full trace", rates(single["before"], 1),
+             rates(single["after"], 1)),
+            ("`run_closed_loop` alone, full trace", rates(kernel["before", 1], 1),
+             rates(kernel["after", 1], 1)),
+            ("`run_closed_loop` alone, metrics only", rates(kernel["before", 0], 1),
+             rates(kernel["after", 0], 1))]
+    for t in (1, 2):
+        rows.append((f"`simulate_batch`, {args.runs:,} runs, metrics, {t} thread{'s' * (t > 1)}",
+                     rates(batch["before", t], args.runs, t),
+                     rates(batch["after", t], args.runs, t)))
+    lines = [
+        f"Command: `python bench/loop_speed.py --before {args.before} --repeat {args.repeat} "
+        f"--runs {args.runs}`; `paper-circle`, {steps:,} steps a run; before and after "
+        "interleaved in one process.  Best wall time of the repetitions, and the median CPU "
+        "time (per thread for the batches: a machine loaded by other work slows the wall "
+        "clock more than the CPU time).",
+        "",
+        f"| measurement | {args.before} [M steps/s], wall (CPU) | this tree [M steps/s], "
+        "wall (CPU) | after / before, wall (CPU) |",
+        "|---|---|---|---|",
+    ]
+    for name, (bw, bc), (aw, ac) in rows:
+        lines.append(f"| {name} | {bw / 1e6:.3f} ({bc / 1e6:.3f}) | {aw / 1e6:.3f} "
+                     f"({ac / 1e6:.3f}) | {aw / bw:.3f} ({ac / bc:.3f}) |")
+    lines += ["", f"Trace columns shared by both: {len(shared)}; "
+              f"differing: {', '.join(differ) if differ else 'none (bit for bit)'}."]
+    text = "\n".join(lines) + "\n"
+    print(text)
+    if args.out:
+        from bsrtrack.io import atomic_write_text
+        atomic_write_text(args.out, text)
+
+
+if __name__ == "__main__":
+    main()
