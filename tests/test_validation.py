@@ -107,10 +107,10 @@ def test_td_step_follows_the_control_period_unless_set():
     sc = load_scenario("paper-circle", ["simulation.control_rate=100"])
     cp = sc.controller.as_array(sc.simulation.period)
     for ch in (K.CH_X, K.CH_Y, K.CH_YAW):
-        assert cp[ch + K.TD_H] == 0.01
+        assert cp[ch + K.AC_TD_H] == 0.01
     sc = load_scenario("paper-circle", ["simulation.control_rate=100", "controller.yaw.h=0.02"])
     cp = sc.controller.as_array(sc.simulation.period)
-    assert cp[K.CH_X + K.TD_H] == 0.01 and cp[K.CH_YAW + K.TD_H] == 0.02
+    assert cp[K.CH_X + K.AC_TD_H] == 0.01 and cp[K.CH_YAW + K.AC_TD_H] == 0.02
 
 
 def test_a_trace_that_does_not_fit_is_refused_before_allocating():

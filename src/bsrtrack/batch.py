@@ -90,6 +90,8 @@ class BatchResult:
         Each run's status (``bsrtrack.simulation.STATUSES``).
     message : ndarray of str, shape (n,)
         Each run's one-line message.
+    outcomes : ndarray of int, shape (n,)
+        The loop's outcome codes (``bsrtrack.kernels.loop.OUTCOME_*``).
     success : ndarray of bool, shape (n,)
         ``status == "tracking"``.
     traces : ndarray, shape (n, n_rec, len(names)), or None
@@ -101,13 +103,14 @@ class BatchResult:
     names = L.TRACE_NAMES
 
     def __init__(self, scenario, seeds, metrics, status, message, traces, record_every,
-                 scenarios):
+                 scenarios, outcomes=None):
         self.scenario = scenario
         self.seeds = seeds
         self.metrics = metrics
         self.status = status
         self.message = message
         self.success = status == "tracking"
+        self.outcomes = outcomes
         self.traces = traces
         self.record_every = record_every
         self._scenarios = scenarios
@@ -122,7 +125,9 @@ class BatchResult:
         sc = self._scenarios[i] if self._scenarios else self.scenario
         met = {k: (None if isinstance(v[i], float) and math.isnan(v[i]) else v[i].item())
                for k, v in self.metrics.items()}
-        return SimulationResult(sc, self.traces[i], met, str(self.status[i]), str(self.message[i]))
+        outcome = None if self.outcomes is None else L.OUTCOME_NAMES[self.outcomes[i]]
+        return SimulationResult(sc, self.traces[i], met, str(self.status[i]), str(self.message[i]),
+                                outcome)
 
     def summary(self):
         """Mean and standard deviation of each metric over the runs."""
@@ -213,26 +218,25 @@ def simulate_batch(scenario, seeds, overrides=None, keep="metrics", *, decimate=
     cps = stack("controller")
     recs = np.full((n, n_rec, L.N_TRACE), np.nan) if n_rec else np.zeros((n, 0, L.N_TRACE))
     mets = np.zeros((n, M.N_MET))
-    oks = np.zeros(n, dtype=np.bool_)
+    outcomes = np.zeros(n, dtype=np.int64)  # kernels.loop.OUTCOME_*
     with _threads(threads):
         for lo in range(0, n, _CHUNK):
             hi = min(lo + _CHUNK, n)
             run_batch(x0s[lo:hi], plants[lo:hi], qs[lo:hi], dps[lo:hi], cams[lo:hi], aps[lo:hi],
                       ref, cps[lo:hi], base.sim, seeds[lo:hi], recs[lo:hi], mets[lo:hi],
-                      oks[lo:hi])
+                      outcomes[lo:hi])
             if progress:
                 progress(hi, n)
 
     metrics = {name: mets[:, j].copy() for j, name in enumerate(M.METRIC_NAMES)}
     # Same status and derived metrics as a single run (simulation.simulate).
-    outcome = [run_status(bool(oks[i]), mets[i, M.M_ED_SS_MAX], mets[i, M.M_DIVERGED_T],
-                          scenario.simulation) for i in range(n)]
+    outcome = [run_status(outcomes[i], mets[i], scenario.simulation) for i in range(n)]
     status = np.array([o[0] for o in outcome])
     message = np.array([o[1] for o in outcome], dtype=object)
     metrics["converged"] = status == "tracking"
     metrics["duration"] = mets[:, M.M_STEPS_DONE] * scenario.simulation.period
     return BatchResult(scenario, seeds, metrics, status, message, recs if n_rec else None,
-                       record_every, scenarios)
+                       record_every, scenarios, outcomes)
 
 
 def _seeds(seeds):

@@ -2,8 +2,6 @@
 
 from dataclasses import dataclass
 
-import numpy as np
-
 from ._validate import fail, finite, integer, length, nonnegative
 from .errors import ConfigError
 from .kernels import camera as C
@@ -61,9 +59,7 @@ class Camera:
 
     def as_array(self, control_rate):
         """Kernel vector for a controller running at ``control_rate`` [Hz]."""
-        cam = np.zeros(C.N_CAM)
-        cam[C.CAM_RATIO] = check_camera_rate(self.rate, control_rate)
-        cam[C.CAM_SX:C.CAM_SPSI + 1] = self.noise
-        cam[C.CAM_LATENCY] = self.latency
-        cam[C.CAM_DROP] = self.dropout
-        return cam
+        sx, sy, spsi = self.noise
+        return C.CAMERA.pack({"ratio": check_camera_rate(self.rate, control_rate), "sx": sx,
+                              "sy": sy, "spsi": spsi, "latency": self.latency,
+                              "dropout": self.dropout})

@@ -17,6 +17,7 @@ from ._validate import choice, fail, finite, nonnegative, positive, show
 from .adrc import ESO_METHODS
 from .errors import ConfigError, InputError
 from .kernels import controllers as KC
+from .kernels import outputs as KO
 from .kernels import tracking as K
 from .kernels.adrc import LAW_FAL, LAW_PD
 from .kernels.guidance import YAW_AZIMUTH, YAW_LOS
@@ -161,20 +162,22 @@ class ChannelGains:
         if self.b0 == 0:
             fail(self, "b0", "must be a finite nonzero number", self.b0)
 
-    def as_array(self, period=None):
-        """Kernel block (``bsrtrack.kernels.tracking`` fields ``R0 .. DELTA``).
+    def as_fields(self, period=None):
+        """Kernel block by field name (``bsrtrack.kernels.tracking.ADRC_CHANNEL``).
 
-        ``period`` [s] is the TD step when ``h`` is None.
+        ``period`` [s] is the TD step when ``h`` is None.  The ESO gains
+        ``l1 .. l3`` are 0 here; `ADRCConfig.as_array` computes them.
         """
         u = self.units
         h = period if self.h is None else self.h
         if h is None:
             raise ConfigError("ChannelGains.h is None (the control period): pass the period")
-        return np.array([
-            to_radians(self.r0, u), self.h0, h, to_radians(self.v_max, u),
-            self.kp, self.kd, self.wo, to_radians(self.b0, u), _LAWS[self.feedback],
-            self.a1, self.a2, to_radians(self.delta, u), 0.0, 0.0, 0.0,  # ESO gains
-        ])
+        return {
+            "r0": to_radians(self.r0, u), "h0": self.h0, "td_h": h,
+            "v_max": to_radians(self.v_max, u), "kp": self.kp, "kd": self.kd, "wo": self.wo,
+            "b0": to_radians(self.b0, u), "law": _LAWS[self.feedback], "a1": self.a1,
+            "a2": self.a2, "delta": to_radians(self.delta, u), "l1": 0.0, "l2": 0.0, "l3": 0.0,
+        }
 
 
 def _yaw_defaults():
@@ -250,20 +253,15 @@ class ADRCConfig:
 
         ``model`` (the nominal plant) is not used: the ADRC needs only b0.
         """
-        cp = np.zeros(KC.N_CTRL_PARAMS)
-        cp[0] = KC.TYPE_ADRC
-        cp[K.CH_X:K.CH_X + K.N_CHANNEL] = self.x.as_array(period)
-        cp[K.CH_Y:K.CH_Y + K.N_CHANNEL] = self.y.as_array(period)
-        cp[K.CH_YAW:K.CH_YAW + K.N_CHANNEL] = self.yaw.as_array(period)
-        cp[K.G_H] = period
-        cp[K.G_ESO_METHOD] = ESO_METHODS[self.eso]
-        cp[K.G_ESO_INPUT] = _INPUTS[self.eso_input]
-        cp[K.G_YAW_MODE] = YAW_MODES[self.yaw_reference]
-        cp[K.G_LOS_GAIN] = self.los_gain
-        cp[K.G_TD_INIT] = _TD_INITS[self.td_init]
-        cp[K.G_FEEDFORWARD] = float(self.feedforward)
-        cp[K.G_SIDESLIP] = float(self.sideslip)
-        cp[K.G_YAW_FF] = float(self.yaw_feedforward)
+        values = {"type": KC.TYPE_ADRC, "h": period, "eso_method": ESO_METHODS[self.eso],
+                  "eso_input": _INPUTS[self.eso_input],
+                  "yaw_mode": YAW_MODES[self.yaw_reference], "los_gain": self.los_gain,
+                  "td_init": _TD_INITS[self.td_init], "feedforward": float(self.feedforward),
+                  "sideslip": float(self.sideslip), "yaw_ff": float(self.yaw_feedforward)}
+        for name in ("x", "y", "yaw"):
+            for f, v in getattr(self, name).as_fields(period).items():
+                values[f"{name}_{f}"] = v
+        cp = K.ADRC_PARAMS.pack(values, np.zeros(KC.N_CTRL_PARAMS))
         K.fill_eso_gains(cp)
         return cp
 
@@ -301,7 +299,7 @@ class CompiledController:
         self.params = config.as_array(self.period, model)
         self.q = self.thrusters.as_array()
         self.state = np.zeros(KC.N_CTRL_STATE)
-        self.output = np.zeros(K.N_CTRL_OUT)
+        self.output = np.zeros(KO.N_CTRL_OUT)
         self._row = np.zeros((1, N_REF))
         self._needs = getattr(config, "reference_size", 2)
         self._initialised = False
@@ -355,20 +353,29 @@ class CompiledController:
                 f"{_REFERENCE_FORMS[self._needs]} or a full row of {N_REF}, got {n} numbers")
         reference_row(reference, self._row[0])
 
+    def diagnostics(self):
+        """The controller's internals now (``bsrtrack.kernels.outputs.DIAGNOSTICS``).
+
+        ADRC: TD outputs, ESO estimates and the unwrapped heading; NaN for
+        controllers that have none.  What a trace records.
+        """
+        KC.controller_diag(self.state, self.params, self.output)
+        return self.output[KO.O_DIAG:].copy()
+
     @property
     def demanded_wrench(self):
         """``(tau_u, tau_r)`` asked of the allocator at the last step [N, N m]."""
-        return self.output[K.O_TAU_U_DEM], self.output[K.O_TAU_R_DEM]
+        return self.output[KO.O_TAU_U_DEM], self.output[KO.O_TAU_R_DEM]
 
     @property
     def applied_wrench(self):
         """``(tau_u, tau_r)`` the propellers deliver after allocation [N, N m]."""
-        return self.output[K.O_TAU_U], self.output[K.O_TAU_R]
+        return self.output[KO.O_TAU_U], self.output[KO.O_TAU_R]
 
     @property
     def scale(self):
         """Allocator scale at the last step (1.0: demand was feasible)."""
-        return self.output[K.O_SCALE]
+        return self.output[KO.O_SCALE]
 
 
 class ADRCController(CompiledController):

@@ -73,6 +73,12 @@ class SimulationConfig:
         the steady window, ``"lost"`` when it does not [m].
     settle_tol : float
         Threshold of the settling time metric [m].
+    diverge_distance : float
+        A run has diverged when the robot is farther than this from the
+        reference point [m].
+    diverge_speed : float
+        ... or when a body velocity ``u``, ``v`` [m/s] or ``r`` [rad/s] is
+        larger than this.
     """
 
     duration: float = 150.0
@@ -82,10 +88,12 @@ class SimulationConfig:
     steady_window: float = 30.0
     lost_distance: float = 0.15
     settle_tol: float = 0.1
+    diverge_distance: float = 50.0
+    diverge_speed: float = 10.0
 
     def __post_init__(self):
         positive(self, "duration", "control_rate", "steady_window", "lost_distance",
-                 "settle_tol")
+                 "settle_tol", "diverge_distance", "diverge_speed")
         integer(self, "substeps", 1, MAX_SUBSTEPS)
         integer(self, "seed", 0, MAX_SEED)
         periods = self.duration * self.control_rate
