@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 
@@ -94,8 +94,7 @@ def test_feasible_demand_met_exactly(p, x, frac):
 @given(p=bounds, tu=demand, tr=demand)
 def test_scaled_demand_keeps_direction_and_lands_on_boundary(p, tu, tr):
     need = abs(tu) + abs(tr / p.a)
-    if need <= _margin(p) * 1.001:
-        return
+    assume(need > _margin(p) * 1.001)
     rep = allocate_report(tu, tr, p)
     assert rep.scale < 1.0
     got = np.array([rep.tau_u, rep.tau_r / p.a])
