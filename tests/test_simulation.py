@@ -25,8 +25,9 @@ def test_reproduces_paper_distance_errors_and_speeds(paper):
 
 
 def test_reproduction_regression_pins(paper):
-    # Values of this implementation, seed 0 (REPORT.md); a change here is a
-    # change of behaviour and must be explained.
+    # Values of this implementation from `bsrtrack reproduce` (seed 0, its
+    # REPORT.md and the README table); a change here is a change of behaviour
+    # and must be explained.
     pins = {"paper-straight": (0.08954, 0.15059), "paper-circle": (0.05937, 0.10062),
             "paper-straight-los": (0.08701, 0.15001)}
     for name, (ed, u) in pins.items():
