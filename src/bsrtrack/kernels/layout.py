@@ -133,19 +133,27 @@ class Layout:
         of its width, or field by field as ``name_field``.  Missing and
         unknown names raise `LayoutError`.
         """
-        vec = np.zeros(self.size) if out is None else out
-        require(len(vec) >= self.size, f"{self.name}: vector of {len(vec)} < {self.size} slots")
-        filled = np.zeros(self.size, dtype=bool)
+        slots = [None] * self.size  # a list: packing runs per run of a batch, keep it cheap
         for key, value in values.items():
             i = self[key]
             w = self._width[key]
-            vec[i:i + w] = value
-            require(not filled[i:i + w].any(), f"{self.name}: {key!r} given twice")
-            filled[i:i + w] = True
-        if not filled.all():
-            missing = [n for n, f in zip(self.names, filled, strict=True) if not f]
+            if w == 1:
+                require(slots[i] is None, f"{self.name}: {key!r} given twice")
+                slots[i] = value
+            else:
+                require(len(value) == w, f"{self.name}: {key!r} needs {w} values, "
+                                         f"got {len(value)}")
+                for j, v in enumerate(value):
+                    require(slots[i + j] is None, f"{self.name}: {key!r} given twice")
+                    slots[i + j] = v
+        if None in slots:
+            missing = [n for n, v in zip(self.names, slots, strict=True) if v is None]
             raise LayoutError(f"{self.name}: no value for {', '.join(missing)}")
-        return vec
+        if out is None:
+            return np.array(slots, dtype=np.float64)
+        require(len(out) >= self.size, f"{self.name}: vector of {len(out)} < {self.size} slots")
+        out[:self.size] = slots
+        return out
 
     def unpack(self, vec):
         """``{name: value}`` of a vector, one entry per slot (`names`)."""
