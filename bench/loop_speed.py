@@ -91,12 +91,29 @@ def main():
         kernel = {(k, r): [] for k in pkgs for r in (1, 0)}
         calls = {(k, r): kernel_call(pkgs[k], scs[k], r) for k in pkgs for r in (1, 0)}
         batch = {(k, t): [] for k in pkgs for t in (1, 2)}
+        # Per-run overrides: every run packs its own vectors in Python.
+        masses = {"plant.m11": np.linspace(3.0, 5.0, args.runs)}
+        varied = {k: [] for k in pkgs}
+        # A controller driven from Python (check_controller's path), 1,500 steps.
+        short = {k: p.load_scenario("paper-circle", ["simulation.duration=30.0"])
+                 for k, p in pkgs.items()}
+        python = {k: [] for k in pkgs}
+
+        def python_run(p, sc):
+            ctrl = p.ADRCController(sc.controller, sc.thrusters, sc.simulation.period)
+            p.simulate(sc, controller=ctrl)
+        for k, p in pkgs.items():
+            python_run(p, short[k])
         for _ in range(args.repeat):
             for k, p in pkgs.items():
                 single[k].append(timed(lambda p=p, k=k: p.simulate(scs[k])))
             for _ in range(5):
                 for key, call in calls.items():
                     kernel[key].append(timed(call))
+            for k, p in pkgs.items():
+                varied[k].append(timed(lambda p=p, k=k: p.simulate_batch(
+                    scs[k], args.runs, overrides=masses, threads=1)))
+                python[k].append(timed(lambda p=p, k=k: python_run(p, short[k])))
             for t in (1, 2):
                 for k, p in pkgs.items():
                     batch[k, t].append(timed(
@@ -118,6 +135,11 @@ def main():
         rows.append((f"`simulate_batch`, {args.runs:,} runs, metrics, {t} thread{'s' * (t > 1)}",
                      rates(batch["before", t], args.runs, t),
                      rates(batch["after", t], args.runs, t)))
+    rows.append((f"`simulate_batch`, {args.runs:,} runs, per-run `plant.m11`, 1 thread",
+                 rates(varied["before"], args.runs), rates(varied["after"], args.runs)))
+    n_short = short["after"].simulation.n_steps / steps
+    rows.append(("`simulate(controller=ADRCController(...))`, driven from Python",
+                 rates(python["before"], n_short), rates(python["after"], n_short)))
     lines = [
         f"Command: `python bench/loop_speed.py --before {args.before} --repeat {args.repeat} "
         f"--runs {args.runs}`; `paper-circle`, {steps:,} steps a run; before and after "

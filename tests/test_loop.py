@@ -203,3 +203,18 @@ def test_batch_returns_outcome_codes():
     b = simulate_batch(far, seeds=2)
     assert_array_equal(b.outcomes, [L.OUTCOME_OUT_OF_BOUNDS] * 2)
     assert not b.success.any()
+
+
+def test_a_hold_beyond_int64_is_one_draw_for_the_run():
+    from bsrtrack.disturbances import Disturbance
+    from bsrtrack.kernels.environment import DP_HOLD, disturbance_forces
+    dp = Disturbance().as_array()
+    first, later = np.zeros(3), np.zeros(3)
+    disturbance_forces(dp, 11, 0, 0.0, first)
+    dp[DP_HOLD] = 2.0 ** 63  # int() of it would overflow to a negative hold
+    disturbance_forces(dp, 11, 10**6, 2e4, later)
+    assert_array_equal(later, first)
+    assert np.all(first != 0.0)
+    dp[DP_HOLD] = 1.0
+    disturbance_forces(dp, 11, 10**6, 2e4, later)
+    assert not np.array_equal(later, first)

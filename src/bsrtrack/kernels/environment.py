@@ -44,7 +44,9 @@ N_CURRENT_STATE = 2
 @njit(cache=True, error_model="numpy")
 def disturbance_forces(dp, key, k, t, out):
     """Disturbance force ``[tau_du, tau_dv, tau_dr]`` [N, N, N m] over period ``k``."""
-    j = k // max(int(dp[DP_HOLD]), 1)
+    hold = dp[DP_HOLD]
+    # A hold beyond int64 (longer than any run) is one draw, not an overflow.
+    j = k // max(int(hold), 1) if hold < 9.2e18 else 0
     out[0] = dp[DP_AMP_U] * (uniform01(key, 3 * j) - 0.5)
     out[1] = dp[DP_AMP_V] * (uniform01(key, 3 * j + 1) - 0.5)
     out[2] = dp[DP_AMP_R] * (uniform01(key, 3 * j + 2) - 0.5)
