@@ -119,10 +119,10 @@ def main():
                     batch[k, t].append(timed(
                         lambda p=p, k=k, t=t: p.simulate_batch(scs[k], args.runs, threads=t)))
 
-    def rates(times, n_runs, threads=1):
-        """Steps/s from the best wall time, and per thread from the median CPU time."""
+    def rates(times, n_runs):
+        """Steps per second of the best wall time, and per CPU second (median)."""
         wall = n_runs * steps / min(w for w, _ in times)
-        cpu = n_runs * steps * threads / statistics.median(c for _, c in times)
+        cpu = n_runs * steps / statistics.median(c for _, c in times)
         return wall, cpu
 
     rows = [("`simulate`, one run, full trace", rates(single["before"], 1),
@@ -133,8 +133,7 @@ def main():
              rates(kernel["after", 0], 1))]
     for t in (1, 2):
         rows.append((f"`simulate_batch`, {args.runs:,} runs, metrics, {t} thread{'s' * (t > 1)}",
-                     rates(batch["before", t], args.runs, t),
-                     rates(batch["after", t], args.runs, t)))
+                     rates(batch["before", t], args.runs), rates(batch["after", t], args.runs)))
     rows.append((f"`simulate_batch`, {args.runs:,} runs, per-run `plant.m11`, 1 thread",
                  rates(varied["before"], args.runs), rates(varied["after"], args.runs)))
     n_short = short["after"].simulation.n_steps / steps
@@ -143,9 +142,9 @@ def main():
     lines = [
         f"Command: `python bench/loop_speed.py --before {args.before} --repeat {args.repeat} "
         f"--runs {args.runs}`; `paper-circle`, {steps:,} steps a run; before and after "
-        "interleaved in one process.  Best wall time of the repetitions, and the median CPU "
-        "time (per thread for the batches: a machine loaded by other work slows the wall "
-        "clock more than the CPU time).",
+        "interleaved in one process.  Steps per second of the best wall time of the "
+        "repetitions, and in brackets per second of CPU time (median; all threads' time "
+        "summed), which a machine loaded by other work distorts less than the wall clock.",
         "",
         f"| measurement | {args.before} [M steps/s], wall (CPU) | this tree [M steps/s], "
         "wall (CPU) | after / before, wall (CPU) |",

@@ -250,9 +250,6 @@ def run_python_loop(v, controller, seed, rec, met, progress=None):
     cs = work[L.W_CS:L.W_CS + Kc.N_CAMERA_STATE]
     M.metrics_reset(work[L.W_ACC:L.W_ACC + M.N_ACC])
     met[M.M_DIVERGED_T] = np.nan
-    inner = getattr(controller, "output", None)
-    if inner is not None and np.shape(inner) != (N_CTRL_OUT,):
-        inner = None
     diagnostics = getattr(controller, "diagnostics", None)
     outcome, error, k_done = L.OUTCOME_COMPLETED, None, 0
     for k in range(n_steps):
@@ -266,7 +263,11 @@ def run_python_loop(v, controller, seed, rec, met, progress=None):
             forces = np.asarray(controller.step(t, p, r), dtype=np.float64)
             if forces.shape != (4,):
                 raise ValueError(f"step() returned {forces.shape} forces, not 4")
-            out[:] = inner if inner is not None else np.nan
+            inner = getattr(controller, "output", None)  # read each step: it may be replaced
+            if inner is not None and np.shape(inner) == (N_CTRL_OUT,):
+                out[:] = inner
+            else:
+                out[:] = np.nan
             out[:4] = forces
             if rec_every > 0 and k % rec_every == 0:
                 out[O_DIAG:] = diagnostics() if diagnostics is not None else np.nan
