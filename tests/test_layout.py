@@ -118,3 +118,21 @@ def test_every_trace_column_holds_what_its_name_says():
     assert np.max(np.abs(wrapped(res["td_psi1"][-100:] - res["psi_d"][-100:]))) < 0.15  # measured 0.092 rad (the TD lag)
     # The unwrapped heading is the measured one on a continuous branch.
     np.testing.assert_allclose(wrapped(res["psi_unwrapped"] - res["psi_meas"]), 0.0, atol=1e-9)
+
+
+def test_one_constant_name_means_one_offset_across_the_kernels():
+    # (PID's KP was 0 and the ADRC's KP 4; now each table has its prefix.)
+    import importlib
+    import pkgutil
+
+    import bsrtrack.kernels as kernels
+    seen, clashes = {}, []
+    for info in pkgutil.iter_modules(kernels.__path__):
+        mod = importlib.import_module(f"bsrtrack.kernels.{info.name}")
+        for name, value in vars(mod).items():
+            if name.isupper() and type(value) is int:
+                first = seen.setdefault(name, (info.name, value))
+                if first[1] != value:
+                    clashes.append(f"{name}: {first} vs {(info.name, value)}")
+    assert clashes == []
+    assert len(seen) > 200  # the check saw the tables' constants
