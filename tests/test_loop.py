@@ -9,6 +9,7 @@ from numpy.testing import assert_array_equal
 
 from bsrtrack import ADRCController, check_controller, load_scenario, simulate
 from bsrtrack.baselines import PIDConfig
+from bsrtrack.checks import ControllerCheckError
 from bsrtrack.kernels import loop as L
 from bsrtrack.kernels.metrics import N_MET
 from bsrtrack.kernels.reference import N_REF
@@ -146,7 +147,9 @@ def test_check_controller_runs_the_python_path():
     sc = load_scenario("paper-circle-los")
     summary = check_controller(_python_adrc(sc), scenario=sc, duration=4.0)
     assert summary["steps"] == 200
-    with pytest.raises(Exception, match="diverged|controller failed"):
+    with pytest.raises(ControllerCheckError, match="^the controller raised an error: controller "
+                                                   "failed at step 3: RuntimeError: sensor "
+                                                   "timeout$"):
         check_controller(_Forces(fail_at=3), scenario=sc, duration=1.0)
 
 

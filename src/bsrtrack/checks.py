@@ -3,7 +3,10 @@
 In the spirit of Gymnasium's ``check_env``: the controller must give finite
 propeller forces within the allocator's bounds on every step, the same run
 twice for the same seed (after ``reset``), and survive a short closed loop
-without the plant diverging.
+without raising and without the plant diverging.  Every controller, configs
+of compiled ones included, runs through the loop driven from Python
+(``bsrtrack.simulation.run_python_loop``), the path a controller written in
+Python takes.
 """
 
 import dataclasses
@@ -62,6 +65,8 @@ def check_controller(controller, scenario="paper-circle-los", duration=20.0, see
         raise ControllerCheckError(
             f"forces leave [{thr.f_min}, {thr.f_max}] N: range [{forces.min():.4g}, "
             f"{forces.max():.4g}] N")
+    if a.outcome == "controller_error":
+        raise ControllerCheckError(f"the controller raised an error: {a.message}")
     if not a.success:
         raise ControllerCheckError(f"the closed loop diverged: {a.message}")
     if a.trace.shape != b.trace.shape or not np.array_equal(
