@@ -225,7 +225,22 @@ def main():
     text = report(rows, time.perf_counter() - t0, command)
     print(text)
     if args.out:
-        atomic_write_text(args.out, text)
+        atomic_write_text(args.out, text + _kept_sections(args.out))
+
+
+#: Sections of the report file written by other benchmark scripts (kept on rewrite).
+KEPT = ("## Closed-loop speed after the field tables",)
+
+
+def _kept_sections(path):
+    """The `KEPT` sections of an existing report, to append after a fresh one."""
+    try:
+        old = Path(path).read_text()
+    except OSError:
+        return ""
+    parts = old.split("\n## ")
+    kept = ["## " + p for p in parts[1:] if ("## " + p).startswith(KEPT)]
+    return "".join("\n" + k.rstrip("\n") + "\n" for k in kept)
 
 
 if __name__ == "__main__":

@@ -115,7 +115,8 @@ def test_every_trace_column_holds_what_its_name_says():
     assert np.max(np.abs(res["eso_x1"] - res["x"])) < 1e-3  # measured 5.1e-4 m
     def wrapped(a):
         return (a + np.pi) % (2 * np.pi) - np.pi
-    assert np.max(np.abs(wrapped(res["td_psi1"][-100:] - res["psi_d"][-100:]))) < 0.15  # measured 0.092 rad (the TD lag)
+    # measured 0.092 rad (the TD lag)
+    assert np.max(np.abs(wrapped(res["td_psi1"][-100:] - res["psi_d"][-100:]))) < 0.15
     # The unwrapped heading is the measured one on a continuous branch.
     np.testing.assert_allclose(wrapped(res["psi_unwrapped"] - res["psi_meas"]), 0.0, atol=1e-9)
 

@@ -79,9 +79,10 @@ _D_PSI = DIAGNOSTICS["psi_unwrapped"]
 
 @njit(cache=True, error_model="numpy")
 def fill_eso_gains(cp):
-    """Compute each channel's ESO gains from its ``WO``, the period and the method."""
+    """Compute each channel's ESO gains from its ``wo``, the period and the method."""
     for c in (CH_X, CH_Y, CH_YAW):
-        cp[c + AC_L1], cp[c + AC_L2], cp[c + AC_L3] = eso_gains(cp[c + AC_WO], cp[G_H], cp[G_ESO_METHOD])
+        cp[c + AC_L1], cp[c + AC_L2], cp[c + AC_L3] = eso_gains(cp[c + AC_WO], cp[G_H],
+                                                                cp[G_ESO_METHOD])
 
 
 @njit(cache=True, error_model="numpy")
