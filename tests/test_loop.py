@@ -9,6 +9,7 @@ from numpy.testing import assert_array_equal
 
 from bsrtrack import ADRCController, check_controller, load_scenario, simulate
 from bsrtrack.baselines import PIDConfig
+from bsrtrack.checks import ControllerCheckError
 from bsrtrack.kernels import loop as L
 from bsrtrack.kernels.metrics import N_MET
 from bsrtrack.kernels.reference import N_REF
@@ -146,7 +147,9 @@ def test_check_controller_runs_the_python_path():
     sc = load_scenario("paper-circle-los")
     summary = check_controller(_python_adrc(sc), scenario=sc, duration=4.0)
     assert summary["steps"] == 200
-    with pytest.raises(Exception, match="diverged|controller failed"):
+    with pytest.raises(ControllerCheckError, match="^the controller raised an error: controller "
+                                                   "failed at step 3: RuntimeError: sensor "
+                                                   "timeout$"):
         check_controller(_Forces(fail_at=3), scenario=sc, duration=1.0)
 
 
@@ -203,3 +206,18 @@ def test_batch_returns_outcome_codes():
     b = simulate_batch(far, seeds=2)
     assert_array_equal(b.outcomes, [L.OUTCOME_OUT_OF_BOUNDS] * 2)
     assert (b.status == "diverged").all()
+
+
+def test_a_hold_beyond_int64_is_one_draw_for_the_run():
+    from bsrtrack.disturbances import Disturbance
+    from bsrtrack.kernels.environment import DP_HOLD, disturbance_forces
+    dp = Disturbance().as_array()
+    first, later = np.zeros(3), np.zeros(3)
+    disturbance_forces(dp, 11, 0, 0.0, first)
+    dp[DP_HOLD] = 2.0 ** 63  # int() of it would overflow to a negative hold
+    disturbance_forces(dp, 11, 10**6, 2e4, later)
+    assert_array_equal(later, first)
+    assert np.all(first != 0.0)
+    dp[DP_HOLD] = 1.0
+    disturbance_forces(dp, 11, 10**6, 2e4, later)
+    assert not np.array_equal(later, first)
