@@ -12,6 +12,7 @@ keys and bad values raise `ConfigError` naming the key.
 
 import copy
 import dataclasses
+import functools
 import math
 import tomllib
 import typing
@@ -211,7 +212,7 @@ def _coerce(value, tp, path):
         value = value.tolist()
     elif isinstance(value, np.generic):
         value = value.item()
-    args = typing.get_args(tp)
+    args = () if tp in (float, int, str, bool, tuple) else typing.get_args(tp)
     if type(None) in args:  # ``float | None``: None means "derived" (documented per field)
         if value is None:
             return None
@@ -247,11 +248,19 @@ def _coerce(value, tp, path):
     raise TypeError(tp)
 
 
+@functools.cache
+def _schema(cls):
+    """Type hints and public init fields of a dataclass (cached: batches build many)."""
+    fields = {f.name for f in dataclasses.fields(cls) if f.init and not f.name.startswith("_")}
+    return typing.get_type_hints(cls), fields
+
+
 def _build(cls, data, path):
+    if type(data) is cls:
+        return data  # already built and validated (`ScenarioEditor`)
     if not isinstance(data, dict):
         raise ConfigError(f"{path or 'scenario'} must be a table, got {show(data)}")
-    hints = typing.get_type_hints(cls)
-    fields = {f.name for f in dataclasses.fields(cls) if f.init and not f.name.startswith("_")}
+    hints, fields = _schema(cls)
     unknown = sorted(set(data) - fields, key=str)
     if unknown:
         raise ConfigError(
@@ -345,8 +354,12 @@ def _parse_value(text):
         return text
 
 
-def _set_key(data, key, value):
-    """Set dotted ``key`` in nested dict ``data`` (sections created as needed)."""
+def _set_key(data, key, value, copy_path=False):
+    """Set dotted ``key`` in nested dict ``data`` (sections created as needed).
+
+    With ``copy_path`` the sections along the key are copied first, so
+    sections shared with other dicts are left as they were.
+    """
     parts = key.strip().split(".")
     if not all(parts):
         raise ConfigError(f"override key {key!r} is not a dotted name")
@@ -355,6 +368,8 @@ def _set_key(data, key, value):
         child = node.setdefault(part, {})
         if not isinstance(child, dict):
             raise ConfigError(f"override {key!r}: {part!r} is not a section")
+        if copy_path:
+            child = node[part] = dict(child)
         node = child
     node[parts[-1]] = value
 
@@ -382,25 +397,48 @@ class ScenarioEditor:
 
     def __init__(self, scenario, keys):
         self.scenario = scenario
-        self._sections = {}
-        plain = scenario.to_dict()
+        # The scenario as a dict of its sections: the sections (and
+        # sub-sections) on a key's path as plain dicts, to be rebuilt, the
+        # others as the validated objects they are.
+        self._data = _shallow(scenario)
+        if self._data.get("model") is None:
+            self._data.pop("model", None)
         for key in keys:
-            top = key.split(".", 1)[0]
-            if top not in plain and top != "model":
-                raise ConfigError(f"unknown override key {key!r}; valid sections: "
-                                  f"{', '.join(f.name for f in dataclasses.fields(Scenario))}")
-            self._sections[top] = plain.get(top, {})
+            node, parts = self._data, key.split(".")
+            for part in parts[:-1]:
+                child = node.get(part)
+                if part == "model" and node is self._data and child is None:
+                    child = {}
+                if dataclasses.is_dataclass(child):
+                    child = _shallow(child)
+                if not isinstance(child, dict):
+                    break  # unknown or not a section: scenario_from_dict names it
+                node[part] = child
+                node = child
 
     def with_values(self, values):
         """The scenario with ``values`` (dotted key -> value) set."""
-        data = {f.name: getattr(self.scenario, f.name) for f in dataclasses.fields(Scenario)}
-        if data["model"] is None:
-            del data["model"]
-        for top, section in self._sections.items():
-            data[top] = copy.deepcopy(section)
+        data = dict(self._data)  # _set_key copies the sections it changes
         for key, value in values.items():
-            _set_key(data, key, value)
+            _set_key(data, key, value, copy_path=True)
         return scenario_from_dict(data)
+
+
+def _shallow(obj):
+    """A dataclass as a dict of its public fields (the tag of tagged sections added)."""
+    out = {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)
+           if f.init and not f.name.startswith("_")}
+    for name, cls in TRAJECTORIES.items():
+        if type(obj) is cls:
+            out["kind"] = name
+    for name, cls in CONTROLLERS.items():
+        if name != "nmpc" and type(obj) is cls():  # nmpc: not imported unless used
+            out["type"] = name
+    if type(obj).__name__ == "NMPCConfig":
+        out["type"] = "nmpc"
+    if isinstance(obj, Disturbance):
+        out["events"] = list(obj.events)
+    return out
 
 
 def load_scenario(name_or_path, overrides=None):
