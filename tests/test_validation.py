@@ -125,3 +125,20 @@ def test_round_trip_through_to_dict():
     for name in bt.list_scenarios():
         sc = load_scenario(name)
         assert scenario_from_dict(sc.to_dict()) == sc
+
+
+@pytest.mark.parametrize("key,value", [
+    ("controller.yaw.kp", 0.3), ("disturbance.current.velocity", [0.01, -0.02]),
+    ("model.m11", 6.0), ("disturbance.events", [{"kind": "impulse", "t": 1.0}]),
+    ("initial.pose", np.array([0.5, 0.5, 0.1])), ("camera.latency", np.int64(2)),
+])
+def test_batch_scenario_equals_the_file_path(key, value):
+    from bsrtrack.scenario import ScenarioEditor
+    sc = load_scenario("adrc-plus-circle")
+    data = sc.to_dict()
+    node = data
+    for part in key.split(".")[:-1]:
+        node = node.setdefault(part, {})
+    node[key.split(".")[-1]] = value.tolist() if isinstance(value, np.ndarray) else (
+        value.item() if isinstance(value, np.generic) else value)
+    assert ScenarioEditor(sc, [key]).with_values({key: value}) == scenario_from_dict(data)
