@@ -27,3 +27,4 @@ O_TAU_U_DEM, O_TAU_R_DEM, O_TAU_U, O_TAU_R, O_SCALE, O_PSI_D = OUTPUTS.at(
     "tau_u_dem tau_r_dem tau_u tau_r scale psi_d")
 O_DIAG = OUTPUTS.block(["diag_" + n for n in DIAG_NAMES])
 N_CTRL_OUT = OUTPUTS.size
+

@@ -12,16 +12,14 @@ per channel at ``P_X, P_Y, P_YAW`` with fields ``PC_*``, then the globals
 ``P_H .. P_LOS_GAIN``); the state follows ``PID_STATE`` (``PS_*``).
 """
 
-import math
 
 from numba import njit
 
 from .common import wrap_angle
-from .guidance import filtered_rate, unwrap, unwrap_reset, yaw_reference
+from .guidance import allocate_outputs, filtered_rate, unwrap, unwrap_reset, yaw_reference
 from .layout import Layout
-from .outputs import O_PSI_D, O_SCALE, O_TAU_R, O_TAU_R_DEM, O_TAU_U, O_TAU_U_DEM
+from .outputs import O_SCALE
 from .reference import VXR, VYR, XR, YR
-from .thrust import A_ARM, allocate_kernel, wrench_kernel
 
 PID_CHANNEL = Layout("PID channel", "kp ki kd i_limit")
 PC_KP, PC_KI, PC_KD, PC_ILIM = PID_CHANNEL.at("kp ki kd i_limit")
@@ -86,11 +84,5 @@ def pid_step(st, cp, q, x, y, psi, ref, k, out):
     st[PS_REF_PREV] = ref_c
     tau_r = _pid(st, PS_YAW, cp, P_YAW, wrap_angle(ref_c - psi_c), st[PS_REF_RATE], psi_c,
                  integrate)
-    c, s = math.cos(psi), math.sin(psi)
-    tau_u = tau_x * c + tau_y * s  # eq. 16
-    scale = allocate_kernel(tau_u, tau_r, q, out)
-    tu, tr = wrench_kernel(out, q[A_ARM])
-    st[PS_SCALE] = scale
-    out[O_TAU_U_DEM], out[O_TAU_R_DEM], out[O_TAU_U], out[O_TAU_R] = tau_u, tau_r, tu, tr
-    out[O_SCALE] = scale
-    out[O_PSI_D] = target
+    allocate_outputs(tau_x, tau_y, tau_r, psi, target, q, out)
+    st[PS_SCALE] = out[O_SCALE]

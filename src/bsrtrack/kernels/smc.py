@@ -16,16 +16,20 @@ per channel at ``SM_X, SM_Y, SM_YAW`` with fields ``SC_*``, then the model
 and globals ``SM_M11 .. SM_LOS_GAIN``); the state follows ``SMC_STATE``.
 """
 
-import math
 
 from numba import njit
 
 from .common import wrap_angle
-from .guidance import filtered_rate, sat, unwrap, unwrap_reset, yaw_reference
+from .guidance import (
+    allocate_outputs,
+    filtered_rate,
+    sat,
+    unwrap,
+    unwrap_reset,
+    yaw_reference,
+)
 from .layout import Layout
-from .outputs import O_PSI_D, O_SCALE, O_TAU_R, O_TAU_R_DEM, O_TAU_U, O_TAU_U_DEM
 from .reference import AXR, AYR, VXR, VYR, XR, YR
-from .thrust import A_ARM, allocate_kernel, wrench_kernel
 
 SMC_CHANNEL = Layout("SMC channel", "lam gain phi")
 SC_LAM, SC_GAIN, SC_PHI = SMC_CHANNEL.at("lam gain phi")
@@ -92,10 +96,4 @@ def smc_step(st, cp, q, x, y, psi, ref, k, out):
     tau_y = m11 * _surface_law(cp, SM_Y, ref[k, YR] - y, ref[k, VYR] - vy, ref[k, AYR]) + d11 * vy
     tau_r = (cp[SM_M33] * _surface_law(cp, SM_YAW, wrap_angle(ref_c - psi_c), ref_rate - rate, 0.0)
              + cp[SM_D33] * rate)
-    c, s = math.cos(psi), math.sin(psi)
-    tau_u = tau_x * c + tau_y * s  # eq. 16
-    scale = allocate_kernel(tau_u, tau_r, q, out)
-    tu, tr = wrench_kernel(out, q[A_ARM])
-    out[O_TAU_U_DEM], out[O_TAU_R_DEM], out[O_TAU_U], out[O_TAU_R] = tau_u, tau_r, tu, tr
-    out[O_SCALE] = scale
-    out[O_PSI_D] = target
+    allocate_outputs(tau_x, tau_y, tau_r, psi, target, q, out)

@@ -14,20 +14,10 @@ from numba import njit
 
 from .adrc import ESO_TEXTBOOK, eso_correct, eso_gains, feedback, td_update
 from .common import wrap_angle
-from .guidance import unwrap, unwrap_reset, yaw_reference
+from .guidance import allocate_outputs, unwrap, unwrap_reset, yaw_reference
 from .layout import Layout
-from .outputs import (
-    DIAGNOSTICS,
-    O_DIAG,
-    O_PSI_D,
-    O_SCALE,
-    O_TAU_R,
-    O_TAU_R_DEM,
-    O_TAU_U,
-    O_TAU_U_DEM,
-)
+from .outputs import DIAGNOSTICS, O_DIAG
 from .reference import AXR, AYR, RR, VXR, VYR, XR, YR
-from .thrust import A_ARM, allocate_kernel, wrench_kernel
 
 # One channel's block (Table II); L1-L3 are the ESO gains, filled by `fill_eso_gains`.
 ADRC_CHANNEL = Layout("ADRC channel",
@@ -221,25 +211,16 @@ def adrc_step(st, cp, q, x, y, psi, ref, k, out):
         tau_r = _feedforward_control(st, SYAW, cp, CH_YAW, ref_c, ref[k, RR], 0.0, True)
     else:
         tau_r = _control(st, SYAW, cp, CH_YAW, ref_c, 0.0, 0.0, True)  # eq. 17-18
-    c, s = math.cos(psi), math.sin(psi)
-    tau_u = tau_x * c + tau_y * s  # eq. 16
-    scale = allocate_kernel(tau_u, tau_r, q, out)  # writes out[0:4]
-    tu_app, tr_app = wrench_kernel(out, q[A_ARM])
+    tu_app, tr_app = allocate_outputs(tau_x, tau_y, tau_r, psi, target, q, out)
     if cp[G_ESO_INPUT] == INPUT_COMMANDED:
         st[S_UX], st[S_UY], st[S_UR] = tau_x, tau_y, tau_r
     else:
         # What the allocator actually delivers, projected on X and Y (eq. 10, 15).
-        st[S_UX], st[S_UY], st[S_UR] = c * tu_app, s * tu_app, tr_app
+        st[S_UX], st[S_UY], st[S_UR] = math.cos(psi) * tu_app, math.sin(psi) * tu_app, tr_app
     if textbook:
         _observe(st, SX, cp, CH_X, x, st[S_UX])
         _observe(st, SY, cp, CH_Y, y, st[S_UY])
         _observe(st, SYAW, cp, CH_YAW, psi_c, st[S_UR])
-    out[O_TAU_U_DEM] = tau_u
-    out[O_TAU_R_DEM] = tau_r
-    out[O_TAU_U] = tu_app
-    out[O_TAU_R] = tr_app
-    out[O_SCALE] = scale
-    out[O_PSI_D] = target
 
 
 @njit(cache=True, error_model="numpy")
