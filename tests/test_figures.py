@@ -96,7 +96,8 @@ def test_diverged_run_with_vector_figures_exits_1_and_writes_everything(tmp_path
     for stem in plots.FIGURES:
         root = ET.parse(out / f"{stem}.svg").getroot()  # a valid SVG document
         assert root.tag.endswith("svg")
-    assert "status: diverged" in capsys.readouterr().out
+    import re
+    assert re.search(r"^  status +diverged$", capsys.readouterr().out, re.M)
 
 
 def test_pdf_figures(tmp_path, circle):

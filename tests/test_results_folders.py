@@ -183,6 +183,8 @@ def test_a_killed_default_run_leaves_nothing_the_next_one_keeps(tmp_path, monkey
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM, signal.SIGINT])
 def test_reproduce_workers_die_with_their_parent(tmp_path, sig):
+    # A cached kernel: a signal that lands inside an LLVM compile waits for it to return.
+    bsrtrack.simulate("paper-circle", record_every=0)
     proc = _cli("reproduce", "--out", str(tmp_path / "rep"), cwd=tmp_path)
     deadline = time.monotonic() + 60
     kids = []
@@ -191,7 +193,7 @@ def test_reproduce_workers_die_with_their_parent(tmp_path, sig):
         kids = _children(proc.pid)
     assert len(kids) >= 2, "reproduce did not start its figure workers"
     proc.send_signal(sig)
-    proc.wait(timeout=30)
+    proc.wait(timeout=60)
     deadline = time.monotonic() + 10
     while any(_alive(k) for k in kids) and time.monotonic() < deadline:
         time.sleep(0.05)

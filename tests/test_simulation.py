@@ -25,8 +25,9 @@ def test_reproduces_paper_distance_errors_and_speeds(paper):
 
 
 def test_reproduction_regression_pins(paper):
-    # Values of this implementation, seed 0 (REPORT.md); a change here is a
-    # change of behaviour and must be explained.
+    # Values of this implementation from `bsrtrack reproduce` (seed 0, its
+    # REPORT.md and the README table); a change here is a change of behaviour
+    # and must be explained.
     pins = {"paper-straight": (0.08954, 0.15059), "paper-circle": (0.05937, 0.10062),
             "paper-straight-los": (0.08701, 0.15001)}
     for name, (ed, u) in pins.items():
@@ -44,7 +45,7 @@ def test_los_reading_matches_paper_heading_on_the_line(paper):
 def test_as_printed_runs_to_the_end_without_converging(paper):
     for name in ("paper-straight-as-printed", "paper-circle-as-printed"):
         res = paper[name]
-        assert res.success
+        assert res.status == "lost" and not res.success
         assert res.metrics["duration"] == pytest.approx(150.0)
         assert not res.metrics["converged"]
         assert res.metrics["ed_ss"] > 0.3
@@ -52,7 +53,9 @@ def test_as_printed_runs_to_the_end_without_converging(paper):
 
 
 def test_summary_has_the_documented_keys(paper):
-    assert set(paper["paper-circle"].summary()) == set(SUMMARY_KEYS)
+    summary = paper["paper-circle"].summary()
+    assert set(summary) == {"status", "message", *SUMMARY_KEYS}
+    assert summary["status"] == "tracking" and summary["message"].startswith("tracking: ")
 
 
 def test_same_seed_same_run_other_seed_other_run():

@@ -22,7 +22,9 @@ def _one_line_error(capsys, argv, fragment, cwd):
     code = main(argv)
     out, err = capsys.readouterr()
     assert code == 2, (out, err)
-    lines = err.strip().splitlines()
+    # A first run after installing may say that numba compiles: a note, not the error.
+    lines = [ln for ln in err.strip().splitlines()
+             if not ln.startswith("compiling the numba kernels")]
     assert len(lines) == 1 and lines[0].startswith("bsrtrack: error: "), err
     assert fragment in lines[0], lines[0]
     assert "Traceback" not in err
@@ -37,12 +39,12 @@ RUN = ["run", "paper-circle", "--no-figures"]
     (["--set", "trajectory.kind=[1]"], "trajectory.kind must be one of 'straight'"),
     (["--set", "trajectory.center=[1]"], "trajectory.center must be [x, y] (2 numbers)"),
     (["--set", "trajectory.center=[1e308, 0]"], "trajectory.center must be finite and within"),
-    (["--seed", "18446744073709551616"], "simulation.seed must be an integer in [0, 2**63 - 1]"),
-    (["--seed", "-1"], "simulation.seed must be an integer >= 0"),
+    (["--seed", "18446744073709551616"], "simulation.seed must be an integer from 0 to 9223372036854775807"),
+    (["--seed", "-1"], "simulation.seed must be an integer from 0 to"),
     (["--set", f"name=\"{'a' * 300}\""], "name must be 1 to 100 printable characters"),
     (["--set", 'name="a\\u0000b"'], "name must be 1 to 100 printable characters"),
-    (["--set", "simulation.duration=1e12"], "at most 1e+09 control periods"),
-    (["--set", "simulation.duration=1e6"], "needs 19.4 GiB"),
+    (["--set", "simulation.duration=1e12"], "at most 2147483647 control periods"),
+    (["--set", "simulation.duration=1e7"], "needs 223.5 GiB for its trace"),
     (["--set", "trajectory={kind='waypoints', points=[[0, 0], [1e308, 0]]}"],
      "trajectory.points must be finite and within +-1e+06 m"),
     (["--set", "trajectory={kind='waypoints', points=[[0, 0], [1, 0, 3], [0, 1]]}"],
@@ -109,7 +111,7 @@ def test_out_read_only_or_full_file_system(capsys, cwd, monkeypatch, err, fragme
 
 
 def test_name_is_a_label_never_a_path(capsys, cwd):
-    assert main(RUN + ["--set", 'name="../../x"', "--set", "simulation.duration=20"]) == 0
+    assert main(RUN + ["--set", 'name="../../x"', "--set", "simulation.duration=40", "--set", "simulation.steady_window=10"]) == 0
     capsys.readouterr()
     assert [p.name for p in cwd.iterdir()] == ["bsrtrack-results"]
     assert (cwd / "bsrtrack-results" / "x" / "latest" / "summary.json").is_file()
@@ -118,7 +120,7 @@ def test_name_is_a_label_never_a_path(capsys, cwd):
 
 
 def test_existing_results_refused_without_overwrite(capsys, cwd):
-    assert main(RUN + ["--out", "res", "--set", "simulation.duration=20"]) == 0
+    assert main(RUN + ["--out", "res", "--set", "simulation.duration=40", "--set", "simulation.steady_window=10"]) == 0
     capsys.readouterr()
     _one_line_error(capsys, RUN + ["--out", "res"], "res already holds results; pass --overwrite",
                     cwd)
@@ -129,13 +131,13 @@ def test_subprocess_errors_have_no_traceback(tmp_path):
                            "18446744073709551616"], capture_output=True, text=True, cwd=tmp_path)
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines() == [
-        "bsrtrack: error: simulation.seed must be an integer in [0, 2**63 - 1], got "
-        "18446744073709551616"]
+        "bsrtrack: error: simulation.seed must be an integer from 0 to 9223372036854775807, "
+        "got 18446744073709551616"]
     assert list(tmp_path.iterdir()) == []
 
 
 def test_api_seeds_out_of_range():
-    with pytest.raises(bsrtrack.ConfigError, match=r"seed must be an integer in \[0, 2\*\*63"):
+    with pytest.raises(bsrtrack.ConfigError, match="seed must be an integer from 0 to"):
         bsrtrack.simulate("paper-circle", seed=2**64, record_every=0)
     with pytest.raises(bsrtrack.ConfigError, match="seeds must be"):
         bsrtrack.simulate_batch("paper-circle", [2**64])

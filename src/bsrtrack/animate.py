@@ -37,6 +37,9 @@ def animate(scenario, out=None, fps=10.0, speed=10.0, overwrite=False, seed=None
     out = Path(out or f"{DEFAULT_ROOT}/{folder_label(scenario.name)}.gif")
     if out.exists() and not overwrite:
         raise BsrtrackError(f"{out} exists; pass --overwrite or choose another --out")
+    if progress:
+        from ._progress import compile_notice
+        compile_notice()
     period = scenario.simulation.period
     every = max(int(round(speed / fps / period)), 1)
     res = simulate(scenario, seed=seed)  # every period: a smooth trail

@@ -1,7 +1,9 @@
-"""Command line: ``bsrtrack list | run | reproduce``.
+"""Command line: ``bsrtrack list | run | reproduce | compare | adrc-plus | animate``.
 
-Every user error (unknown scenario, malformed file, bad value, existing
-results) prints one line and exits with status 2.
+Exit status: 0 when the run tracks, 3 when it finished but lost the path, 1
+when it diverged or failed (`EXIT_STATUS`), 2 for a user error (unknown
+scenario, malformed file, bad value, existing results), which prints one
+line and no traceback.
 """
 
 import argparse
@@ -14,6 +16,8 @@ from .errors import BsrtrackError
 
 EXIT_USAGE = 2
 FORMATS = ("png", "pdf", "svg")  # bsrtrack.plots.FORMATS, without importing matplotlib
+#: Exit status of ``bsrtrack run`` by the run's status.
+EXIT_STATUS = {"tracking": 0, "lost": 3, "diverged": 1, "failed": 1}
 
 
 class _Parser(argparse.ArgumentParser):
@@ -53,15 +57,15 @@ def cmd_list(args):
 
 def cmd_run(args):
     from .io import results_dir
-    from .results import run_status, write_run
+    from .results import write_run
     from .scenario import load_scenario
-    from .simulation import check_trace_size, simulate
+    from .simulation import check_memory, simulate
 
     _check_dpi(args)
     scenario = load_scenario(args.scenario, args.set)
     if args.seed is not None:  # recorded in scenario.toml: the folder re-runs as it ran
         scenario = load_scenario(args.scenario, [*args.set, f"simulation.seed={args.seed}"])
-    check_trace_size(scenario, 1)
+    check_memory(scenario, 1)  # before anything is written
     with results_dir(args.out, label=scenario.name, overwrite=args.overwrite) as staging:
         _compile_notice()
         t0 = time.perf_counter()
@@ -72,9 +76,8 @@ def cmd_run(args):
                             csv=args.csv, unwrap_heading=args.unwrap_heading)
     for k, v in res.summary().items():
         print(f"  {k:20s} {v}")
-    print(f"status: {summary['status']}")
     print(f"wrote {_written(args.out, scenario.name)}")
-    return 0 if run_status(res) != "diverged" else 1
+    return EXIT_STATUS[summary["status"]]
 
 
 def _written(out, label):
@@ -121,7 +124,6 @@ def cmd_animate(args):
     from .animate import animate
     from .scenario import load_scenario
     scenario = load_scenario(args.scenario, args.set)
-    _compile_notice()
     path = animate(scenario, args.out, fps=args.fps, speed=args.speed, overwrite=args.overwrite,
                    seed=args.seed, progress=True)
     print(f"wrote {path}")

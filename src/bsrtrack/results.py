@@ -27,22 +27,10 @@ import numpy as np
 from .errors import BsrtrackError
 from .io import atomic_write_json, atomic_write_text, provenance
 
-__all__ = ["load_results", "ExperimentResults", "write_run", "write_trace", "run_status",
-           "TRACE_FILE"]
+__all__ = ["load_results", "ExperimentResults", "write_run", "write_trace", "TRACE_FILE"]
 
 TRACE_FILE = "trace.parquet"
 _ROW_GROUP = 1 << 20  # rows per Parquet row group (and per progress step)
-
-
-def run_status(res):
-    """The run's status: ``res.status`` where the result has one, else from success
-    and convergence ("tracking", "lost" or "diverged")."""
-    status = getattr(res, "status", None)
-    if status:
-        return status
-    if not res.success:
-        return "diverged"
-    return "tracking" if res.metrics.get("converged") else "lost"
 
 
 def write_trace(path, res, progress=True):
@@ -78,7 +66,7 @@ def _write_csv(path, res):
 
 def run_summary(res, seed):
     """The summary.json of one run."""
-    return {"name": res.scenario.name, "status": run_status(res), "message": res.message,
+    return {"name": res.scenario.name, "status": res.status, "message": res.message,
             "success": bool(res.success), "seed": int(seed),
             "scenarios": {res.scenario.name: res.summary()}, "metrics": res.metrics}
 
@@ -169,9 +157,7 @@ def _load_run(folder):
             trace[:, j] = table.column(name).to_numpy()
     metrics = {k: (None if isinstance(v, float) and math.isnan(v) else v)
                for k, v in summary["metrics"].items()}
-    res = SimulationResult(scenario, trace, metrics, summary["success"], summary["message"])
-    if getattr(res, "status", None) is None:
-        res.status = summary.get("status")
+    res = SimulationResult(scenario, trace, metrics, summary["status"], summary["message"])
     res.seed = summary.get("seed")
     return res
 

@@ -8,16 +8,77 @@ import numpy as np
 from .errors import ConfigError
 from .kernels import loop as L
 from .kernels import metrics as M
-from .scenario import Scenario, check_seed
+from .scenario import Scenario
 
-__all__ = ["simulate", "SimulationResult", "SUMMARY_KEYS", "scenario_vectors"]
-
-#: Largest trace one run may record [bytes]; beyond it, record less often.
-MAX_TRACE_BYTES = 4 << 30
+__all__ = ["simulate", "SimulationResult", "SUMMARY_KEYS", "STATUSES", "scenario_vectors",
+           "run_status"]
 
 #: The metrics written to summary.json for each scenario.
 SUMMARY_KEYS = ("ed_ss", "etheta_ss_mean", "etheta_ss_max", "surge_ss", "v_ref",
                 "converged", "saturated_fraction", "duration")
+
+#: What became of a run: finished within ``simulation.lost_distance`` of the
+#: reference over the steady window, finished farther, diverged (non-finite
+#: or absurd state), or failed (a controller or solver error).
+STATUSES = ("tracking", "lost", "diverged", "failed")
+
+
+def run_status(outcome, met, sim, error=None):
+    """``(status, message)`` of one run (one of `STATUSES`) from the loop's outcome code.
+
+    Parameters
+    ----------
+    outcome : int
+        ``bsrtrack.kernels.loop.OUTCOME_*``: completed runs are ``"tracking"``
+        or ``"lost"`` by their largest e_d over the steady window against
+        ``sim.lost_distance``; non-finite or out-of-bounds runs are
+        ``"diverged"``; a controller error is ``"failed"``.
+    met : ndarray
+        The run's metric vector (``bsrtrack.kernels.metrics``).
+    sim : SimulationConfig
+    error : str, optional
+        What the controller raised.
+    """
+    t_end = met[M.M_DIVERGED_T]
+    if outcome == L.OUTCOME_COMPLETED:
+        tol, window = sim.lost_distance, min(sim.steady_window, sim.duration)
+        ed = met[M.M_ED_SS_MAX]
+        if ed <= tol:
+            return "tracking", (f"tracking: e_d <= {ed:.4g} m over the final {window:g} s "
+                                f"(lost_distance {tol:g} m)")
+        return "lost", (f"lost: e_d up to {ed:.4g} m over the final {window:g} s "
+                        f"(lost_distance {tol:g} m)")
+    if outcome == L.OUTCOME_NONFINITE:
+        return "diverged", f"diverged at t = {t_end:.2f} s (non-finite state)"
+    if outcome == L.OUTCOME_OUT_OF_BOUNDS:
+        return "diverged", (f"diverged at t = {t_end:.2f} s (beyond simulation.diverge_distance"
+                            f" = {sim.diverge_distance:g} m from the reference or faster than "
+                            f"simulation.diverge_speed = {sim.diverge_speed:g} m/s or rad/s)")
+    step = int(met[M.M_STEPS_DONE])  # the failing step is the one after the last done
+    return "failed", f"controller failed at step {step}: {error or 'unknown controller type code'}"
+
+
+def check_memory(scenario, record_every, runs=1, columns=None):
+    """Refuse a run whose trace and reference table would not fit in memory.
+
+    Raises ConfigError with the size needed, before anything is allocated.
+    """
+    import os
+    columns = L.N_TRACE if columns is None else columns
+    n = scenario.simulation.n_steps
+    n_rec = -(-n // record_every) if record_every > 0 else 0
+    need = 8 * (runs * n_rec * columns + n * 8)  # trace rows + reference rows (N_REF = 8)
+    try:
+        avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        avail = 64 << 30
+    if need > avail:
+        raise ConfigError(
+            f"simulation.duration = {scenario.simulation.duration:g} s ({n} control periods"
+            f"{f', {runs} runs' if runs > 1 else ''}) needs {need / 2**30:.1f} GiB for its trace "
+            f"and reference, {avail / 2**30:.1f} GiB is free: shorten the run or record fewer "
+            "rows (record_every, keep='metrics')")
+    return need
 
 
 @dataclass(frozen=True)
@@ -50,15 +111,11 @@ def scenario_vectors(scenario, record_every=1, reference=None):
     s = scenario.simulation
     n = s.n_steps
     ss_steps = int(round(s.steady_window * s.control_rate))
-    sp = np.zeros(L.N_SIM)
-    sp[L.SP_H] = s.period
-    sp[L.SP_SUBSTEPS] = s.substeps
-    sp[L.SP_N_STEPS] = n
-    sp[L.SP_SS_START] = max(n - ss_steps, 0)
-    sp[L.SP_REC_EVERY] = record_every
-    sp[L.SP_SETTLE_TOL] = s.settle_tol
-    sp[L.SP_DIV_POS] = 1e3  # [m]: far outside any workspace
-    sp[L.SP_DIV_VEL] = 1e2  # [m/s, rad/s]
+    sp = L.SIM.pack({
+        "h": s.period, "substeps": s.substeps, "n_steps": n,
+        "ss_start": max(n - ss_steps, 0), "rec_every": record_every,
+        "settle_tol": s.settle_tol, "diverge_distance": s.diverge_distance,
+        "diverge_speed": s.diverge_speed})
     ctrl = scenario.controller
     cp = ctrl.as_array(s.period, scenario.nominal_model) if ctrl.compiled else np.zeros(0)
     return LoopVectors(
@@ -69,12 +126,11 @@ def scenario_vectors(scenario, record_every=1, reference=None):
         controller=cp, sim=sp, seed=s.seed)
 
 
-def metrics_dict(met, scenario, success):
+def metrics_dict(met, scenario, status):
     """Named metrics from the kernel's metric vector."""
     # Non-finite values (no steady window, no divergence) become None (JSON null).
     out = {name: float(v) if math.isfinite(v) else None for name, v in zip(M.METRIC_NAMES, met, strict=False)}
-    out["converged"] = bool(success and out["ed_ss_max"] is not None
-                            and out["ed_ss_max"] < scenario.simulation.converged_tol)
+    out["converged"] = status == "tracking"
     out["duration"] = out["steps_done"] * scenario.simulation.period
     return out
 
@@ -99,20 +155,33 @@ class SimulationResult:
     scenario : Scenario
     trace : ndarray, shape (n, len(names))
     metrics : dict
-    success : bool
-        False when the run diverged.
+    status : {"tracking", "lost", "diverged", "failed"}
+        See `STATUSES` and `run_status`.
     message : str
+        One line saying what the status means for this run.
+    success : bool
+        ``status == "tracking"``.
+    outcome : str or None
+        How the loop ended (``bsrtrack.kernels.loop.OUTCOME_NAMES``).
     """
 
     names = L.TRACE_NAMES
 
-    def __init__(self, scenario, trace, metrics, success, message):
+    def __init__(self, scenario, trace, metrics, status, message, outcome=None):
+        if status not in STATUSES:
+            raise ValueError(f"status must be one of {STATUSES}, got {status!r}")
         self.scenario = scenario
         self.trace = trace
         self.metrics = metrics
-        self.success = success
+        self.status = status
         self.message = message
+        self.outcome = outcome
         self._index = {n: i for i, n in enumerate(self.names)}
+
+    @property
+    def success(self):
+        """True when the run finished tracking (``status == "tracking"``)."""
+        return self.status == "tracking"
 
     def __getitem__(self, name):
         try:
@@ -126,8 +195,9 @@ class SimulationResult:
         return self[name]
 
     def summary(self):
-        """The summary.json entry: ``SUMMARY_KEYS`` of ``metrics``."""
-        return {k: self.metrics[k] for k in SUMMARY_KEYS}
+        """The summary.json entry: status, message and ``SUMMARY_KEYS`` of ``metrics``."""
+        return {"status": self.status, "message": self.message,
+                **{k: self.metrics[k] for k in SUMMARY_KEYS}}
 
     def to_pandas(self):
         """The trace as a `pandas.DataFrame` indexed by time (needs pandas)."""
@@ -144,23 +214,10 @@ class SimulationResult:
 
     def __repr__(self):
         m = self.metrics
-        return (f"<SimulationResult {self.scenario.name!r}: {self.message}; "
-                f"ed_ss={m['ed_ss']:.4f} m, surge_ss={m['surge_ss']:.4f} m/s>")
-
-
-def check_trace_size(scenario, record_every):
-    """Raise ConfigError (before any work) if the trace would not fit in memory."""
-    if not isinstance(record_every, int) or isinstance(record_every, bool) or record_every < 0:
-        raise ConfigError(f"record_every must be an integer >= 0, got {record_every!r}")
-    if record_every == 0:
-        return
-    n_rec = -(-scenario.simulation.n_steps // record_every)
-    size = n_rec * L.N_TRACE * 8
-    if size > MAX_TRACE_BYTES:
-        raise ConfigError(
-            f"recording {scenario.simulation.duration:g} s every {record_every} control "
-            f"period(s) needs {size / 2**30:.1f} GiB (limit {MAX_TRACE_BYTES / 2**30:.0f} GiB); "
-            "shorten simulation.duration or record less often (record_every, or metrics only)")
+        ed, surge = m.get("ed_ss"), m.get("surge_ss")
+        tail = "" if ed is None or surge is None else (
+            f"; ed_ss={ed:.4f} m, surge_ss={surge:.4f} m/s")
+        return f"<SimulationResult {self.scenario.name!r}: {self.message}{tail}>"
 
 
 def simulate(scenario, *, seed=None, record_every=1, controller=None, progress=True):
@@ -198,22 +255,31 @@ def simulate(scenario, *, seed=None, record_every=1, controller=None, progress=T
     if not isinstance(scenario, Scenario):
         from .scenario import load_scenario
         scenario = load_scenario(scenario)
-    if seed is not None:
-        check_seed(seed)
-    check_trace_size(scenario, record_every)
+    if isinstance(record_every, bool) or not isinstance(record_every, (int, np.integer)) or (
+            record_every < 0):
+        raise ConfigError(f"record_every must be an integer >= 0, got {record_every!r}")
+    record_every = int(record_every)
+    check_memory(scenario, record_every)
     v = scenario_vectors(scenario, record_every)
     n = scenario.simulation.n_steps
     n_rec = -(-n // record_every) if record_every > 0 else 0
     rec = np.empty((n_rec, L.N_TRACE))
     met = np.zeros(M.N_MET)
+    if seed is not None:
+        from .scenario import MAX_SEED
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not (
+                0 <= seed <= MAX_SEED):
+            raise ConfigError(f"seed must be an integer from 0 to {MAX_SEED}, got {seed!r}")
     seed = v.seed if seed is None else int(seed)
+    error = None
     from ._progress import callback
     compiled = controller is None and scenario.controller.compiled
     with callback(None if compiled and progress is True else progress, n, scenario.name,
                   unit="step") as report:
         if compiled:
-            ok = L.run_closed_loop(v.x0, v.plant, v.thrusters, v.disturbance, v.camera,
-                                   v.propellers, v.reference, v.controller, v.sim, seed, rec, met)
+            outcome = L.run_closed_loop(v.x0, v.plant, v.thrusters, v.disturbance, v.camera,
+                                        v.propellers, v.reference, v.controller, v.sim, seed,
+                                        rec, met)
             if report:
                 report(n, n)
         else:
@@ -221,74 +287,86 @@ def simulate(scenario, *, seed=None, record_every=1, controller=None, progress=T
                 controller = scenario.controller.make(scenario.thrusters,
                                                       scenario.simulation.period,
                                                       scenario.nominal_model, scenario.trajectory)
-            ok = run_python_loop(v, controller, seed, rec, met, report)
-    metrics = metrics_dict(met, scenario, ok)
+            outcome, error = run_python_loop(v, controller, seed, rec, met, report)
+    ok = outcome == L.OUTCOME_COMPLETED
+    status, message = run_status(outcome, met, scenario.simulation, error)
+    metrics = metrics_dict(met, scenario, status)
     if getattr(controller, "solve_times", None):
         metrics["solve_time_mean"] = float(np.mean(controller.solve_times))
         metrics["solve_time_max"] = float(np.max(controller.solve_times))
+    if hasattr(controller, "failed_solves"):  # solves whose result was not used (NMPC)
+        metrics["nmpc_failed_solves"] = int(controller.failed_solves)
     if hasattr(controller, "compute_time"):
         metrics["controller_us_per_step"] = controller.compute_time / max(
             metrics["steps_done"], 1) * 1e6
-    if ok:
-        message = "completed"
-        rows = rec
-    else:
-        t_div = met[M.M_DIVERGED_T]
-        message = f"diverged at t = {t_div:.2f} s (non-finite or absurd state)"
-        rows = rec[: int(math.ceil(metrics["steps_done"] / max(record_every, 1)))]
-    return SimulationResult(scenario, rows, metrics, ok, message)
+    rows = rec if ok else rec[: int(math.ceil(metrics["steps_done"] / max(record_every, 1)))]
+    return SimulationResult(scenario, rows, metrics, status, message, L.OUTCOME_NAMES[outcome])
 
 
 def run_python_loop(v, controller, seed, rec, met, progress=None):
-    """``run_closed_loop`` with a Python controller: the same kernels, step by step."""
+    """The closed loop with a controller driven from Python.
+
+    Each period runs the kernels of the compiled loop around the controller
+    (``camera_measure``, then ``finish_period`` on the same work vector), so
+    the trace columns, metrics and divergence rules are the compiled loop's.
+    The controller's ``output`` (if it has one of ``N_CTRL_OUT`` values)
+    supplies the wrench, scale and yaw reference, its ``diagnostics()`` (if
+    it has it) the internals of a recorded row; what it does not supply is
+    NaN.
+
+    Returns
+    -------
+    (int, str or None)
+        The outcome code (``bsrtrack.kernels.loop.OUTCOME_*``) and, when the
+        controller raised or did not return four forces, what went wrong.
+    """
     from .kernels import camera as Kc
-    from .kernels import environment as Ke
-    from .kernels import metrics as Km
-    from .kernels.thrust import F_STATIC
-    from .kernels.tracking import N_CTRL_OUT
+    from .kernels.outputs import N_CTRL_OUT, O_DIAG
 
     sp = v.sim
     h = sp[L.SP_H]
-    n_sub, n_steps = int(sp[L.SP_SUBSTEPS]), int(sp[L.SP_N_STEPS])
-    ss_start, rec_every = int(sp[L.SP_SS_START]), int(sp[L.SP_REC_EVERY])
+    n_steps, rec_every = int(sp[L.SP_N_STEPS]), int(sp[L.SP_REC_EVERY])
     # np.uint64: as a Python int a key >= 2**63 would not fit the int64
     # signature compiled for an earlier, smaller key.
     key_d, key_cam, key_c = (np.uint64(key) for key in L.stream_keys(seed))
-    x = v.x0.copy()
-    out = np.full(N_CTRL_OUT, np.nan)
-    tau_d, pose = np.zeros(3), np.zeros(3)
-    cs = np.zeros(Kc.N_CAMERA_STATE)
-    cur = np.zeros(Ke.N_CURRENT_STATE)
-    fa = np.full(4, v.thrusters[F_STATIC])
-    acc = np.zeros(Km.N_ACC)
-    Km.metrics_reset(acc)
+    work = L.new_work(v.x0, v.thrusters)
+    x = work[L.W_X:L.W_X + 6]
+    out = work[L.W_OUT:L.W_OUT + N_CTRL_OUT]
+    pose = work[L.W_POSE:L.W_POSE + 3]
+    cs = work[L.W_CS:L.W_CS + Kc.N_CAMERA_STATE]
+    M.metrics_reset(work[L.W_ACC:L.W_ACC + M.N_ACC])
     met[M.M_DIVERGED_T] = np.nan
-    ok, k_done = True, 0
+    diagnostics = getattr(controller, "diagnostics", None)
+    outcome, error, k_done = L.OUTCOME_COMPLETED, None, 0
     for k in range(n_steps):
         t = k * h
         r = v.reference[k]
         Kc.camera_measure(v.camera, cs, x, k, key_cam, pose)
-        if k == 0:
-            controller.reset(tuple(pose), r)
-        forces = controller.step(t, tuple(pose), r)
-        inner = getattr(controller, "output", None)
-        if inner is not None and len(inner) == N_CTRL_OUT:
-            out[:] = inner
-        out[:4] = forces
-        ed, eth = Km.metrics_update(acc, x, v.reference, k, out, t, h, ss_start, sp[L.SP_SETTLE_TOL],
-                                    v.thrusters[F_STATIC])
-        xs = x.copy()
-        vcx, vcy = L.advance_period(x, out, v.plant, v.thrusters, v.disturbance, v.propellers,
-                                    cur, fa, key_d, key_c, k, t, h, n_sub, tau_d)
-        if rec_every > 0 and k % rec_every == 0:
-            L.record_row(rec, k // rec_every, t, xs, v.reference, k, out, tau_d, ed, eth, fa, vcx,
-                         vcy, pose)
+        try:
+            p = (float(pose[0]), float(pose[1]), float(pose[2]))
+            if k == 0:
+                controller.reset(p, r)
+            forces = np.asarray(controller.step(t, p, r), dtype=np.float64)
+            if forces.shape != (4,):
+                raise ValueError(f"step() returned {forces.shape} forces, not 4")
+            inner = getattr(controller, "output", None)  # read each step: it may be replaced
+            if inner is not None and np.shape(inner) == (N_CTRL_OUT,):
+                out[:] = inner
+            else:
+                out[:] = np.nan
+            out[:4] = forces
+            if rec_every > 0 and k % rec_every == 0:
+                out[O_DIAG:] = diagnostics() if diagnostics is not None else np.nan
+        except Exception as exc:  # a controller's failure ends the run with its message
+            outcome, error = L.OUTCOME_CONTROLLER_ERROR, f"{type(exc).__name__}: {exc}"
+            break
+        code = L.finish_period(work, v.plant, v.thrusters, v.disturbance, v.propellers,
+                               v.reference, sp, key_d, key_c, k, rec, met)
         k_done = k + 1
         if progress and k_done % max(n_steps // 200, 1) == 0:
             progress(k_done, n_steps)
-        if L.diverged(x, sp[L.SP_DIV_POS], sp[L.SP_DIV_VEL]):
-            ok = False
-            met[M.M_DIVERGED_T] = k_done * h
+        if code != L.RUNNING:
+            outcome = code
             break
-    Km.metrics_finalize(acc, met, k_done, ss_start, h)
-    return ok
+    M.metrics_finalize(work[L.W_ACC:L.W_ACC + M.N_ACC], met, k_done, int(sp[L.SP_SS_START]), h)
+    return outcome, error

@@ -140,7 +140,7 @@ def _run_python_seed(args):
     met = dict(res.metrics)
     met["compute_us_per_step"] = met.get("controller_us_per_step", float("nan"))
     cols = [res.names.index(c) for c in ("t", "x", "y", "xr", "yr", "e_d", "f1", "f2", "f3", "f4")]
-    return met, res.trace[:, cols], res.success
+    return met, res.trace[:, cols], res.status
 
 
 def run_cell_compiled(sc, seeds, decimate):
@@ -150,7 +150,7 @@ def run_cell_compiled(sc, seeds, decimate):
     met = {k: np.asarray(v, dtype=float) for k, v in batch.metrics.items()}
     met["compute_us_per_step"] = np.full(seeds, controller_step_time(sc, 2000))
     cols = [batch.names.index(c) for c in ("t", "x", "y", "xr", "yr", "e_d", "f1", "f2", "f3", "f4")]
-    return met, batch.traces[:, :, cols], batch.success
+    return met, batch.traces[:, :, cols], np.asarray(batch.status)
 
 
 def run_compare(cfg, out=None, overwrite=False, progress=True, workers=None, fmt="png",
@@ -224,15 +224,15 @@ def _write_runs(out, cfg, results):
     """Every run's metrics, one row per controller, trajectory, condition and seed (Parquet)."""
     import pyarrow as pa
     import pyarrow.parquet as pq
-    cols = {"controller": [], "scenario": [], "condition": [], "seed": [], "success": []}
+    cols = {"controller": [], "scenario": [], "condition": [], "seed": [], "status": []}
     cols.update({m: [] for m in METRICS})
-    for (cname, tname, kname), (met, _, ok) in results.items():
-        n = len(ok)
+    for (cname, tname, kname), (met, _, status) in results.items():
+        n = len(status)
         cols["controller"] += [cname] * n
         cols["scenario"] += [tname] * n
         cols["condition"] += [kname] * n
         cols["seed"] += list(range(n))
-        cols["success"] += [bool(v) for v in ok]
+        cols["status"] += [str(v) for v in status]
         for m in METRICS:
             cols[m] += [float(v) for v in np.asarray(met.get(m, np.full(n, np.nan)), dtype=float)]
     pq.write_table(pa.table(cols), out / "runs.parquet", compression="zstd")
@@ -240,9 +240,11 @@ def _write_runs(out, cfg, results):
 
 def _rows(cfg, results):
     rows = []
-    for (cname, tname, kname), (met, _, ok) in results.items():
+    for (cname, tname, kname), (met, _, status) in results.items():
+        ok = ~np.isin(status, ("diverged", "failed"))  # the runs that finished
         row = {"controller": cname, "scenario": tname, "condition": kname,
-               "n_seeds": len(ok), "n_diverged": int((~np.asarray(ok)).sum())}
+               "n_seeds": len(ok), "n_diverged": int((~ok).sum()),
+               "n_lost": int((np.asarray(status) == "lost").sum())}
         for m in METRICS:
             v = np.asarray(met.get(m, np.full(len(ok), np.nan)), dtype=float)
             v = v[~np.isnan(v)]

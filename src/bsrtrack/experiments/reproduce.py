@@ -17,7 +17,7 @@ from .. import __version__
 from .._procs import process_pool
 from .._progress import bar, compile_notice, note
 from ..io import atomic_write_json, atomic_write_text, provenance, results_dir
-from ..results import run_status, write_run
+from ..results import write_run
 from ..scenario import load_scenario
 from ..simulation import simulate
 
@@ -75,7 +75,7 @@ def run_alternatives(progress=None, ticker=None):
         for p in ("straight", "circle"):
             res = simulate(load_scenario(base.format(p=p), overrides), record_every=0)
             row[p] = {**res.summary(), "success": res.success, "message": res.message,
-                      "status": run_status(res)}
+                      "status": res.status}
             _tick(ticker)
         rows.append(row)
     _say(progress, f"  {len(rows)} alternative readings x 2 paths")
@@ -167,7 +167,7 @@ def reproduce(out=None, overwrite=False, figures=True, progress=True, fmt="png",
         finally:
             if ticker is not None:
                 ticker.close()
-        statuses = {n: run_status(r) for n, r in results.items()}
+        statuses = {n: r.status for n, r in results.items()}
         summary = {
             "bsrtrack": __version__,
             "status": "completed",
