@@ -291,3 +291,13 @@ def test_fallback_swap_without_rename_exchange_and_its_recovery(tmp_path, monkey
             pass
     assert (out / "summary.json").read_text() == "new"  # restored by the next writer
     assert sorted(p.name for p in tmp_path.iterdir()) == ["res"]
+
+
+def test_a_lost_run_exits_3_and_records_its_status_everywhere(tmp_path, capsys):
+    out = tmp_path / "lost"
+    assert main(["run", "paper-circle-as-printed", "--no-figures", "--out", str(out)]) == 3
+    summary = json.loads((out / "summary.json").read_text())
+    prov = json.loads((out / "provenance.json").read_text())
+    assert summary["status"] == prov["status"] == "lost"
+    assert summary["message"].startswith("lost:")
+    assert bsrtrack.load_results(out).status == "lost"

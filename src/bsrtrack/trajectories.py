@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._validate import finite, nonnegative, positive
+from ._validate import finite, length, nonnegative, positive
 from .errors import ConfigError
 from .kernels.reference import AXR, AYR, N_REF, PSIR, RR, VXR, VYR, XR, YR
 
@@ -56,10 +56,8 @@ def reference_table(x, y, vx, vy, ax, ay):
 
 
 def _check_pair(obj, name):
-    value = getattr(obj, name)
-    if len(value) != 2:
-        raise ConfigError(f"trajectory.{name} must be [x, y] (2 numbers), got {list(value)!r}")
-    _check_points(value, f"trajectory.{name}")
+    length(obj, name, 2, "[x, y] (2 numbers)")
+    _check_points(getattr(obj, name), f"{type(obj).__name__}.{name}")
 
 
 class _Trajectory:
