@@ -43,11 +43,16 @@ def import_revision(rev, folder):
     return importlib.import_module("bsrtrack_before")
 
 
-def timed(fn):
-    """(wall, CPU) seconds of one call: CPU time is what a loaded machine distorts least."""
-    t, c = time.perf_counter(), time.process_time()
+def timed(fn, clock=time.thread_time):
+    """(wall, CPU) seconds of one call: CPU time is what a loaded machine distorts least.
+
+    A single run counts this thread's CPU time (idle workers of an earlier
+    parallel batch may spin meanwhile); a batch, which runs on worker
+    threads, the whole process's.
+    """
+    t, c = time.perf_counter(), clock()
     fn()
-    return time.perf_counter() - t, time.process_time() - c
+    return time.perf_counter() - t, clock() - c
 
 
 def kernel_call(pkg, sc, record_every):
@@ -112,12 +117,13 @@ def main():
                     kernel[key].append(timed(call))
             for k, p in pkgs.items():
                 varied[k].append(timed(lambda p=p, k=k: p.simulate_batch(
-                    scs[k], args.runs, overrides=masses, threads=1)))
+                    scs[k], args.runs, overrides=masses, threads=1), time.process_time))
                 python[k].append(timed(lambda p=p, k=k: python_run(p, short[k])))
             for t in (1, 2):
                 for k, p in pkgs.items():
                     batch[k, t].append(timed(
-                        lambda p=p, k=k, t=t: p.simulate_batch(scs[k], args.runs, threads=t)))
+                        lambda p=p, k=k, t=t: p.simulate_batch(scs[k], args.runs, threads=t),
+                        time.process_time))
 
     def rates(times, n_runs):
         """Steps per second of the best wall time, and per CPU second (median)."""
@@ -143,8 +149,9 @@ def main():
         f"Command: `python bench/loop_speed.py --before {args.before} --repeat {args.repeat} "
         f"--runs {args.runs}`; `paper-circle`, {steps:,} steps a run; before and after "
         "interleaved in one process.  Steps per second of the best wall time of the "
-        "repetitions, and in brackets per second of CPU time (median; all threads' time "
-        "summed), which a machine loaded by other work distorts less than the wall clock.",
+        "repetitions, and in brackets per second of CPU time (median; of the calling "
+        "thread for single runs, of the process for batches), which a machine loaded by "
+        "other work distorts less than the wall clock.",
         "",
         f"| measurement | {args.before} [M steps/s], wall (CPU) | this tree [M steps/s], "
         "wall (CPU) | after / before, wall (CPU) |",
