@@ -90,10 +90,11 @@ def test_controller_object_reproduces_simulation_bit_for_bit():
 
 def test_channel_units_deg_converts_per_degree_values():
     g = ChannelGains(r0=200.0, b0=16.55, units="deg")
-    fields = g.as_fields()
+    fields = g.as_fields(0.02)
     assert fields["r0"] == pytest.approx(200.0 * math.pi / 180)
     assert fields["b0"] == pytest.approx(16.55 * math.pi / 180)
     assert fields["kp"] == 4.0  # not an angle: unchanged
+    assert fields["td_h"] == 0.02  # h unset: the control period
 
 
 def test_bad_controller_values():

@@ -200,12 +200,12 @@ def test_batch_returns_outcome_codes():
     from bsrtrack import simulate_batch
     b = simulate_batch(load_scenario("paper-circle", ["simulation.duration=4.0"]), seeds=3)
     assert_array_equal(b.outcomes, [L.OUTCOME_COMPLETED] * 3)
-    assert b.success.all()
+    assert (b.status == "lost").all()  # completed, but 4 s is too short to converge
     far = load_scenario("paper-circle", ["simulation.duration=4.0",
                                          "simulation.diverge_distance=0.5"])
     b = simulate_batch(far, seeds=2)
     assert_array_equal(b.outcomes, [L.OUTCOME_OUT_OF_BOUNDS] * 2)
-    assert not b.success.any()
+    assert (b.status == "diverged").all()
 
 
 def test_a_hold_beyond_int64_is_one_draw_for_the_run():

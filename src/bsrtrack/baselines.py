@@ -77,6 +77,8 @@ class PIDConfig(_GuidedConfig):
     y: PIDGains = field(default_factory=PIDGains)
     yaw: PIDGains = field(default_factory=_pid_yaw)
 
+    reference_size = 4  # the derivative term uses the reference velocity
+
     def as_array(self, period, model=None):
         values = {"type": KC.TYPE_PID, "h": period, "tf": self.derivative_filter,
                   "yaw_mode": YAW_MODES[self.yaw_reference], "los_gain": self.los_gain}
@@ -124,6 +126,8 @@ class SMCConfig(_GuidedConfig):
     x: SMCGains = field(default_factory=SMCGains)
     y: SMCGains = field(default_factory=SMCGains)
     yaw: SMCGains = field(default_factory=_smc_yaw)
+
+    reference_size = 6  # the sliding surface uses the reference acceleration
 
     def as_array(self, period, model=None):
         m = model or BSRParams()

@@ -67,7 +67,7 @@ def check_controller(controller, scenario="paper-circle-los", duration=20.0, see
             f"{forces.max():.4g}] N")
     if a.outcome == "controller_error":
         raise ControllerCheckError(f"the controller raised an error: {a.message}")
-    if not a.success:
+    if a.status == "diverged":
         raise ControllerCheckError(f"the closed loop diverged: {a.message}")
     if a.trace.shape != b.trace.shape or not np.array_equal(
             np.nan_to_num(a.trace, nan=1e300), np.nan_to_num(b.trace, nan=1e300)):
