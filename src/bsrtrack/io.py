@@ -7,7 +7,8 @@ from pathlib import Path
 
 from .errors import BsrtrackError
 
-__all__ = ["atomic_write_text", "atomic_write_json", "atomic_savefig", "prepare_out_dir"]
+__all__ = ["atomic_write_text", "atomic_write_json", "atomic_savefig", "atomic_write_parquet",
+           "prepare_out_dir"]
 
 
 def _umask():
@@ -60,3 +61,9 @@ def prepare_out_dir(out, overwrite, marker):
         raise BsrtrackError(f"--out {out} exists and is not a folder")
     out.mkdir(parents=True, exist_ok=True)
     return out
+
+
+def atomic_write_parquet(path, table):
+    """Write a `pyarrow.Table` to ``path`` as Parquet, atomically."""
+    import pyarrow.parquet as pq
+    _atomic(path, lambda fh: pq.write_table(table, fh))
