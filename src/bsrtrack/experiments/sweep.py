@@ -259,8 +259,10 @@ def _check_values(spec, scenario):
     tiny = dataclasses.replace(scenario, simulation=sim)
     for vk in spec.vary:
         vals = list(vk.values) if vk.values is not None else [vk.low, vk.high]
-        if vk.kind is float and vk.values is None:
+        if vk.values is None and vk.kind is float:
             vals = [v[0] for v in vals]
+        elif vk.values is None and vk.kind is int:
+            vals = [int(round(v[0])) for v in vals]
         try:
             simulate_batch(tiny, np.zeros(len(vals), dtype=np.int64), {vk.key: np.array(vals)})
         except ConfigError as exc:
@@ -411,6 +413,7 @@ def _check_same_sweep(out, manifest):
         d = _first_difference({part: old.get(part)}, {part: manifest[part]})
         if d:
             key, was, now = d
+            key = key.split(".", 1)[1] if part in ("spec", "scenario") else key
             what = "the base scenario" if part == "scenario" else "the spec"
             raise BsrtrackError(
                 f"{out} holds a different sweep ({what} differs at {key}: {was!r} there, "
@@ -484,7 +487,7 @@ def _write_chunk(out, plan, c, metrics):
     atomic_write_parquet(chunk_path(out, c), pa.table({**plan.run_table(lo, hi), **metrics}))
 
 
-def run_sweep(spec, out, *, scheduler=None, workers=None, resume=False, threads=1,
+def run_sweep(spec, out, *, scheduler=None, workers=None, client=None, resume=False, threads=1,
               progress=True, report=True, dashboard=":8787"):
     """Run (or resume) a sweep on Dask; returns the output folder.
 
@@ -498,6 +501,8 @@ def run_sweep(spec, out, *, scheduler=None, workers=None, resume=False, threads=
     scheduler : str, optional
         A running Dask scheduler (``tcp://host:8786``); default: a
         `LocalCluster` of ``workers`` single-threaded processes.
+    client : distributed.Client, optional
+        An open client to use instead (left open).
     resume : bool
         Continue the sweep already in ``out`` (only its missing chunks run).
     threads : int
@@ -517,7 +522,8 @@ def run_sweep(spec, out, *, scheduler=None, workers=None, resume=False, threads=
           file=sys.stderr, flush=True)
     t0 = time.perf_counter()
     if todo:
-        _execute(out, plan, todo, runs_done, scheduler, workers, threads, progress, dashboard)
+        _execute(out, plan, todo, runs_done, (scheduler, workers, dashboard, client), threads,
+                 progress)
     elapsed = time.perf_counter() - t0
     print(f"sweep: {plan.n_runs} runs in {out / 'runs'} ({elapsed:.1f} s this session)",
           file=sys.stderr, flush=True)
@@ -527,13 +533,15 @@ def run_sweep(spec, out, *, scheduler=None, workers=None, resume=False, threads=
     return out
 
 
-def _execute(out, plan, todo, runs_done, scheduler, workers, threads, progress, dashboard):
+def _execute(out, plan, todo, runs_done, where, threads, progress):
     from distributed import as_completed
     from tqdm import tqdm
 
     from .cluster import open_client, total_threads
     tag = _digest(_manifest(plan))[:10]
-    with open_client(scheduler, workers, dashboard) as client:
+    scheduler, workers, dashboard, client = where
+    with open_client(scheduler, workers, dashboard, quiet=client is not None,
+                     client=client) as client:
         window = max(4, 3 * total_threads(client))
         pending = iter(todo)
         futures = {}
