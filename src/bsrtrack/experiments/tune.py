@@ -8,11 +8,12 @@ Its cost pools the runs of all scenarios (see `Cost`).  Optuna proposes the
 trials (TPE or CMA-ES) in generations of ``batch`` trials that run in
 parallel as Dask tasks; the study lives in ``DIR/study.db`` (SQLite).
 
-Reproducible and resumable: generation ``g`` is proposed by a sampler seeded
-from ``(seed, g)`` and told back in trial order, so the study depends only
-on the spec; after a kill, ``--resume`` re-evaluates the trials of the
-interrupted generation (their parameters are in the study) and goes on, so
-it ends where an uninterrupted run would.
+Reproducible and resumable: trial ``k`` is proposed by a sampler seeded from
+``(seed, k)``, a generation's results are told back in trial order, so the
+study depends only on the spec; after a kill, ``--resume`` finishes the
+interrupted generation (asks what it had not asked, evaluates what was not
+told: the parameters are in the study) and goes on, so it ends where an
+uninterrupted run would.
 
 ADRC gains can be searched in bandwidth form: ``controller.CH.wc`` (CH = x,
 y or yaw) sets ``kp = wc^2``, ``kd = 2 wc`` and ``wo = k wc``, with ``k``
@@ -418,9 +419,9 @@ class TuneResult:
         return "\n".join(lines)
 
 
-def _sampler(cfg, generation):
+def _sampler(cfg, number):
     import optuna
-    seed = int(np.random.SeedSequence([cfg.seed, generation]).generate_state(1)[0])
+    seed = int(np.random.SeedSequence([cfg.seed, number]).generate_state(1)[0])
     if cfg.sampler == "tpe":
         return optuna.samplers.TPESampler(seed=seed, multivariate=True, constant_liar=True,
                                           n_startup_trials=max(8, 2 * len(cfg.params)))
@@ -495,7 +496,8 @@ def tune(cfg, out, *, scheduler=None, workers=None, client=None, resume=False, p
     scenarios, seeds, draws = _run_set(cfg, "train")
     _check_params(cfg, scenarios)
     out = _prepare(out, cfg, resume)
-    storage = f"sqlite:///{(out / 'study.db').resolve()}"
+    # One storage object: opening the SQLite URL again costs ~0.5 s (schema checks).
+    storage = optuna.storages.RDBStorage(f"sqlite:///{(out / 'study.db').resolve()}")
     dists = _distributions(cfg)
     study = optuna.create_study(study_name="bsrtrack-tune", storage=storage,
                                 direction="minimize", load_if_exists=True)
@@ -509,32 +511,20 @@ def tune(cfg, out, *, scheduler=None, workers=None, client=None, resume=False, p
                    disable=not progress, file=sys.stderr, desc="tune")
         try:
             while True:
-                running = [t for t in study.get_trials(deepcopy=False)
-                           if t.state == optuna.trial.TrialState.RUNNING]
-                done = _completed(study)
-                if not running:
-                    if done >= cfg.trials:
-                        break
-                    gen = done // cfg.batch
-                    study = optuna.load_study(study_name="bsrtrack-tune", storage=storage,
-                                              sampler=_sampler(cfg, gen))
-                    n = min(cfg.batch, cfg.trials - done)
-                    running = [study.ask(dists) for _ in range(n)]
-                # else: an interrupted generation; evaluate what it proposed
-                numbers = [t.number for t in running]
-                params = [t.params for t in running]
+                study, numbers, params = _fill_generation(cfg, study, storage, dists)
+                if not numbers:
+                    break
                 futs = [cl.submit(_trial_task, cfg, expand_params(p, cfg.wo_ratio), scenarios,
                                   seeds, draws, pure=False) for p in params]
-                results = cl.gather(futs)
-                for num, (value, _) in zip(numbers, results, strict=True):
-                    study.tell(num, value)
+                for num, (value, _) in zip(numbers, cl.gather(futs), strict=True):
+                    study.tell(num, value)  # in trial order: the study is reproducible
                 bar.update(len(numbers))
         finally:
             bar.close()
         best = study.best_trial
         best_params = dict(best.params)
-        ho, ho_per = cl.submit(_heldout_task, cfg, best_params, pure=False).result()
-        base, base_per = cl.submit(_heldout_task, cfg, None, pure=False).result()
+        (ho, ho_per), (base, base_per) = cl.gather(
+            [cl.submit(_heldout_task, cfg, v, pure=False) for v in (best_params, None)])
     res = TuneResult(best_params=best_params, best_overrides=expand_params(best_params,
                                                                            cfg.wo_ratio),
                      best_value=float(best.value), heldout_cost=ho, baseline_heldout_cost=base,
@@ -542,6 +532,34 @@ def tune(cfg, out, *, scheduler=None, workers=None, client=None, resume=False, p
                      trials=_completed(study), study_path=out / "study.db")
     _write_outputs(out, cfg, study, res, plots, time.perf_counter() - t0)
     return res
+
+
+def _fill_generation(cfg, study, storage, dists):
+    """Ask the trials of the current generation; returns ``(study, numbers, params)`` of
+    every trial to evaluate (none when the study is complete).
+
+    Generation ``g`` is trials ``g * batch ..``; each trial is asked of a sampler seeded
+    from ``(seed, trial number)``, with the same trials complete and pending as in an
+    uninterrupted run, so a resumed study proposes the same points.
+    """
+    import optuna
+    trials = study.get_trials(deepcopy=False)
+    n = len(trials)
+    running = [t for t in trials if t.state == optuna.trial.TrialState.RUNNING]
+    if n % cfg.batch:  # killed while asking: finish the generation's asks
+        target = min(cfg.trials, n + cfg.batch - n % cfg.batch)
+    elif running:  # killed before every result was told
+        target = n
+    else:
+        target = min(cfg.trials, n + cfg.batch)
+    for number in range(n, target):
+        study = optuna.load_study(study_name="bsrtrack-tune", storage=storage,
+                                  sampler=_sampler(cfg, number))
+        study.ask(dists)
+    todo = [t for t in study.get_trials(deepcopy=False)
+            if t.state == optuna.trial.TrialState.RUNNING]
+    todo.sort(key=lambda t: t.number)
+    return study, [t.number for t in todo], [t.params for t in todo]
 
 
 def _heldout_task(cfg, values):

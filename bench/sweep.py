@@ -1,0 +1,166 @@
+"""Sweep throughput on Dask against one in-process simulate_batch of the same runs.
+
+    pip install -e ".[sweep]" && python bench/sweep.py --out BENCHMARKS.md
+
+Side by side in one process, one after the other: (1) the runs of a 100,000-run
+sweep (Sobol points over plant mismatch x seeds) through one in-process
+``simulate_batch`` on all cores; (2) the same sweep with ``run_sweep`` on a
+``LocalCluster`` of 2 single-threaded worker processes (Parquet chunks, wall
+time from the call, cluster start-up included, and the same sweep again on
+the already started cluster); (3) the cost of one chunk on one core and the
+scheduler's cost per task (no-op tasks), from which the scaling to N machines
+is estimated.  Checks that the sweep's dataset equals the in-process batch row
+for row.  With ``--out`` the report replaces the "Sweeps on Dask" section of
+that file (or is appended).
+"""
+
+import argparse
+import os
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+MARK_START, MARK_END = "<!-- sweep-bench -->", "<!-- /sweep-bench -->"
+
+
+def spec_dict(points, seeds, chunk, duration):
+    return {"sweep": {
+        "scenario": "paper-circle-los",
+        "set": [f"simulation.duration={duration}", "simulation.steady_window=20"],
+        "sampler": "sobol", "points": points, "seeds": seeds, "seed": 0, "chunk": chunk,
+        "vary": {"plant.m11": {"low": 2.0, "high": 6.0}, "plant.d22": {"low": 4.0, "high": 12.0},
+                 "controller.yaw.kp": {"low": 0.03, "high": 0.3, "log": True}}}}
+
+
+def _estimate(n, machines, cores, chunk, t_run, t_task):
+    import math
+    k = math.ceil(n / chunk)
+    t = max(math.ceil(k / (machines * cores)) * chunk * t_run, k * t_task)
+    return f"| {machines} x {cores} | {chunk} | {k} | {t:.2f} | {n / t:,.0f} |"
+
+
+def _noop(i):
+    return i
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--points", type=int, default=1000)
+    ap.add_argument("--seeds", type=int, default=100)
+    ap.add_argument("--chunk", type=int, default=2000)
+    ap.add_argument("--duration", type=float, default=60.0)
+    ap.add_argument("--out", help="Markdown file whose sweep section to write")
+    args = ap.parse_args()
+
+    import numba
+    import pandas as pd
+    from distributed import Client, LocalCluster
+
+    import bsrtrack as bt
+    from bsrtrack.experiments.sweep import load_sweep_spec, plan_sweep, rows_from_batch, run_sweep
+    from bsrtrack.experiments.sweep_report import load_runs
+
+    t_start = time.perf_counter()
+    spec = load_sweep_spec(spec_dict(args.points, args.seeds, args.chunk, args.duration))
+    plan = plan_sweep(spec)
+    n = plan.n_runs
+    steps = plan.scenario.simulation.n_steps
+    over, seeds, _ = plan.run_overrides(0, n)
+    bt.simulate_batch(plan.scenario, seeds[:4], {k: v[:4] for k, v in over.items()})  # compile
+
+    print(f"in-process simulate_batch of {n} runs ...", file=sys.stderr, flush=True)
+    t = time.perf_counter()
+    batch = bt.simulate_batch(plan.scenario, seeds, over)
+    t_batch = time.perf_counter() - t
+
+    tmp = Path(tempfile.mkdtemp(prefix="bsrtrack-sweep-bench-"))
+    try:
+        print("sweep on a new LocalCluster of 2 workers ...", file=sys.stderr, flush=True)
+        t = time.perf_counter()
+        run_sweep(spec, tmp / "a", workers=2, progress=False, report=False, dashboard=":0")
+        t_sweep_cold = time.perf_counter() - t
+        df = load_runs(tmp / "a")
+        exp = pd.DataFrame({**plan.run_table(), **rows_from_batch(batch)})
+        pd.testing.assert_frame_equal(df, exp, check_exact=True)
+        equal = "yes (pandas.testing.assert_frame_equal, exact)"
+
+        with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                          dashboard_address=":0") as cluster, Client(cluster) as client:
+            client.run(lambda: None)
+            # Warm both workers (numba cache load) before timing the warm sweep.
+            run_sweep(load_sweep_spec(spec_dict(4, 2, 4, args.duration)), tmp / "w",
+                      client=client, progress=False, report=False)
+            print("sweep on the started cluster ...", file=sys.stderr, flush=True)
+            t = time.perf_counter()
+            run_sweep(spec, tmp / "b", client=client, progress=False, report=False)
+            t_sweep_warm = time.perf_counter() - t
+            # Scheduler cost per task: many no-op tasks.
+            k = 2000
+            t = time.perf_counter()
+            client.gather(client.map(_noop, range(k), pure=False))
+            t_task = (time.perf_counter() - t) / k
+        # One chunk on one core, in this process.
+        lo, hi = plan.chunk_runs(0)
+        o, s, _ = plan.run_overrides(lo, hi)
+        t = time.perf_counter()
+        bt.simulate_batch(plan.scenario, s, o, threads=1)
+        t_chunk = time.perf_counter() - t
+        size = sum(p.stat().st_size for p in (tmp / "a" / "runs").iterdir())
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+    r_batch = n / t_batch
+    r_cold, r_warm = n / t_sweep_cold, n / t_sweep_warm
+    chunk = hi - lo
+    n_tasks = plan.n_chunks
+    import platform
+    lines = [
+        MARK_START, "## Sweeps on Dask", "",
+        f"Command: `python bench/sweep.py --out BENCHMARKS.md` ({time.perf_counter() - t_start:.0f}"
+        f" s). Machine: {os.cpu_count()} logical cores, numba {numba.__version__}, "
+        f"Python {platform.python_version()}; other jobs may share it, so the ratios come from "
+        "runs made one after the other in this process.", "",
+        f"Sweep: `paper-circle-los`, {args.duration:g} s = {steps} steps per run, Sobol points "
+        f"over plant.m11, plant.d22 and controller.yaw.kp, {args.points} points x {args.seeds} "
+        f"seeds = {n:,} runs in {n_tasks} chunks of {chunk}; Parquet dataset "
+        f"{size / 1e6:.1f} MB. Equal to the in-process batch row for row: {equal}.", "",
+        "| how | wall [s] | runs/s | M steps/s | vs in-process |", "|---|---|---|---|---|",
+        f"| one in-process `simulate_batch`, {numba.get_num_threads()} numba threads | "
+        f"{t_batch:.1f} | {r_batch:,.0f} | {r_batch * steps / 1e6:.2f} | 1 |",
+        f"| `run_sweep`, new LocalCluster of 2 workers (start-up included) | {t_sweep_cold:.1f} | "
+        f"{r_cold:,.0f} | {r_cold * steps / 1e6:.2f} | **{r_cold / r_batch:.2f}** |",
+        f"| `run_sweep`, cluster already started | {t_sweep_warm:.1f} | {r_warm:,.0f} | "
+        f"{r_warm * steps / 1e6:.2f} | **{r_warm / r_batch:.2f}** |", "",
+        f"Per-chunk cost on one core: {t_chunk:.2f} s for {chunk} runs "
+        f"({t_chunk / chunk * 1e3:.2f} ms per run). Scheduler cost per task: "
+        f"{t_task * 1e3:.2f} ms (2,000 no-op tasks through the same client).", "",
+        "Scaling estimate: N machines of c cores each run one chunk per core at a time "
+        "and the scheduler hands out tasks one after the other, so a sweep of K chunks takes "
+        f"about T(N) = max(ceil(K / (N c)) x {t_chunk:.2f} s, K x {t_task * 1e3:.2f} ms) "
+        "after start-up (per-chunk Python set-up and the client's Parquet writes are inside "
+        "the chunk cost measured here). The scheduler is the limit only once chunk cost / "
+        f"per-task cost = {t_chunk / t_task:,.0f} cores are busy; below that, throughput "
+        "grows linearly with cores as long as there are more chunks than cores:", "",
+        "| machines x cores | chunk | chunks | estimated T [s] | runs/s |", "|---|---|---|---|---|",
+        *[_estimate(n, m, c, ch, t_chunk / chunk, t_task) for m, c, ch in
+          ((1, 2, chunk), (10, 16, chunk), (10, 16, 500), (100, 16, 500), (100, 16, 100))],
+        "",
+        MARK_END]
+    text = "\n".join(lines) + "\n"
+    print(text)
+    if args.out:
+        from bsrtrack.io import atomic_write_text
+        path = Path(args.out)
+        old = path.read_text(encoding="utf-8") if path.is_file() else ""
+        if MARK_START in old and MARK_END in old:
+            a, rest = old.split(MARK_START, 1)
+            new = a + text.rstrip("\n") + rest.split(MARK_END, 1)[1]
+        else:
+            new = old.rstrip("\n") + "\n\n" + text
+        atomic_write_text(path, new)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,209 @@
+"""Gain tuning: bandwidth form, the cost by hand, spec errors, reproducibility and resume."""
+
+import csv
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+import tomllib
+
+import numpy as np
+import pytest
+
+pytest.importorskip("optuna")
+pytest.importorskip("distributed")
+
+from bsrtrack import ConfigError, load_scenario, simulate  # noqa: E402
+from bsrtrack.cli import main  # noqa: E402
+from bsrtrack.experiments.tune import (  # noqa: E402
+    Cost,
+    Param,
+    TuneConfig,
+    bandwidth_gains,
+    cost_of,
+    evaluate,
+    expand_params,
+    load_tune_config,
+    tune,
+)
+
+SPEC = """\
+[tune]
+scenarios = ["paper-straight-los", "paper-circle-los"]
+set = ["simulation.duration=12", "simulation.steady_window=4"]
+sampler = "{sampler}"
+trials = {trials}
+batch = 3
+seeds = 3
+heldout_seeds = 4
+seed = 5
+[tune.params]
+"controller.yaw.wc" = {{ low = 0.1, high = 1.5, log = true }}
+"controller.yaw.wo_ratio" = {{ low = 2.0, high = 8.0 }}
+"controller.x.kp" = {{ low = 1.0, high = 8.0 }}
+[tune.randomize]
+"plant.m11" = {{ scale = [0.8, 1.2] }}
+"initial.pose" = {{ low = [-0.1, -0.1, -0.2], high = [0.1, 0.1, 0.2] }}
+[tune.cost]
+statistic = "cvar"
+level = 0.75
+lost = 0.5
+"""
+
+
+@pytest.fixture(scope="module")
+def client():
+    from distributed import Client, LocalCluster
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                      dashboard_address=":0") as cluster, Client(cluster) as c:
+        yield c
+
+
+def spec(tmp_path, sampler="tpe", trials=6, name="t.toml"):
+    p = tmp_path / name
+    p.write_text(SPEC.format(sampler=sampler, trials=trials))
+    return p
+
+
+def test_bandwidth_gains_place_both_poles_at_minus_wc():
+    g = bandwidth_gains(0.3)  # the yaw gains of paper-*-los: kp 0.09, kd 0.6, wo 1.2
+    assert g == pytest.approx({"kp": 0.09, "kd": 0.6, "wo": 1.2})
+    roots = np.roots([1.0, g["kd"], g["kp"]])  # s^2 + kd s + kp
+    assert roots == pytest.approx([-0.3, -0.3], abs=1e-7)
+    assert expand_params({"controller.yaw.wc": 0.5, "controller.yaw.wo_ratio": 6.0,
+                          "controller.los_gain": 0.2}) == pytest.approx(
+        {"controller.yaw.kp": 0.25, "controller.yaw.kd": 1.0, "controller.yaw.wo": 3.0,
+         "controller.los_gain": 0.2})
+
+
+def test_cost_statistics_and_penalties_by_hand():
+    m = [0.1, 0.2, 0.3, 0.4, np.nan]
+    lost = [False, False, False, True, True]  # -> values 0.1, 0.2, 0.3, 1.0, 1.0
+    assert cost_of(Cost(), m, lost) == pytest.approx(2.6 / 5)
+    assert cost_of(Cost(lost=2.0), m, lost) == pytest.approx(2.6 / 5 + 2.0 * 0.4)
+    assert cost_of(Cost(statistic="quantile", level=0.5), m, lost) == pytest.approx(0.3)
+    assert cost_of(Cost(statistic="cvar", level=0.6), m, lost) == pytest.approx(1.0)
+    assert cost_of(Cost(statistic="cvar", level=0.8), m, [False] * 5) == pytest.approx(1.0)
+    assert cost_of(Cost(statistic="cvar", level=0.8, lost_value=0.5), m,
+                   [False] * 4 + [True]) == pytest.approx(0.5)
+    eff, sat = [1.0, 2.0, 3.0, 4.0, 5.0], [0.0, 0.0, 0.5, 0.5, 1.0]
+    assert cost_of(Cost(effort=0.1, saturation=2.0), m, lost, eff, sat) == pytest.approx(
+        2.6 / 5 + 0.1 * 3.0 + 2.0 * 0.4)
+
+
+def test_evaluate_uses_the_shipped_gains_and_the_run_metrics(tmp_path):
+    cfg = load_tune_config(spec(tmp_path))
+    cost, per = evaluate(cfg, None, "heldout")
+    # The held-out runs by hand: seed 1_000_000 .. +3 on each scenario with its draws.
+    from bsrtrack.experiments.tune import _run_set
+    scenarios, seeds, draws = _run_set(cfg, "heldout")
+    assert seeds.tolist() == [1_000_000, 1_000_001, 1_000_002, 1_000_003]
+    sc = scenarios[0]
+    import dataclasses
+    i = 2
+    plant = dataclasses.replace(sc.plant, m11=float(draws[0]["plant.m11"][i]))
+    init = dataclasses.replace(sc.initial, pose=tuple(draws[0]["initial.pose"][i]))
+    single = simulate(dataclasses.replace(sc, plant=plant, initial=init), seed=int(seeds[i]),
+                      record_every=0)
+    assert per[0]["scenario"] == "paper-straight-los" and per[0]["runs"] == 4
+    assert 0.8 * 4.0 <= draws[0]["plant.m11"].min() and draws[0]["plant.m11"].max() <= 1.2 * 4
+    ed = [simulate(dataclasses.replace(sc, plant=dataclasses.replace(
+        sc.plant, m11=float(draws[0]["plant.m11"][j])), initial=dataclasses.replace(
+        sc.initial, pose=tuple(draws[0]["initial.pose"][j]))), seed=int(seeds[j]),
+        record_every=0).metrics["ed_ss"] for j in range(4)]
+    assert single.metrics["ed_ss"] == ed[i]
+    assert per[0]["median"] == pytest.approx(np.median(ed), rel=1e-12)
+    assert np.isfinite(cost)
+
+
+@pytest.mark.parametrize("old, new, message", [
+    ('sampler = "tpe"', 'sampler = "grid"', "tune.sampler must be one of tpe, cmaes"),
+    ("trials = 4", "trials = 0", "tune.trials must be an integer >= 1"),
+    ("seed = 5", "seed = 5\nheldout_first_seed = 1",
+     "held-out seeds 1..4 overlap the training seeds 0..2"),
+    ("seed = 5", "seed = 5\ncolour = 3", "tune.colour: unknown key"),
+    ("level = 0.75", "level = 1.5", "tune.cost.level must be in (0, 1)"),
+    ('"plant.m11" = { scale = [0.8, 1.2] }', '"plant.m11" = { scale = 2 }',
+     "tune.randomize.plant.m11 must be"),
+])
+def test_spec_mistakes_are_one_line(tmp_path, old, new, message):
+    p = tmp_path / "bad.toml"
+    p.write_text(SPEC.format(sampler="tpe", trials=4).replace(old, new, 1))
+    with pytest.raises(ConfigError) as exc:
+        load_tune_config(p)
+    assert message in str(exc.value) and "\n" not in str(exc.value)
+
+
+def test_bad_params_are_refused_by_name(tmp_path, capsys):
+    with pytest.raises(ConfigError, match="controller.yaw.kp, kd and wo|sets kp, kd and wo"):
+        TuneConfig(scenarios=("paper-straight-los",),
+                   params=(Param("controller.yaw.wc", 0.1, 1.0), Param("controller.yaw.kp", 0, 1)))
+    with pytest.raises(ConfigError, match="needs low < high"):
+        Param("controller.x.kp", 2.0, 1.0)
+    p = tmp_path / "neg.toml"
+    p.write_text(SPEC.format(sampler="tpe", trials=4).replace(
+        '"controller.x.kp" = { low = 1.0', '"controller.x.wo" = { low = -1.0'))
+    assert main(["tune", str(p), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "controller.x.wo" in err and err.count("\n") == 0
+
+
+def _trials(out):
+    with open(out / "trials.csv") as fh:
+        return list(csv.DictReader(fh))
+
+
+@pytest.mark.parametrize("sampler", ["tpe", "cmaes"])
+def test_tune_is_reproducible_and_writes_a_runnable_scenario(tmp_path, client, sampler):
+    s = spec(tmp_path, sampler)
+    a = tune(s, tmp_path / "a", client=client, progress=False)
+    b = tune(s, tmp_path / "b", client=client, progress=False, plots=False)
+    assert _trials(tmp_path / "a") == _trials(tmp_path / "b") and a.trials == 6
+    assert a.best_params == b.best_params and a.heldout_cost == b.heldout_cost
+    vals = [float(r["value"]) for r in _trials(tmp_path / "a")]
+    assert a.best_value == min(vals)
+    assert (tmp_path / "a" / "convergence.png").is_file()
+    # The best scenario loads, carries the expanded bandwidth gains and runs.
+    path = tmp_path / "a" / "best-paper-circle-los.toml"
+    sc = load_scenario(path)
+    wc, k = a.best_params["controller.yaw.wc"], a.best_params["controller.yaw.wo_ratio"]
+    assert sc.controller.yaw.kp == pytest.approx(wc * wc, rel=1e-12)
+    assert sc.controller.yaw.wo == pytest.approx(k * wc, rel=1e-12)
+    assert sc.controller.x.kp == a.best_params["controller.x.kp"]
+    assert tomllib.loads(path.read_text())["name"] == "paper-circle-los-tuned"
+    assert main(["run", str(path), "--out", str(tmp_path / "run"), "--no-figures"]) in (0, 1, 3)
+
+
+def _complete(db):
+    with sqlite3.connect(db) as con:
+        return con.execute("select count(*) from trials where state = 'COMPLETE'").fetchone()[0]
+
+
+@pytest.mark.timeout(120)
+def test_killed_tune_resumes_to_the_uninterrupted_study(tmp_path, client):
+    s = spec(tmp_path, trials=12)
+    out = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "bsrtrack", "tune", str(s), "--out", str(out), "--workers", "2",
+           "--no-progress"]
+    p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                         start_new_session=True)
+    t0 = time.time()
+    db = out / "study.db"
+    while time.time() - t0 < 60:
+        try:
+            if db.is_file() and _complete(db) >= 3:
+                break
+        except sqlite3.OperationalError:
+            pass
+        time.sleep(0.02)
+    os.killpg(p.pid, signal.SIGKILL)  # the client and its local cluster
+    p.wait(timeout=10)
+    n = _complete(db)
+    assert 3 <= n < 12
+    assert main(["tune", str(s), "--out", str(out)]) == 2  # needs --resume
+    res = tune(s, out, client=client, resume=True, progress=False, plots=False)
+    full = tune(s, tmp_path / "full", client=client, progress=False, plots=False)
+    assert _trials(out) == _trials(tmp_path / "full") and res.trials == 12
+    assert res.heldout_cost == full.heldout_cost
