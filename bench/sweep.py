@@ -2,12 +2,12 @@
 
     pip install -e ".[sweep]" && python bench/sweep.py --out BENCHMARKS.md
 
-Side by side in one process, one after the other: (1) the runs of a 100,000-run
-sweep (Sobol points over plant mismatch x seeds) through one in-process
-``simulate_batch`` on all cores; (2) the same sweep with ``run_sweep`` on a
-``LocalCluster`` of 2 single-threaded worker processes (Parquet chunks, wall
-time from the call, cluster start-up included, and the same sweep again on
-the already started cluster); (3) the cost of one chunk on one core and the
+Side by side in one process: a 100,000-run sweep (Sobol points over plant
+mismatch x seeds) with ``run_sweep`` on a new ``LocalCluster`` of 2
+single-threaded worker processes (start-up included); then, ``--repeat``
+times, the same runs through one in-process ``simulate_batch`` on all cores
+followed by the sweep on the already started cluster (Parquet chunks, wall
+time of the call); (3) the cost of one chunk on one core and the
 scheduler's cost per task (no-op tasks), from which the scaling to N machines
 is estimated.  Checks that the sweep's dataset equals the in-process batch row
 for row.  With ``--out`` the report replaces the "Sweeps on Dask" section of
@@ -50,15 +50,16 @@ def main():
     ap.add_argument("--points", type=int, default=1000)
     ap.add_argument("--seeds", type=int, default=100)
     ap.add_argument("--chunk", type=int, default=2000)
-    ap.add_argument("--duration", type=float, default=60.0)
+    ap.add_argument("--duration", type=float, default=30.0)
+    ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--out", help="Markdown file whose sweep section to write")
     args = ap.parse_args()
 
     import numba
     import pandas as pd
-    from distributed import Client, LocalCluster
 
     import bsrtrack as bt
+    from bsrtrack.experiments.cluster import open_client
     from bsrtrack.experiments.sweep import load_sweep_spec, plan_sweep, rows_from_batch, run_sweep
     from bsrtrack.experiments.sweep_report import load_runs
 
@@ -70,49 +71,51 @@ def main():
     over, seeds, _ = plan.run_overrides(0, n)
     bt.simulate_batch(plan.scenario, seeds[:4], {k: v[:4] for k, v in over.items()})  # compile
 
-    print(f"in-process simulate_batch of {n} runs ...", file=sys.stderr, flush=True)
-    t = time.perf_counter()
-    batch = bt.simulate_batch(plan.scenario, seeds, over)
-    t_batch = time.perf_counter() - t
-
     tmp = Path(tempfile.mkdtemp(prefix="bsrtrack-sweep-bench-"))
+    t_batch, t_warm = [], []
     try:
         print("sweep on a new LocalCluster of 2 workers ...", file=sys.stderr, flush=True)
         t = time.perf_counter()
-        run_sweep(spec, tmp / "a", workers=2, progress=False, report=False, dashboard=":0")
+        run_sweep(spec, tmp / "cold", workers=2, progress=False, report=False, dashboard=":0")
         t_sweep_cold = time.perf_counter() - t
-        df = load_runs(tmp / "a")
-        exp = pd.DataFrame({**plan.run_table(), **rows_from_batch(batch)})
-        pd.testing.assert_frame_equal(df, exp, check_exact=True)
-        equal = "yes (pandas.testing.assert_frame_equal, exact)"
-
-        with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                          dashboard_address=":0") as cluster, Client(cluster) as client:
-            client.run(lambda: None)
-            # Warm both workers (numba cache load) before timing the warm sweep.
+        with open_client(workers=2, dashboard=":0", quiet=True) as client:
+            # Warm both workers (numba cache load) before timing.
             run_sweep(load_sweep_spec(spec_dict(4, 2, 4, args.duration)), tmp / "w",
                       client=client, progress=False, report=False)
-            print("sweep on the started cluster ...", file=sys.stderr, flush=True)
-            t = time.perf_counter()
-            run_sweep(spec, tmp / "b", client=client, progress=False, report=False)
-            t_sweep_warm = time.perf_counter() - t
+            for rep in range(args.repeat):
+                print(f"repetition {rep + 1}: in-process simulate_batch of {n} runs ...",
+                      file=sys.stderr, flush=True)
+                t = time.perf_counter()
+                batch = bt.simulate_batch(plan.scenario, seeds, over)
+                t_batch.append(time.perf_counter() - t)
+                print(f"repetition {rep + 1}: the sweep on the started cluster ...",
+                      file=sys.stderr, flush=True)
+                shutil.rmtree(tmp / "warm", ignore_errors=True)
+                t = time.perf_counter()
+                run_sweep(spec, tmp / "warm", client=client, progress=False, report=False)
+                t_warm.append(time.perf_counter() - t)
             # Scheduler cost per task: many no-op tasks.
             k = 2000
             t = time.perf_counter()
             client.gather(client.map(_noop, range(k), pure=False))
             t_task = (time.perf_counter() - t) / k
+        exp = pd.DataFrame({**plan.run_table(), **rows_from_batch(batch)})
+        for d in ("cold", "warm"):
+            pd.testing.assert_frame_equal(load_runs(tmp / d), exp, check_exact=True)
+        equal = "yes, both sweeps (pandas.testing.assert_frame_equal, exact)"
         # One chunk on one core, in this process.
         lo, hi = plan.chunk_runs(0)
         o, s, _ = plan.run_overrides(lo, hi)
         t = time.perf_counter()
         bt.simulate_batch(plan.scenario, s, o, threads=1)
         t_chunk = time.perf_counter() - t
-        size = sum(p.stat().st_size for p in (tmp / "a" / "runs").iterdir())
+        size = sum(p.stat().st_size for p in (tmp / "cold" / "runs").iterdir())
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
-    r_batch = n / t_batch
-    r_cold, r_warm = n / t_sweep_cold, n / t_sweep_warm
+    ratios = [b / w for b, w in zip(t_batch, t_warm, strict=True)]
+    r_batch = n / min(t_batch)
+    r_cold, r_warm = n / t_sweep_cold, n / min(t_warm)
     chunk = hi - lo
     n_tasks = plan.n_chunks
     import platform
@@ -127,12 +130,17 @@ def main():
         f"seeds = {n:,} runs in {n_tasks} chunks of {chunk}; Parquet dataset "
         f"{size / 1e6:.1f} MB. Equal to the in-process batch row for row: {equal}.", "",
         "| how | wall [s] | runs/s | M steps/s | vs in-process |", "|---|---|---|---|---|",
-        f"| one in-process `simulate_batch`, {numba.get_num_threads()} numba threads | "
-        f"{t_batch:.1f} | {r_batch:,.0f} | {r_batch * steps / 1e6:.2f} | 1 |",
-        f"| `run_sweep`, new LocalCluster of 2 workers (start-up included) | {t_sweep_cold:.1f} | "
-        f"{r_cold:,.0f} | {r_cold * steps / 1e6:.2f} | **{r_cold / r_batch:.2f}** |",
-        f"| `run_sweep`, cluster already started | {t_sweep_warm:.1f} | {r_warm:,.0f} | "
-        f"{r_warm * steps / 1e6:.2f} | **{r_warm / r_batch:.2f}** |", "",
+        f"| one in-process `simulate_batch`, {numba.get_num_threads()} numba threads (best of "
+        f"{args.repeat}) | {min(t_batch):.1f} | {r_batch:,.0f} | {r_batch * steps / 1e6:.2f} | 1 |",
+        f"| `run_sweep`, cluster already started (best of {args.repeat}) | {min(t_warm):.1f} | "
+        f"{r_warm:,.0f} | {r_warm * steps / 1e6:.2f} | **{r_warm / r_batch:.2f}** |",
+        f"| `run_sweep`, new LocalCluster of 2 workers (start-up included, once) | "
+        f"{t_sweep_cold:.1f} | {r_cold:,.0f} | {r_cold * steps / 1e6:.2f} | "
+        f"**{r_cold / r_batch:.2f}** |", "",
+        "Each repetition ran the in-process batch and then the sweep; their ratio in each: "
+        + ", ".join(f"{r:.2f}" for r in ratios) + " (in-process: "
+        + ", ".join(f"{t:.1f}" for t in t_batch) + " s; sweep: "
+        + ", ".join(f"{t:.1f}" for t in t_warm) + " s).", "",
         f"Per-chunk cost on one core: {t_chunk:.2f} s for {chunk} runs "
         f"({t_chunk / chunk * 1e3:.2f} ms per run). Scheduler cost per task: "
         f"{t_task * 1e3:.2f} ms (2,000 no-op tasks through the same client).", "",

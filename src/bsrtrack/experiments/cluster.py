@@ -34,7 +34,8 @@ def _import_distributed():
 
 
 @contextlib.contextmanager
-def open_client(scheduler=None, workers=None, dashboard=":8787", quiet=False, client=None):
+def open_client(scheduler=None, workers=None, dashboard=":8787", quiet=False, client=None,
+                threads=1):
     """A `distributed.Client` on ``scheduler`` or on a new `LocalCluster`.
 
     Parameters
@@ -49,6 +50,8 @@ def open_client(scheduler=None, workers=None, dashboard=":8787", quiet=False, cl
         Dashboard address of the local cluster (``":0"``: any free port).
     quiet : bool
         Do not print the dashboard address.
+    threads : int
+        Numba threads of each local worker process.
     """
     if client is not None:
         yield client
@@ -71,8 +74,14 @@ def open_client(scheduler=None, workers=None, dashboard=":8787", quiet=False, cl
         n = workers or os.cpu_count() or 1
         if n < 1:
             raise BsrtrackError(f"--workers must be >= 1, got {n}")
-        cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                           dashboard_address=dashboard)
+        import dask
+        # Workers sized to their numba threads (no idle OpenMP pool spinning beside them),
+        # without the statistical profiler (a stack sample every 10 ms).
+        env = {"NUMBA_NUM_THREADS": str(threads), "OMP_NUM_THREADS": str(threads)}
+        with dask.config.set({"distributed.worker.profile.enabled": False}):
+            cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1,
+                                               processes=True, dashboard_address=dashboard,
+                                               env=env)
         client = distributed.Client(cluster)
     if not quiet:
         link = client.dashboard_link

@@ -541,7 +541,7 @@ def _execute(out, plan, todo, runs_done, where, threads, progress):
     tag = _digest(_manifest(plan))[:10]
     scheduler, workers, dashboard, client = where
     with open_client(scheduler, workers, dashboard, quiet=client is not None,
-                     client=client) as client:
+                     client=client, threads=threads) as client:
         window = max(4, 3 * total_threads(client))
         pending = iter(todo)
         futures = {}

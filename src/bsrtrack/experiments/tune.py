@@ -308,8 +308,36 @@ def cost_of(cost, metric, lost, effort=None, saturated=None):
     return float(c)
 
 
-def _evaluate_sets(cfg, overrides, scenarios, seeds, draws):
+class _Runs:
+    """What the cost needs of a batch, for controllers that run one `simulate` per run."""
+
+    def __init__(self, results):
+        names = results[0].metrics.keys()
+        self.metrics = {k: np.array([np.nan if r.metrics[k] is None else r.metrics[k]
+                                     for r in results], dtype=float) for k in names}
+        self.success = np.array([r.success for r in results])
+        if all(hasattr(r, "status") for r in results):
+            self.status = np.array([r.status for r in results])
+
+
+def _run_runs(sc, seeds, over, threads):
+    """`simulate_batch` for compiled controllers; one `simulate` per run for the others
+    (the NMPC), each run's scenario built through the scenario file's validation."""
     from ..batch import simulate_batch
+    if sc.controller.compiled:
+        return simulate_batch(sc, seeds, over, threads=threads)
+    from ..scenario import apply_overrides, scenario_from_dict
+    from ..simulation import simulate
+    base = sc.to_dict()
+    out = []
+    for i, seed in enumerate(seeds):
+        items = [f"{k}={_toml_value(v[i])}" for k, v in over.items()]
+        out.append(simulate(scenario_from_dict(apply_overrides(base, items)), seed=int(seed),
+                            record_every=0))
+    return _Runs(out)
+
+
+def _evaluate_sets(cfg, overrides, scenarios, seeds, draws):
     from .cluster import run_locked
     n = len(seeds)
     parts = {"metric": [], "lost": [], "effort": [], "saturated": []}
@@ -318,7 +346,7 @@ def _evaluate_sets(cfg, overrides, scenarios, seeds, draws):
         over = {k: np.broadcast_to(np.asarray(v, float), (n,) + np.shape(v)) for k, v in
                 overrides.items()}
         over.update(dr)
-        batch = run_locked(simulate_batch, sc, seeds, over, threads=cfg.threads)
+        batch = run_locked(_run_runs, sc, seeds, over, cfg.threads)
         m = np.asarray(batch.metrics[cfg.cost.metric], float)
         lost = _lost(batch)
         parts["metric"].append(m)
@@ -351,8 +379,7 @@ def _trial_task(cfg, overrides, scenarios, seeds, draws):
 
 
 def _check_params(cfg, scenarios):
-    """Both ends of every range through `simulate_batch`'s validation (one-period runs)."""
-    from ..batch import simulate_batch
+    """Both ends of every range through the runs' own validation (one-period runs)."""
     for sc in scenarios:
         sim = dataclasses.replace(sc.simulation, duration=sc.simulation.period,
                                   steady_window=sc.simulation.period)
@@ -367,7 +394,7 @@ def _check_params(cfg, scenarios):
                     np.broadcast_to(np.asarray(d[end], float), base.shape)
                 over[key] = np.asarray([v], float)
             try:
-                simulate_batch(tiny, np.zeros(1, dtype=np.int64), over)
+                _run_runs(tiny, np.zeros(1, dtype=np.int64), over, None)
             except ConfigError as exc:
                 raise ConfigError(f"tune: {sc.name}, parameters at their {end} ends: {exc}") \
                     from None
