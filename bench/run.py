@@ -225,6 +225,12 @@ def main():
     text = report(rows, time.perf_counter() - t0, command)
     print(text)
     if args.out:
+        # Keep the section bench/sweep.py writes into the same file.
+        old = Path(args.out).read_text(encoding="utf-8") if Path(args.out).is_file() else ""
+        start, end = "<!-- sweep-bench -->", "<!-- /sweep-bench -->"
+        if start in old and end in old:
+            text = text.rstrip("\n") + "\n\n" + start + old.split(start, 1)[1].split(end, 1)[0] \
+                + end + "\n"
         atomic_write_text(args.out, text)
 
 

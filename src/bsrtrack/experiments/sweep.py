@@ -10,7 +10,7 @@ A spec names a base scenario and the keys to vary::
     sampler = "grid"                # grid, random, sobol, latin
     points = 200                    # for random / sobol / latin
     seed = 0                        # seeds the sampler
-    chunk = 2000                    # runs per Dask task (optional)
+    chunk = 2000                    # runs per Dask task (default: n / 64 within 50 .. 2000)
     [sweep.vary]
     "plant.m11" = [2.0, 4.0, 6.0]                  # list: grid levels (samplers: one of them)
     "plant.d22" = { low = 4.0, high = 12.0 }       # range: samplers (grid: add num = 5)
@@ -244,7 +244,8 @@ def load_sweep_spec(path_or_dict, source=None):
     spec = SweepSpec(scenario=scen, set=tuple(overrides), seeds=_int(source, t, "seeds", 1, 1),
                      first_seed=_int(source, t, "first_seed", 0, 0), sampler=sampler,
                      points=points, seed=_int(source, t, "seed", 0, 0),
-                     chunk=_int(source, t, "chunk", 2000, 1), vary=keys, metric=metric,
+                     chunk=_int(source, t, "chunk", 0, 1) if "chunk" in t else 0, vary=keys,
+                     metric=metric,
                      data=data, source=source)
     _check_values(spec, scenario)
     return spec
@@ -376,6 +377,9 @@ def plan_sweep(spec):
             values[vk.key] = _from_unit(vk, u[:, j:j + w])
             j += w
     seeds = spec.first_seed + np.arange(spec.seeds, dtype=np.int64)
+    if not spec.chunk:  # default: about 64 chunks of 50 to 2000 runs, from the spec alone
+        n = len(next(iter(values.values()))) * spec.seeds
+        spec = dataclasses.replace(spec, chunk=min(2000, max(50, -(-n // 64))))
     return Plan(spec, scenario, values, seeds)
 
 

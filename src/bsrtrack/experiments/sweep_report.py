@@ -81,7 +81,12 @@ def _heatmap(grid, xl, yl, title, cbar, path, cmap):
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6.4, 4.8))
     fig.subplots_adjust(left=0.16, right=0.95, top=0.9, bottom=0.14)
-    im = ax.imshow(grid, origin="lower", aspect="auto", cmap=cmap)
+    finite = grid[np.isfinite(grid)]
+    norm = None
+    if finite.size and finite.min() > 0 and finite.max() > 20 * finite.min():
+        from matplotlib.colors import LogNorm  # errors spanning decades
+        norm = LogNorm(finite.min(), finite.max())
+    im = ax.imshow(grid, origin="lower", aspect="auto", cmap=cmap, norm=norm)
     ax.set_xticks(range(len(xl[1])), xl[1], rotation=45, fontsize=8)
     ax.set_yticks(range(len(yl[1])), yl[1], fontsize=8)
     ax.set_xlabel(xl[0])
@@ -91,7 +96,9 @@ def _heatmap(grid, xl, yl, title, cbar, path, cmap):
     if grid.size <= 144:
         for (i, j), v in np.ndenumerate(grid):
             if np.isfinite(v):
-                ax.text(j, i, f"{v:.3g}", ha="center", va="center", fontsize=7, color="w")
+                r, g, b, _ = im.cmap(im.norm(v))
+                ink = "k" if 0.299 * r + 0.587 * g + 0.114 * b > 0.5 else "w"
+                ax.text(j, i, f"{v:.3g}", ha="center", va="center", fontsize=7, color=ink)
     atomic_savefig(fig, path, dpi=90)
     plt.close(fig)
 
