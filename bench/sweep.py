@@ -41,6 +41,10 @@ def _estimate(n, machines, cores, chunk, t_run, t_task):
     return f"| {machines} x {cores} | {chunk} | {k} | {t:.2f} | {n / t:,.0f} |"
 
 
+def _worker_cpu(client):
+    return sum(client.run(time.process_time).values())
+
+
 def _noop(i):
     return i
 
@@ -72,7 +76,7 @@ def main():
     bt.simulate_batch(plan.scenario, seeds[:4], {k: v[:4] for k, v in over.items()})  # compile
 
     tmp = Path(tempfile.mkdtemp(prefix="bsrtrack-sweep-bench-"))
-    t_batch, t_warm = [], []
+    t_batch, t_warm, c_batch, c_warm = [], [], [], []
     try:
         print("sweep on a new LocalCluster of 2 workers ...", file=sys.stderr, flush=True)
         t = time.perf_counter()
@@ -85,15 +89,18 @@ def main():
             for rep in range(args.repeat):
                 print(f"repetition {rep + 1}: in-process simulate_batch of {n} runs ...",
                       file=sys.stderr, flush=True)
-                t = time.perf_counter()
+                t, c = time.perf_counter(), time.process_time()
                 batch = bt.simulate_batch(plan.scenario, seeds, over)
                 t_batch.append(time.perf_counter() - t)
+                c_batch.append(time.process_time() - c)
                 print(f"repetition {rep + 1}: the sweep on the started cluster ...",
                       file=sys.stderr, flush=True)
                 shutil.rmtree(tmp / "warm", ignore_errors=True)
-                t = time.perf_counter()
+                t, c, w = time.perf_counter(), time.process_time(), _worker_cpu(client)
                 run_sweep(spec, tmp / "warm", client=client, progress=False, report=False)
                 t_warm.append(time.perf_counter() - t)
+                # CPU seconds of the client (with the scheduler) and of the workers.
+                c_warm.append(time.process_time() - c + _worker_cpu(client) - w)
             # Scheduler cost per task: many no-op tasks.
             k = 2000
             t = time.perf_counter()
@@ -141,6 +148,14 @@ def main():
         + ", ".join(f"{r:.2f}" for r in ratios) + " (in-process: "
         + ", ".join(f"{t:.1f}" for t in t_batch) + " s; sweep: "
         + ", ".join(f"{t:.1f}" for t in t_warm) + " s).", "",
+        "Wall time on a machine other jobs share moves with their load; CPU time does not. "
+        "CPU seconds per repetition, in-process (both threads) against the sweep (client with "
+        "scheduler and Parquet writes, plus both workers): "
+        + ", ".join(f"{b:.1f} / {w:.1f}" for b, w in zip(c_batch, c_warm, strict=True))
+        + ": the sweep spends **" + ", ".join(f"{w / b:.2f}" for b, w in
+                                              zip(c_batch, c_warm, strict=True))
+        + "x** the CPU of the in-process batch (its throughput at equal CPU is the inverse, "
+        + ", ".join(f"{b / w:.2f}" for b, w in zip(c_batch, c_warm, strict=True)) + ").", "",
         f"Per-chunk cost on one core: {t_chunk:.2f} s for {chunk} runs "
         f"({t_chunk / chunk * 1e3:.2f} ms per run). Scheduler cost per task: "
         f"{t_task * 1e3:.2f} ms (2,000 no-op tasks through the same client).", "",

@@ -207,3 +207,27 @@ def test_killed_tune_resumes_to_the_uninterrupted_study(tmp_path, client):
     full = tune(s, tmp_path / "full", client=client, progress=False, plots=False)
     assert _trials(out) == _trials(tmp_path / "full") and res.trials == 12
     assert res.heldout_cost == full.heldout_cost
+
+
+def test_python_driven_controller_runs_one_simulate_per_run():
+    pytest.importorskip("casadi")
+    from bsrtrack.scenario import scenario_from_dict
+    d = load_scenario("paper-circle-los", ["simulation.duration=2",
+                                           "simulation.steady_window=1"]).to_dict()
+    d["controller"] = {"type": "nmpc", "horizon": 2.0, "max_iter": 10}
+    sc = scenario_from_dict(d)
+    cfg = TuneConfig(scenarios=(sc,), params=(Param("controller.q_pos", 10.0, 200.0),),
+                     randomize={"plant.m11": {"scale": [0.9, 1.1]}}, seeds=2, heldout_seeds=1)
+    cost, per = evaluate(cfg, {"controller.q_pos": 50.0})
+    from bsrtrack.experiments.tune import _run_set
+    _, seeds, draws = _run_set(cfg, "train")
+    d["controller"]["q_pos"] = 50.0
+    ed, lost = [], []
+    for i, seed in enumerate(seeds):
+        d["plant"]["m11"] = float(draws[0]["plant.m11"][i])
+        r = simulate(scenario_from_dict(d), seed=int(seed), record_every=0)
+        ed.append(r.metrics["ed_ss"])
+        lost.append(r.status != "tracking" if hasattr(r, "status") else
+                    not (r.success and r.metrics["converged"]))
+    assert per[0]["median"] == pytest.approx(np.median(ed), rel=1e-12)
+    assert cost == pytest.approx(cost_of(cfg.cost, ed, lost), rel=1e-12)

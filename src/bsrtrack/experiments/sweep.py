@@ -21,8 +21,8 @@ point ``r // seeds``, seed ``first_seed + r % seeds``).  They are cut into
 chunks of ``chunk`` consecutive runs; each chunk is one `simulate_batch` on a
 Dask worker and its rows (run, point, seed, the varied values, every metric,
 status) are written by the client atomically as ``DIR/runs/chunk-NNNNNN.parquet``.
-``DIR/sweep.json`` holds the spec and the resolved base scenario,
-``DIR/plan.parquet`` the resolved runs, so ``--resume`` checks it continues the
+``DIR/sweep.json`` holds the spec and the resolved base scenario (and
+``DIR/spec.toml`` the spec as written), ``DIR/plan.parquet`` the resolved runs, so ``--resume`` checks it continues the
 same sweep and runs only the chunks whose file is missing.  A chunk whose
 worker dies is re-run by Dask; a chunk is one file, so no run is counted twice.
 Vector keys (``initial.pose``, currents) become one column per component,
@@ -457,8 +457,9 @@ def _prepare(out, plan, resume):
     (out / "runs").mkdir(parents=True, exist_ok=True)
     import pyarrow as pa
     atomic_write_parquet(out / "plan.parquet", pa.table(plan.run_table()))
-    if isinstance(plan.spec.data, dict):
-        atomic_write_text(out / "spec.json", json.dumps(plan.spec.data, indent=2) + "\n")
+    src = Path(plan.spec.source)
+    if src.suffix == ".toml" and src.is_file():  # the spec as written, for the record
+        atomic_write_text(out / "spec.toml", src.read_text(encoding="utf-8"))
     atomic_write_json(out / "sweep.json", {**manifest, "digest": _digest(manifest)})
     return out
 
@@ -538,7 +539,7 @@ def run_sweep(spec, out, *, scheduler=None, workers=None, client=None, resume=Fa
 
 
 def _execute(out, plan, todo, runs_done, where, threads, progress):
-    from distributed import as_completed
+    from distributed import KilledWorker, as_completed
     from tqdm import tqdm
 
     from .cluster import open_client, total_threads
@@ -572,8 +573,11 @@ def _execute(out, plan, todo, runs_done, where, threads, progress):
                 c = futures.pop(fut.key)
                 try:
                     metrics = fut.result()
-                except BsrtrackError:
-                    raise
+                except KilledWorker:
+                    raise BsrtrackError(
+                        f"chunk {c} (runs {plan.chunk_runs(c)}) killed every worker that ran it; "
+                        f"the other chunks are kept: find the cause (memory?) and --resume"
+                    ) from None
                 _write_chunk(out, plan, c, metrics)
                 fut.release()
                 chunks_done += 1

@@ -1,5 +1,7 @@
 """Command-line front of sweeps and tuning: ``sweep``, ``sweep-report``, ``tune``."""
 
+import sys
+
 from ..errors import BsrtrackError
 
 __all__ = ["register"]
@@ -15,9 +17,14 @@ def cmd_sweep(args):
     _positive("--workers", args.workers)
     _positive("--threads", args.threads)
     spec = load_sweep_spec(args.spec)
-    out = run_sweep(spec, args.out, scheduler=args.scheduler, workers=args.workers,
-                    resume=args.resume, threads=args.threads, report=not args.no_report,
-                    progress=not args.no_progress)
+    try:
+        out = run_sweep(spec, args.out, scheduler=args.scheduler, workers=args.workers,
+                        resume=args.resume, threads=args.threads, report=not args.no_report,
+                        progress=not args.no_progress)
+    except KeyboardInterrupt:
+        print(f"bsrtrack: interrupted; the chunks written are kept: run the same command with "
+              f"--resume to finish {args.out}", file=sys.stderr)
+        return 130
     print(f"wrote {out}")
     return 0
 
@@ -32,8 +39,13 @@ def cmd_tune(args):
     from .tune import load_tune_config, tune
     _positive("--workers", args.workers)
     cfg = load_tune_config(args.spec)
-    res = tune(cfg, args.out, scheduler=args.scheduler, workers=args.workers,
-               resume=args.resume, progress=not args.no_progress)
+    try:
+        res = tune(cfg, args.out, scheduler=args.scheduler, workers=args.workers,
+                   resume=args.resume, progress=not args.no_progress)
+    except KeyboardInterrupt:
+        print(f"bsrtrack: interrupted; the study is kept: run the same command with --resume "
+              f"to finish {args.out}", file=sys.stderr)
+        return 130
     print(res.describe())
     print(f"wrote {args.out}")
     return 0
