@@ -251,13 +251,19 @@ def load_sweep_spec(path_or_dict, source=None):
     return spec
 
 
+def one_period(scenario):
+    """``scenario`` cut to one control period: runs its overrides through the batch
+    engine's validation at no cost."""
+    sim = dataclasses.replace(scenario.simulation, duration=scenario.simulation.period,
+                              steady_window=scenario.simulation.period)
+    return dataclasses.replace(scenario, simulation=sim)
+
+
 def _check_values(spec, scenario):
     """Every grid value and range end through `simulate_batch`'s own validation,
     on a one-period run, so a bad value is refused before the sweep starts."""
     from ..batch import simulate_batch
-    sim = dataclasses.replace(scenario.simulation, duration=scenario.simulation.period,
-                              steady_window=scenario.simulation.period)
-    tiny = dataclasses.replace(scenario, simulation=sim)
+    tiny = one_period(scenario)
     for vk in spec.vary:
         vals = list(vk.values) if vk.values is not None else [vk.low, vk.high]
         if vk.values is None and vk.kind is float:

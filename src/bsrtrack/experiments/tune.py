@@ -380,10 +380,9 @@ def _trial_task(cfg, overrides, scenarios, seeds, draws):
 
 def _check_params(cfg, scenarios):
     """Both ends of every range through the runs' own validation (one-period runs)."""
+    from .sweep import one_period
     for sc in scenarios:
-        sim = dataclasses.replace(sc.simulation, duration=sc.simulation.period,
-                                  steady_window=sc.simulation.period)
-        tiny = dataclasses.replace(sc, simulation=sim)
+        tiny = one_period(sc)
         for end in ("low", "high"):
             values = {p.name: getattr(p, end) for p in cfg.params}
             over = expand_params(values, cfg.wo_ratio)
@@ -612,6 +611,7 @@ def _write_outputs(out, cfg, study, res, plots, elapsed):
         data = tuned.to_dict()
         data["name"] = f"{sc.name}-tuned"
         data["description"] = f"{sc.description} Gains tuned by bsrtrack tune."
+        data["reading"] = f"{sc.name} with tuned {header_params}"
         path = out / f"best-{sc.name}.toml"
         atomic_write_text(path, to_toml(data, f"bsrtrack tune: best of {res.trials} trials "
                                               f"({cfg.sampler}, seed {cfg.seed})\n{header_params}"))
