@@ -64,7 +64,7 @@ def open_client(scheduler=None, workers=None, dashboard=":8787", quiet=False, cl
         logging.getLogger(name).setLevel(logging.ERROR)
     if scheduler:
         try:
-            client = distributed.Client(scheduler, timeout="20s")
+            client = distributed.Client(scheduler, timeout="10s")
         except (OSError, TimeoutError) as exc:
             raise BsrtrackError(f"cannot reach the Dask scheduler at {scheduler} ({exc}); "
                                 "give the address `dask scheduler` printed, "

@@ -444,8 +444,8 @@ def _done_chunks(out, plan):
     return done
 
 
-def _prepare(out, plan, resume):
-    from ..io import atomic_write_json, atomic_write_parquet, atomic_write_text
+def _check_out(out, plan, resume):
+    """Refuse an ``out`` this sweep cannot use (writes nothing); True if it holds this sweep."""
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise BsrtrackError(f"--out {out} exists and is not a folder")
@@ -455,11 +455,16 @@ def _prepare(out, plan, resume):
             raise BsrtrackError(f"{out} already holds a sweep; pass --resume to finish it or "
                                 "choose another --out")
         _check_same_sweep(out, manifest)
-        for tmp in (out / "runs").glob(".chunk-*.tmp"):  # left by a killed client
-            tmp.unlink(missing_ok=True)
-        return out
+        return True
     if resume:
         raise BsrtrackError(f"--resume: {out} holds no sweep to resume (no sweep.json)")
+    return False
+
+
+def _create(out, plan):
+    """Write the sweep's record (spec, base scenario, runs) into a new ``out``."""
+    from ..io import atomic_write_json, atomic_write_parquet, atomic_write_text
+    manifest = _manifest(plan)
     (out / "runs").mkdir(parents=True, exist_ok=True)
     import pyarrow as pa
     atomic_write_parquet(out / "plan.parquet", pa.table(plan.run_table()))
@@ -467,7 +472,6 @@ def _prepare(out, plan, resume):
     if src.suffix == ".toml" and src.is_file():  # the spec as written, for the record
         atomic_write_text(out / "spec.toml", src.read_text(encoding="utf-8"))
     atomic_write_json(out / "sweep.json", {**manifest, "digest": _digest(manifest)})
-    return out
 
 
 # --- running --------------------------------------------------------------------
@@ -524,8 +528,9 @@ def run_sweep(spec, out, *, scheduler=None, workers=None, client=None, resume=Fa
     if not isinstance(spec, SweepSpec):
         spec = load_sweep_spec(spec)
     plan = plan_sweep(spec)
-    out = _prepare(out, plan, resume)
-    done = _done_chunks(out, plan)
+    out = Path(out)
+    existing = _check_out(out, plan, resume)
+    done = _done_chunks(out, plan) if existing else set()
     todo = [c for c in range(plan.n_chunks) if c not in done]
     runs_done = sum(np.subtract(*plan.chunk_runs(c)[::-1]) for c in done)
     print(f"sweep: {plan.n_points} points x {len(plan.seeds)} seeds = {plan.n_runs} runs in "
@@ -534,7 +539,7 @@ def run_sweep(spec, out, *, scheduler=None, workers=None, client=None, resume=Fa
     t0 = time.perf_counter()
     if todo:
         _execute(out, plan, todo, runs_done, (scheduler, workers, dashboard, client), threads,
-                 progress)
+                 progress, existing)
     elapsed = time.perf_counter() - t0
     print(f"sweep: {plan.n_runs} runs in {out / 'runs'} ({elapsed:.1f} s this session)",
           file=sys.stderr, flush=True)
@@ -544,7 +549,7 @@ def run_sweep(spec, out, *, scheduler=None, workers=None, client=None, resume=Fa
     return out
 
 
-def _execute(out, plan, todo, runs_done, where, threads, progress):
+def _execute(out, plan, todo, runs_done, where, threads, progress, existing):
     from distributed import KilledWorker, as_completed
     from tqdm import tqdm
 
@@ -553,6 +558,12 @@ def _execute(out, plan, todo, runs_done, where, threads, progress):
     scheduler, workers, dashboard, client = where
     with open_client(scheduler, workers, dashboard, quiet=client is not None,
                      client=client, threads=threads) as client:
+        # Only now, with a cluster to run on, does the folder change.
+        if existing:
+            for tmp in (out / "runs").glob(".chunk-*.tmp"):  # left by a killed client
+                tmp.unlink(missing_ok=True)
+        else:
+            _create(out, plan)
         window = max(4, 3 * total_threads(client))
         pending = iter(todo)
         futures = {}

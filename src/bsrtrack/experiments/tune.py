@@ -471,7 +471,8 @@ def _config_record(cfg):
     return json.loads(json.dumps(d, default=str))
 
 
-def _prepare(out, cfg, resume):
+def _prepare(out, cfg, resume, write):
+    """Refuse an ``out`` this run cannot use; with ``write``, record a new run there."""
     from ..io import atomic_write_json
     out = Path(out)
     if out.exists() and not out.is_dir():
@@ -492,7 +493,7 @@ def _prepare(out, cfg, resume):
                                 "choose another --out")
     elif resume:
         raise BsrtrackError(f"--resume: {out} holds no tuning run to resume (no tune.json)")
-    else:
+    elif write:
         out.mkdir(parents=True, exist_ok=True)
         atomic_write_json(meta, record)
     return out
@@ -521,17 +522,19 @@ def tune(cfg, out, *, scheduler=None, workers=None, client=None, resume=False, p
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     scenarios, seeds, draws = _run_set(cfg, "train")
     _check_params(cfg, scenarios)
-    out = _prepare(out, cfg, resume)
-    # One storage object: opening the SQLite URL again costs ~0.5 s (schema checks).
-    storage = optuna.storages.RDBStorage(f"sqlite:///{(out / 'study.db').resolve()}")
+    out = _prepare(out, cfg, resume, write=False)
     dists = _distributions(cfg)
-    study = optuna.create_study(study_name="bsrtrack-tune", storage=storage,
-                                direction="minimize", load_if_exists=True)
     from tqdm import tqdm
 
     from .cluster import open_client
     t0 = time.perf_counter()
     with open_client(scheduler, workers, quiet=client is not None, client=client) as cl:
+        # Only now, with a cluster to run on, does the folder change.
+        _prepare(out, cfg, resume, write=True)
+        # One storage object: opening the SQLite URL again costs ~0.5 s (schema checks).
+        storage = optuna.storages.RDBStorage(f"sqlite:///{(out / 'study.db').resolve()}")
+        study = optuna.create_study(study_name="bsrtrack-tune", storage=storage,
+                                    direction="minimize", load_if_exists=True)
         done = _completed(study)
         bar = tqdm(total=cfg.trials, initial=min(done, cfg.trials), unit="trial",
                    disable=not progress, file=sys.stderr, desc="tune")
