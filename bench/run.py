@@ -225,13 +225,22 @@ def main():
     text = report(rows, time.perf_counter() - t0, command)
     print(text)
     if args.out:
-        # Keep the section bench/sweep.py writes into the same file.
-        old = Path(args.out).read_text(encoding="utf-8") if Path(args.out).is_file() else ""
-        start, end = "<!-- sweep-bench -->", "<!-- /sweep-bench -->"
-        if start in old and end in old:
-            text = text.rstrip("\n") + "\n\n" + start + old.split(start, 1)[1].split(end, 1)[0] \
-                + end + "\n"
-        atomic_write_text(args.out, text)
+        atomic_write_text(args.out, text + _kept_sections(args.out))
+
+
+#: Sections of the report file written by other benchmark scripts (kept on rewrite).
+KEPT = ("## Closed-loop speed after the field tables", "## Sweeps on Dask")
+
+
+def _kept_sections(path):
+    """The `KEPT` sections of an existing report, to append after a fresh one."""
+    try:
+        old = Path(path).read_text()
+    except OSError:
+        return ""
+    parts = old.split("\n## ")
+    kept = ["## " + p for p in parts[1:] if ("## " + p).startswith(KEPT)]
+    return "".join("\n" + k.rstrip("\n") + "\n" for k in kept)
 
 
 if __name__ == "__main__":

@@ -11,7 +11,7 @@ time of the call); (3) the cost of one chunk on one core and the
 scheduler's cost per task (no-op tasks), from which the scaling to N machines
 is estimated.  Checks that the sweep's dataset equals the in-process batch row
 for row.  With ``--out`` the report replaces the "Sweeps on Dask" section of
-that file (or is appended).
+that file (or is appended); ``bench/run.py`` keeps it when it rewrites the file.
 """
 
 import argparse
@@ -22,7 +22,7 @@ import tempfile
 import time
 from pathlib import Path
 
-MARK_START, MARK_END = "<!-- sweep-bench -->", "<!-- /sweep-bench -->"
+TITLE = "## Sweeps on Dask"
 
 
 def spec_dict(points, seeds, chunk, duration):
@@ -127,7 +127,7 @@ def main():
     n_tasks = plan.n_chunks
     import platform
     lines = [
-        MARK_START, "## Sweeps on Dask", "",
+        TITLE, "",
         f"Command: `python bench/sweep.py --out BENCHMARKS.md` ({time.perf_counter() - t_start:.0f}"
         f" s). Machine: {os.cpu_count()} logical cores, numba {numba.__version__}, "
         f"Python {platform.python_version()}; other jobs may share it, so the ratios come from "
@@ -170,16 +170,17 @@ def main():
         *[_estimate(n, m, c, ch, t_chunk / chunk, t_task) for m, c, ch in
           ((1, 2, chunk), (10, 16, chunk), (10, 16, 500), (100, 16, 500), (100, 16, 100))],
         "",
-        MARK_END]
+        ]
     text = "\n".join(lines) + "\n"
     print(text)
     if args.out:
         from bsrtrack.io import atomic_write_text
         path = Path(args.out)
         old = path.read_text(encoding="utf-8") if path.is_file() else ""
-        if MARK_START in old and MARK_END in old:
-            a, rest = old.split(MARK_START, 1)
-            new = a + text.rstrip("\n") + rest.split(MARK_END, 1)[1]
+        if TITLE in old:  # replace the section, up to the next one
+            a, rest = old.split(TITLE, 1)
+            tail = rest.split("\n## ", 1)
+            new = a + text.rstrip("\n") + ("\n\n## " + tail[1] if len(tail) > 1 else "\n")
         else:
             new = old.rstrip("\n") + "\n\n" + text
         atomic_write_text(path, new)
