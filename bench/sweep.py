@@ -113,9 +113,10 @@ def main():
         # One chunk on one core, in this process.
         lo, hi = plan.chunk_runs(0)
         o, s, _ = plan.run_overrides(lo, hi)
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         bt.simulate_batch(plan.scenario, s, o, threads=1)
-        t_chunk = time.perf_counter() - t
+        t_chunk_wall = time.perf_counter() - t
+        t_chunk = time.process_time() - c  # CPU time: what a core of its own would take
         size = sum(p.stat().st_size for p in (tmp / "cold" / "runs").iterdir())
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -156,8 +157,9 @@ def main():
                                               zip(c_batch, c_warm, strict=True))
         + "x** the CPU of the in-process batch (its throughput at equal CPU is the inverse, "
         + ", ".join(f"{b / w:.2f}" for b, w in zip(c_batch, c_warm, strict=True)) + ").", "",
-        f"Per-chunk cost on one core: {t_chunk:.2f} s for {chunk} runs "
-        f"({t_chunk / chunk * 1e3:.2f} ms per run). Scheduler cost per task: "
+        f"Per-chunk cost on one core: {t_chunk:.2f} s of CPU for {chunk} runs "
+        f"({t_chunk / chunk * 1e3:.2f} ms per run; {t_chunk_wall:.2f} s of wall time on this "
+        "shared machine). Scheduler cost per task: "
         f"{t_task * 1e3:.2f} ms (2,000 no-op tasks through the same client).", "",
         "Scaling estimate: N machines of c cores each run one chunk per core at a time "
         "and the scheduler hands out tasks one after the other, so a sweep of K chunks takes "
