@@ -101,11 +101,4 @@ def open_client(scheduler=None, workers=None, dashboard=":8787", quiet=False, cl
 
 def total_threads(client):
     """Threads over all workers now connected (at least 1)."""
-    info = client.scheduler_info(n_workers=-1) if _takes_n_workers(client) else \
-        client.scheduler_info()
-    return max(1, sum(w.get("nthreads", 1) for w in info.get("workers", {}).values()))
-
-
-def _takes_n_workers(client):
-    import inspect
-    return "n_workers" in inspect.signature(client.scheduler_info).parameters
+    return max(1, sum(client.nthreads().values()))

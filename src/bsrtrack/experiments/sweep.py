@@ -564,23 +564,25 @@ def _execute(out, plan, todo, runs_done, where, threads, progress, existing):
                 tmp.unlink(missing_ok=True)
         else:
             _create(out, plan)
-        window = max(4, 3 * total_threads(client))
         pending = iter(todo)
         futures = {}
         ac = as_completed()
 
         def submit():
-            c = next(pending, None)
-            if c is None:
-                return
-            over, seeds, _ = plan.run_overrides(*plan.chunk_runs(c))
-            fut = client.submit(_chunk_task, plan.scenario, over, seeds, threads,
-                                key=f"bsrtrack-sweep-{tag}-{c}", priority=-c, pure=False)
-            futures[fut.key] = c
-            ac.add(fut)
+            # Keep about 3 chunks per worker thread in flight (workers may join later):
+            # enough to keep every core busy, without holding a huge sweep in memory.
+            limit = max(4, 3 * total_threads(client))
+            while len(futures) < limit:
+                c = next(pending, None)
+                if c is None:
+                    return
+                over, seeds, _ = plan.run_overrides(*plan.chunk_runs(c))
+                fut = client.submit(_chunk_task, plan.scenario, over, seeds, threads,
+                                    key=f"bsrtrack-sweep-{tag}-{c}", priority=-c)
+                futures[fut.key] = c
+                ac.add(fut)
 
-        for _ in range(window):
-            submit()
+        submit()
         n_chunks = plan.n_chunks
         chunks_done = n_chunks - len(todo)
         bar = tqdm(total=plan.n_runs, initial=runs_done, unit="run", disable=not progress,
