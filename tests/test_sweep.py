@@ -281,3 +281,19 @@ def test_dataset_reads_with_plain_pandas(tmp_path, client):
                     progress=False, report=False)
     df = pd.read_parquet(Path(out) / "runs")
     assert len(df) == 16 and df["run"].is_unique
+
+
+def test_readme_and_example_specs_load():
+    import re
+    import tomllib
+    root = Path(__file__).resolve().parents[1]
+    example = plan_sweep(load_sweep_spec(root / "docs/examples/sweep-current-mass.toml"))
+    assert (example.n_points, example.n_runs) == (42, 840)
+    text = (root / "README.md").read_text()
+    block = re.search(r"```toml\n(\[sweep\].*?)```", text, re.S).group(1)
+    readme = plan_sweep(load_sweep_spec(tomllib.loads(block)))
+    for k in example.values:
+        np.testing.assert_array_equal(readme.values[k], example.values[k])
+    from bsrtrack.experiments.tune import load_tune_config
+    cfg = load_tune_config(root / "docs/examples/tune-los.toml")
+    assert len(cfg.params) == 7 and cfg.scenarios == ("paper-straight-los", "paper-circle-los")
