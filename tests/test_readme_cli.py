@@ -4,6 +4,7 @@ Command line block top to bottom."""
 import json
 import re
 import shlex
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -17,7 +18,7 @@ from bsrtrack.experiments.reproduce import PRESETS
 README = Path(__file__).resolve().parents[1] / "README.md"
 #: Commands of the block that take more than a few seconds: parsed in the default
 #: suite, run as written under ``-m slow``.
-LONG = ("reproduce", "compare", "adrc-plus", "animate")
+LONG = ("reproduce", "compare", "adrc-plus", "animate", "sweep", "tune")
 
 
 def _cli_block():
@@ -58,6 +59,9 @@ def _quick_start_twice(cwd, extra=()):
 
 
 def _run_block(cwd, long):
+    # The block names the example specs by their path in the repository.
+    shutil.copytree(README.parent / "docs" / "examples", cwd / "docs" / "examples",
+                    dirs_exist_ok=True)
     for argv in _cli_block():
         if (argv[1] in LONG) != long:
             continue
