@@ -227,11 +227,10 @@ def channel_margins(ch, n_grid=20000):
     else:
         out["pm"], out["wgc"], out["delay_margin"] = math.inf, math.nan, math.inf
     out["delay_margin_periods"] = out["delay_margin"] / h
-    wl = np.linspace(nyq / 4000, nyq, 4000)
-    mag = np.abs(np.asarray(ch.closed_loop(np.exp(1j * wl * h))).reshape(-1))
     dc = abs(complex(np.asarray(ch.closed_loop(1.0 + 0j)).reshape(-1)[0]))
-    below = np.nonzero(mag < dc / math.sqrt(2.0))[0]
-    out["bandwidth"] = float(wl[below[0]]) if (below.size and out["stable"]) else math.nan
+    wbw = _roots(lambda x: np.abs(np.asarray(ch.closed_loop(np.exp(1j * x * h))).reshape(-1))
+                 - dc / math.sqrt(2.0), w)
+    out["bandwidth"] = float(wbw[0]) if (wbw.size and out["stable"]) else math.nan
     out["b0_over_b"] = ch.b0 / ch.b_true
     return out
 
