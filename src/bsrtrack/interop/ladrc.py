@@ -19,8 +19,8 @@ import numpy as np
 from ..controller import ADRCConfig
 from ..errors import ConfigError
 from ..kernels import controllers as KC
-from ..kernels.camera import CAM_RATIO
 from ..kernels import tracking as Kt
+from ..kernels.camera import CAM_RATIO
 from ..kernels.reference import N_REF, XR
 from ..thrusters import ThrusterParams
 
