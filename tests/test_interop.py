@@ -124,13 +124,11 @@ def _hand_loop(kp, kd, wo, b0, b, h):
     f = np.array([kp, kd, 1.0]) / b0
 
     def L(w):
-        out = []
-        for zz in np.exp(1j * np.atleast_1d(w) * h):
-            R = np.linalg.inv(zz * np.eye(3) - M)
-            cy = -zz * (f @ R @ l) / (1 + f @ R @ g)
-            P = b * h * h * (zz + 1) / (2 * (zz - 1) ** 2)
-            out.append(-cy * P)
-        return np.array(out)
+        zz = np.exp(1j * np.atleast_1d(w) * h)[:, None, None]
+        R = np.linalg.inv(zz * np.eye(3) - M)
+        cy = -zz[:, 0, 0] * (R @ l @ f) / (1 + R @ g @ f)
+        P = b * h * h * (zz[:, 0, 0] + 1) / (2 * (zz[:, 0, 0] - 1) ** 2)
+        return -cy * P
     return L
 
 

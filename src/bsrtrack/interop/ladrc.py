@@ -178,12 +178,21 @@ def _roots(f, w):
     return np.array(out)
 
 
+def _response(sys, z):
+    """``C (zI - A)^-1 B + D`` of a SISO state space at the points ``z``, batched."""
+    A, B, C, D = (np.asarray(m, dtype=float) for m in (sys.A, sys.B, sys.C, sys.D))
+    z = np.atleast_1d(z)
+    M = z[:, None, None] * np.eye(A.shape[0]) - A
+    x = np.linalg.solve(M, np.broadcast_to(B[:, :1], (z.size,) + B[:, :1].shape))
+    return (C[:1] @ x)[:, 0, 0] + D[0, 0]
+
+
 def loop_response(ch, w):
     """``L(exp(j w h))`` of a channel's loop at frequencies ``w`` [rad/s]."""
-    return np.asarray(ch.loop(np.exp(1j * np.asarray(w) * ch.period))).reshape(-1)
+    return _response(ch.loop, np.exp(1j * np.asarray(w, dtype=float) * ch.period))
 
 
-def channel_margins(ch, n_grid=20000):
+def channel_margins(ch, n_grid=4000):
     """Stability margins and bandwidth of `ladrc_channel`'s loop.
 
     Crossovers are found on a logarithmic grid up to the Nyquist frequency
@@ -227,8 +236,8 @@ def channel_margins(ch, n_grid=20000):
     else:
         out["pm"], out["wgc"], out["delay_margin"] = math.inf, math.nan, math.inf
     out["delay_margin_periods"] = out["delay_margin"] / h
-    dc = abs(complex(np.asarray(ch.closed_loop(1.0 + 0j)).reshape(-1)[0]))
-    wbw = _roots(lambda x: np.abs(np.asarray(ch.closed_loop(np.exp(1j * x * h))).reshape(-1))
+    dc = abs(_response(ch.closed_loop, np.array([1.0 + 0j]))[0])
+    wbw = _roots(lambda x: np.abs(_response(ch.closed_loop, np.exp(1j * x * h)))
                  - dc / math.sqrt(2.0), w)
     out["bandwidth"] = float(wbw[0]) if (wbw.size and out["stable"]) else math.nan
     out["b0_over_b"] = ch.b0 / ch.b_true
