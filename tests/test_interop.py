@@ -215,3 +215,21 @@ def test_ladrc_channel_rejects_bad_values():
         ladrc_channel(bt.ChannelGains(), H, delay=-1)
     with pytest.raises(bt.ConfigError, match="ADRC"):
         scenario_channels(bt.load_scenario("paper-circle").__class__(controller=bt.PIDConfig()))
+
+
+def test_analyze_command_writes_report_and_figures(tmp_path):
+    from bsrtrack.cli import main
+    out = tmp_path / "an"
+    assert main(["analyze", "paper-straight-as-printed", "--out", str(out)]) == 0
+    import json
+    data = json.loads((out / "analysis.json").read_text())
+    assert data["channels"]["yaw"]["stable"] is False
+    assert "lies below the lower gain margin" in data["explanations"]["yaw"]
+    assert set(data["presets"]) == set(bt.list_scenarios())
+    assert data["presets"]["paper-straight-los"]["yaw"]["stable"] is True
+    assert (out / "paper-straight-as-printed-bode.png").stat().st_size > 10_000
+    assert (out / "paper-straight-as-printed-nyquist.png").stat().st_size > 10_000
+    assert "| paper-circle-los | yaw |" in (out / "analysis.md").read_text()
+    # Existing results are not overwritten; mistakes exit 2.
+    assert main(["analyze", "paper-straight-as-printed", "--out", str(out)]) == 2
+    assert main(["analyze", "paper-circle", "--out", str(tmp_path / "b"), "--delay", "-1"]) == 2

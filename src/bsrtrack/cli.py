@@ -1,4 +1,4 @@
-"""Command line: ``bsrtrack list | run | reproduce``.
+"""Command line: ``bsrtrack list | run | reproduce | compare | adrc-plus | animate | analyze``.
 
 Every user error (unknown scenario, malformed file, bad value, existing
 results) prints one line and exits with status 2.
@@ -110,6 +110,22 @@ def cmd_animate(args):
     return 0
 
 
+def cmd_analyze(args):
+    try:
+        from .interop.analyze import analyze
+    except ImportError as exc:
+        raise BsrtrackError(f"analyze needs python-control: pip install \"bsrtrack[control]\" "
+                            f"({exc})") from None
+    from .scenario import load_scenario
+    scenario = load_scenario(args.scenario, args.set)
+    if args.delay is not None and args.delay < 0:
+        raise BsrtrackError(f"--delay must be >= 0 periods, got {args.delay}")
+    analyze(scenario, args.out or f"bsrtrack-results/analyze-{scenario.name}",
+            overwrite=args.overwrite, delay=args.delay, figures=not args.no_figures,
+            progress=_progress)
+    return 0
+
+
 def build_parser():
     p = _Parser(prog="bsrtrack", description="ADRC trajectory tracking for a biomimetic "
                                              "spherical underwater robot.")
@@ -158,6 +174,17 @@ def build_parser():
     s.add_argument("--speed", type=float, default=10.0, help="simulated seconds per GIF second")
     s.add_argument("--overwrite", action="store_true", help="replace an existing GIF")
     s.set_defaults(fn=cmd_animate)
+
+    s = sub.add_parser("analyze", help="gain, phase and delay margins of the ADRC loops")
+    s.add_argument("scenario", help="scenario name or TOML file (an adrc or adrc-plus controller)")
+    s.add_argument("--out", help="output folder (default bsrtrack-results/analyze-NAME)")
+    s.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scenario value (repeatable)")
+    s.add_argument("--delay", type=int, help="measurement delay [control periods] "
+                                             "(default: the camera latency)")
+    s.add_argument("--no-figures", action="store_true", help="skip the Bode and Nyquist PNGs")
+    s.add_argument("--overwrite", action="store_true", help="replace earlier results in --out")
+    s.set_defaults(fn=cmd_analyze)
     return p
 
 

@@ -50,6 +50,8 @@ class LADRCChannel:
     period, b0, b_true, damping : float
     delay : int
         Measurement delay [control periods].
+    gains, eso, td
+        The arguments it was built from.
     """
 
     controller: object
@@ -61,6 +63,9 @@ class LADRCChannel:
     b_true: float
     damping: float
     delay: int
+    gains: object = None
+    eso: str = "zoh"
+    td: bool = False
 
 
 def _controller_matrices(gains, period, eso, td):
@@ -164,7 +169,8 @@ def ladrc_channel(gains, period, b_true=None, *, damping=0.0, eso="zoh", td=Fals
     c_y = ct.ss(A, B[:, 1:], C, D[:, 1:], dt=h)
     loop = -(c_y * plant)
     closed = _close(plant, A, B, C, D, h)
-    return LADRCChannel(ctrl, plant, loop, closed, h, float(b0), b, float(damping), int(delay))
+    return LADRCChannel(ctrl, plant, loop, closed, h, float(b0), b, float(damping), int(delay),
+                        gains, eso, bool(td))
 
 
 def _roots(f, w):
