@@ -1,0 +1,218 @@
+"""One control period of N robots for reinforcement learning (``bsrtrack.gym``).
+
+The agent replaces the controller of ``bsrtrack.kernels.loop``: each step
+turns its action into propeller forces (through the allocator, eq. 6-8, or
+as forces clipped to their bounds), scores the period with the loop's own
+``metrics_update``, integrates it with ``advance_period`` and measures the
+next pose with ``camera_measure``, so a robot of the environment and a run
+of ``simulate`` with the same seed and the same forces follow the same
+trajectory.
+
+Robot ``i`` owns row ``i`` of the work array ``W`` (``E_*``) and of the
+stream keys ``keys``; parameters are shared.  Environment vector ``ep``
+(``EP_*``) is built by ``bsrtrack.gym``.
+
+Observation (``OBS_NAMES``, float32), from what a real controller has,
+the camera pose and a kinematic observer of it, in the body frame of the
+measured heading: the reference point's offset, the heading error
+``wrap(psi_r - psi)``, the observer's velocities ``(u, v, r)``, the
+reference velocity and heading rate, and two reference points ahead.
+"""
+
+import math
+
+from numba import njit, prange
+
+from .adrc import ESO_ZOH, eso_correct
+from .camera import N_CAMERA_STATE, camera_measure
+from .common import wrap_angle
+from .environment import N_CURRENT_STATE
+from .guidance import unwrap, unwrap_reset
+from .loop import (
+    SP_DIV_POS,
+    SP_DIV_VEL,
+    SP_H,
+    SP_SETTLE_TOL,
+    SP_SS_START,
+    SP_SUBSTEPS,
+    advance_period,
+    diverged,
+    stream_keys,
+)
+from .metrics import N_ACC, metrics_reset, metrics_update
+from .reference import PSIR, RR, VXR, VYR, XR, YR
+from .thrust import F_MAX, F_MIN, F_STATIC, allocate_kernel
+from .tracking import N_CTRL_OUT, O_F1, O_SCALE
+
+EP_LOST, EP_W_D, EP_W_THETA, EP_W_EFFORT, EP_MODE = range(5)
+EP_L1, EP_L2, EP_L3, EP_AHEAD1, EP_AHEAD2, EP_N_STEPS = range(5, 11)
+N_EP = 11
+MODE_WRENCH, MODE_FORCES = 0, 1
+
+OBS_NAMES = ("ex_body", "ey_body", "e_psi", "u_est", "v_est", "r_est", "ur_body", "vr_body",
+             "r_ref", "ahead1_x", "ahead1_y", "ahead2_x", "ahead2_y")
+N_OBS = len(OBS_NAMES)
+
+E_X = 0
+E_CS = E_X + 6
+E_CUR = E_CS + N_CAMERA_STATE
+E_FA = E_CUR + N_CURRENT_STATE
+E_POSE = E_FA + 4
+E_OBSV = E_POSE + 3  # kinematic observer (z1, z2, z3) of x, y, psi
+E_UNW = E_OBSV + 9  # unwrapping of the measured heading: last, continuous
+E_K = E_UNW + 2
+E_ACC = E_K + 1
+E_OUT = E_ACC + N_ACC
+E_TAU_D = E_OUT + N_CTRL_OUT
+N_ENV_WORK = E_TAU_D + 3
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _write_obs(i, W, ref, k, ep, obs):
+    """Observation of robot ``i`` at period ``k`` (camera pose and observer already updated)."""
+    pose = W[i, E_POSE:E_POSE + 3]
+    x, y, psi = pose[0], pose[1], pose[2]
+    c, s = math.cos(psi), math.sin(psi)
+    last = ref.shape[0] - 1
+    ex, ey = ref[k, XR] - x, ref[k, YR] - y
+    o = obs[i]
+    o[0] = c * ex + s * ey
+    o[1] = -s * ex + c * ey
+    o[2] = wrap_angle(ref[k, PSIR] - psi)
+    vx, vy = W[i, E_OBSV + 1], W[i, E_OBSV + 4]
+    o[3] = c * vx + s * vy
+    o[4] = -s * vx + c * vy
+    o[5] = W[i, E_OBSV + 7]
+    o[6] = c * ref[k, VXR] + s * ref[k, VYR]
+    o[7] = -s * ref[k, VXR] + c * ref[k, VYR]
+    o[8] = ref[k, RR]
+    for j, ahead in enumerate((int(ep[EP_AHEAD1]), int(ep[EP_AHEAD2]))):
+        ka = min(k + ahead, last)
+        ax, ay = ref[ka, XR] - x, ref[ka, YR] - y
+        o[9 + 2 * j] = c * ax + s * ay
+        o[10 + 2 * j] = -s * ax + c * ay
+    for j in range(N_OBS):
+        if not math.isfinite(o[j]):
+            o[j] = 0.0  # a diverged robot: its episode ends on this step
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _measure(i, W, keys, cam, ep, k, h, first):
+    """Camera pose of period ``k`` into ``W[i, E_POSE:]``; the observer follows it."""
+    x = W[i, E_X:E_X + 6]
+    pose = W[i, E_POSE:E_POSE + 3]
+    camera_measure(cam, W[i, E_CS:E_CS + N_CAMERA_STATE], x, k, keys[i, 1], pose)
+    ob = W[i, E_OBSV:E_OBSV + 9]
+    if first:
+        unwrap_reset(W[i], E_UNW, E_UNW + 1, pose[2], pose[2])
+        for a in range(3):
+            ob[3 * a] = pose[a]
+            ob[3 * a + 1] = 0.0
+            ob[3 * a + 2] = 0.0
+        ob[6] = W[i, E_UNW + 1]
+        return
+    psi_c = unwrap(W[i], E_UNW, E_UNW + 1, pose[2])
+    for a in range(3):
+        meas = psi_c if a == 2 else pose[a]
+        z1, z2, z3 = eso_correct(ob[3 * a], ob[3 * a + 1], ob[3 * a + 2], meas, 0.0, 0.0, h,
+                                 ESO_ZOH, ep[EP_L1], ep[EP_L2], ep[EP_L3])
+        ob[3 * a], ob[3 * a + 1], ob[3 * a + 2] = z1, z2, z3
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _reset_one(i, W, keys, seed, x0, q, cam, sp, ep, ref, obs):
+    for j in range(N_ENV_WORK):
+        W[i, j] = 0.0
+    for j in range(6):
+        W[i, E_X + j] = x0[j]
+    for j in range(4):
+        W[i, E_FA + j] = q[F_STATIC]  # propellers spin at f_static before the start
+    kd, kc, kcur = stream_keys(seed)
+    keys[i, 0], keys[i, 1], keys[i, 2] = kd, kc, kcur
+    metrics_reset(W[i, E_ACC:E_ACC + N_ACC])
+    _measure(i, W, keys, cam, ep, 0, sp[SP_H], True)
+    _write_obs(i, W, ref, 0, ep, obs)
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _step_one(i, W, keys, act, p, q, dp, cam, ap, ref, sp, ep, obs, rew, term, trunc, ed_out,
+              eth_out):
+    h = sp[SP_H]
+    k = int(W[i, E_K])
+    t = k * h
+    x = W[i, E_X:E_X + 6]
+    out = W[i, E_OUT:E_OUT + N_CTRL_OUT]
+    fs, fmin, fmax = q[F_STATIC], q[F_MIN], q[F_MAX]
+    if ep[EP_MODE] == MODE_WRENCH:
+        out[O_SCALE] = allocate_kernel(act[i, 0], act[i, 1], q, out)
+    else:
+        for j in range(4):
+            out[O_F1 + j] = min(max(act[i, j], fmin), fmax)
+        out[O_SCALE] = 1.0
+    ed, eth = metrics_update(W[i, E_ACC:E_ACC + N_ACC], x, ref, k, out, t, h,
+                             int(sp[SP_SS_START]), sp[SP_SETTLE_TOL], fs)
+    margin = min(fmax - fs, fs - fmin)
+    effort = 0.0
+    for j in range(4):
+        effort += abs(out[O_F1 + j] - fs)
+    effort /= 4.0 * margin
+    rew[i] = -(ep[EP_W_D] * ed + ep[EP_W_THETA] * abs(eth) + ep[EP_W_EFFORT] * effort)
+    ed_out[i], eth_out[i] = ed, eth
+    advance_period(x, out, p, q, dp, ap, W[i, E_CUR:E_CUR + N_CURRENT_STATE],
+                   W[i, E_FA:E_FA + 4], keys[i, 0], keys[i, 2], k, t, h, int(sp[SP_SUBSTEPS]),
+                   W[i, E_TAU_D:E_TAU_D + 3])
+    k += 1
+    W[i, E_K] = k
+    lost = diverged(x, sp[SP_DIV_POS], sp[SP_DIV_VEL])
+    if not lost:
+        ex, ey = ref[k, XR] - x[0], ref[k, YR] - x[1]
+        lost = math.sqrt(ex * ex + ey * ey) > ep[EP_LOST]
+    term[i] = lost
+    trunc[i] = (not lost) and k >= int(ep[EP_N_STEPS])
+    _measure(i, W, keys, cam, ep, k, h, False)
+    _write_obs(i, W, ref, k, ep, obs)
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def env_step_range(lo, hi, W, keys, act, reset, seeds, x0, p, q, dp, cam, ap, ref, sp, ep,
+                   obs, rew, term, trunc, ed, eth):
+    """Step robots ``lo .. hi-1``; those flagged in ``reset`` start a new episode instead.
+
+    A reset robot takes seed ``seeds[i]``, returns its first observation,
+    reward 0 and neither flag (Gymnasium's next-step autoreset).
+    """
+    for i in range(lo, hi):
+        if reset[i]:
+            _reset_one(i, W, keys, seeds[i], x0, q, cam, sp, ep, ref, obs)
+            rew[i] = 0.0
+            term[i] = False
+            trunc[i] = False
+            ed[i] = math.nan
+            eth[i] = math.nan
+        else:
+            _step_one(i, W, keys, act, p, q, dp, cam, ap, ref, sp, ep, obs, rew, term, trunc, ed,
+                      eth)
+
+
+@njit(cache=True, error_model="numpy")
+def env_step(W, keys, act, reset, seeds, x0, p, q, dp, cam, ap, ref, sp, ep, obs, rew, term,
+             trunc, ed, eth):
+    """`env_step_range` over every robot, on the calling thread."""
+    env_step_range(0, W.shape[0], W, keys, act, reset, seeds, x0, p, q, dp, cam, ap, ref, sp, ep,
+                   obs, rew, term, trunc, ed, eth)
+
+
+@njit(parallel=True, cache=True, error_model="numpy")
+def env_step_parallel(n_chunks, W, keys, act, reset, seeds, x0, p, q, dp, cam, ap, ref, sp, ep,
+                      obs, rew, term, trunc, ed, eth):
+    """`env_step_range` on ``n_chunks`` contiguous blocks of robots in parallel.
+
+    Blocks rather than robots: each call passes its arrays once, so threads
+    do not contend on their reference counts once per robot.
+    """
+    n = W.shape[0]
+    for c in prange(n_chunks):
+        lo = c * n // n_chunks
+        hi = (c + 1) * n // n_chunks
+        env_step_range(lo, hi, W, keys, act, reset, seeds, x0, p, q, dp, cam, ap, ref, sp, ep,
+                       obs, rew, term, trunc, ed, eth)

@@ -1,0 +1,168 @@
+"""Gymnasium environments: checker, determinism, equality with the compiled loop, autoreset."""
+
+import subprocess
+import sys
+import warnings
+
+import numpy as np
+import pytest
+
+import bsrtrack as bt
+
+gym = pytest.importorskip("gymnasium")
+import bsrtrack.gym  # noqa: E402, F401  (registers the environments)
+from bsrtrack.gym import ENV_ID, OBS_NAMES, TrackEnv, TrackVectorEnv  # noqa: E402
+
+
+def test_import_bsrtrack_imports_neither_gymnasium_nor_control():
+    code = ("import sys, bsrtrack; bad = [m for m in ('gymnasium', 'control', 'xarray', "
+            "'pandas', 'matplotlib') if m in sys.modules]; print(bad); assert not bad")
+    subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)
+
+
+@pytest.mark.parametrize("name", bt.list_scenarios())
+def test_env_checker_passes_on_every_shipped_scenario(name):
+    from gymnasium.utils.env_checker import check_env
+    for action in ("wrench", "forces"):
+        env = gym.make(ENV_ID, scenario=name, action=action)
+        with warnings.catch_warnings():
+            # The checker recommends a [-1, 1] action box; ours is in newtons.
+            warnings.simplefilter("ignore", UserWarning)
+            check_env(env.unwrapped, skip_render_check=True)
+
+
+def _rollout(env, seed, n, actions=None):
+    obs, _ = env.reset(seed=seed)
+    env.action_space.seed(seed)
+    out, rews = [obs], []
+    for k in range(n):
+        a = env.action_space.sample() if actions is None else actions[k]
+        obs, r, term, trunc, _ = env.step(a)
+        out.append(obs)
+        rews.append(r)
+        if term or trunc:
+            break
+    return np.array(out), np.array(rews)
+
+
+def test_same_seed_same_episode_other_seed_other_episode():
+    env = gym.make(ENV_ID, scenario="paper-circle",
+                   overrides=["camera.noise=[0.003, 0.003, 0.005]", "camera.rate=25"])
+    a1, r1 = _rollout(env, 7, 300)
+    a2, r2 = _rollout(env, 7, 300)
+    b1, _ = _rollout(env, 8, 300)
+    np.testing.assert_array_equal(a1, a2)
+    np.testing.assert_array_equal(r1, r2)
+    assert np.abs(a1 - b1).max() > 1e-4
+    assert a1.dtype == np.float32 and a1.shape[1] == len(OBS_NAMES)
+
+
+@pytest.mark.parametrize("name,overrides", [
+    ("paper-circle", []),
+    ("paper-straight-los", ["camera.noise=[0.003, 0.003, 0.005]", "camera.latency=1",
+                            "camera.rate=25", "propellers.time_constant=0.1",
+                            "disturbance.current.gm_sigma=0.01"]),
+    ("adrc-plus-circle", ["plant.m11=6.0"]),
+])
+def test_env_driven_by_adrc_equals_compiled_run(name, overrides):
+    sc = bt.load_scenario(name, overrides + ["simulation.duration=60"])
+    env = TrackEnv(sc, action="forces")
+    ctrl = bt.ADRCController(sc.controller, sc.thrusters, period=sc.simulation.period)
+    obs, info = env.reset(seed=5)
+    ctrl.reset(info["pose"], info["reference"])
+    states, rewards, done = [], [], False
+    while not done:
+        states.append(env.unwrapped._a["W"][0, :6].copy())
+        forces = ctrl.step(info["t"], info["pose"], info["reference"])
+        obs, r, term, trunc, info = env.step(forces)
+        rewards.append(r)
+        done = term or trunc
+    res = bt.simulate(sc, seed=5)
+    assert trunc and not term
+    np.testing.assert_array_equal(np.array(states), res.trace[:, 1:7])
+    # The reward is the documented function of the loop's own errors and the effort.
+    fs, c = sc.thrusters.f_static, min(sc.thrusters.f_max - sc.thrusters.f_static,
+                                       sc.thrusters.f_static - sc.thrusters.f_min)
+    f = res.trace[:, [res.names.index(f"f{i}") for i in range(1, 5)]]
+    expected = -(res["e_d"] + 0.1 * np.abs(res["e_theta"])
+                 + 0.01 * np.abs(f - fs).sum(axis=1) / (4 * c))
+    np.testing.assert_allclose(rewards, expected, rtol=1e-12, atol=1e-15)
+    for key in ("ed_ss", "iae", "etheta_max", "effort"):
+        assert info["metrics"][key] == res.metrics[key], key
+
+
+def test_wrench_actions_go_through_the_allocator():
+    env = TrackEnv("paper-circle-as-printed", action="wrench")  # Table I allocator
+    env.reset(seed=0)
+    env.step(np.array([0.4, 0.011]))
+    from bsrtrack.kernels.envstep import E_OUT
+    # bsrtrack.thrusters.allocate(0.4, 0.011) by hand (README): [0.8, 1.2, 1.0, 1.0].
+    np.testing.assert_allclose(env._a["W"][0, E_OUT:E_OUT + 4], [0.8, 1.2, 1.0, 1.0], atol=1e-12)
+    env.step(np.array([4.0, 0.11]))  # outside the diamond: scaled by half onto it
+    np.testing.assert_allclose(env._a["W"][0, E_OUT:E_OUT + 4], [0.0, 2.0, 1.0, 1.0], atol=1e-12)
+    assert env.action_space.high[0] == pytest.approx(4.0) and env.action_space.high[1] == \
+        pytest.approx(0.11)
+
+
+def test_vector_env_robot_equals_single_env_with_its_seed():
+    n, steps = 6, 250
+    venv = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode="vector_entry_point",
+                        scenario="paper-straight", overrides=["camera.noise=[0.002, 0.002, 0.004]"])
+    assert isinstance(venv.unwrapped, TrackVectorEnv)
+    rng = np.random.default_rng(0)
+    acts = rng.uniform(-1, 1, (steps, n, 2)) * venv.single_action_space.high
+    obs, _ = venv.reset(seed=100)
+    traj = [obs]
+    for k in range(steps):
+        obs, *_ = venv.step(acts[k])
+        traj.append(obs)
+    traj = np.array(traj)
+    for i in (0, 3, 5):
+        single = TrackEnv("paper-straight", overrides=["camera.noise=[0.002, 0.002, 0.004]"])
+        ref, _ = _rollout(single, 100 + i, steps, acts[:, i])
+        np.testing.assert_array_equal(traj[:, i], ref)
+
+
+def test_vector_env_autoreset_next_step():
+    n = 4
+    venv = TrackVectorEnv(n, scenario="paper-circle", overrides=["simulation.duration=1.0"])
+    obs0, _ = venv.reset(seed=1)
+    act = np.tile([0.2, 0.0], (n, 1))
+    for k in range(50):
+        obs, rew, term, trunc, info = venv.step(act)
+        assert not term.any()
+        assert trunc.all() == (k == 49)
+    # Next step: every robot restarts (action ignored): first observation, reward 0, no flags.
+    obs, rew, term, trunc, info = venv.step(act * 0 + 1e3)
+    np.testing.assert_array_equal(obs, obs0)  # the ideal camera sees the same start pose
+    assert (rew == 0).all() and not term.any() and not trunc.any()
+    assert not info["_e_d"].any() and np.isnan(info["e_d"]).all()
+    obs, rew, term, trunc, info = venv.step(act)
+    assert info["_e_d"].all() and (rew < 0).all()
+    # A lost robot terminates; the others go on.
+    venv = TrackVectorEnv(2, scenario="paper-circle", lost_distance=1.05)
+    venv.reset(seed=0)
+    _, _, term, trunc, _ = venv.step(np.array([[-4.0, 0.0], [0.4, 0.0]]))
+    for _ in range(50):
+        _, _, term, trunc, _ = venv.step(np.array([[-4.0, 0.0], [0.4, 0.0]]))
+        if term[0]:
+            break
+    assert term[0] and not term[1] and not trunc.any()
+    assert venv.metadata["autoreset_mode"] == gym.vector.AutoresetMode.NEXT_STEP
+
+
+def test_bad_arguments_are_one_line_errors():
+    with pytest.raises(bt.ConfigError, match="unknown scenario"):
+        TrackEnv("no-such-scenario")
+    with pytest.raises(bt.ConfigError, match="action must be one of"):
+        TrackEnv(action="thrust")
+    env = TrackEnv()
+    with pytest.raises(bt.ConfigError, match="reset"):
+        env.step(np.zeros(2))
+    env.reset(seed=0)
+    with pytest.raises(bt.ConfigError, match="2 finite numbers"):
+        env.step(np.array([np.nan, 0.0]))
+    with pytest.raises(bt.ConfigError, match="seed"):
+        env.reset(seed=-1)
+    with pytest.raises(bt.ConfigError, match="num_envs"):
+        TrackVectorEnv(0)
