@@ -74,6 +74,10 @@ def test_closed_loop_matches_simulate(name):
                                     X0=closed_loop_x0(sc))
     res = bt.simulate(sc)
     np.testing.assert_allclose(resp.states[:6].T, res.trace[:, 1:7], rtol=0, atol=1e-12)
+    # The result's python-control style views line up with TimeResponseData's.
+    np.testing.assert_allclose(resp.states[:6], res.states, atol=1e-12)
+    np.testing.assert_allclose(resp.time, res.time, atol=1e-12)
+    assert list(res.state_labels) == resp.output_labels
     assert cl.state_labels[:9] == ["x", "y", "psi", "u", "v", "r", "td_x1", "td_x2", "eso_x1"]
 
 
@@ -233,3 +237,19 @@ def test_analyze_command_writes_report_and_figures(tmp_path):
     # Existing results are not overwritten; mistakes exit 2.
     assert main(["analyze", "paper-straight-as-printed", "--out", str(out)]) == 2
     assert main(["analyze", "paper-circle", "--out", str(tmp_path / "b"), "--delay", "-1"]) == 2
+
+
+def test_result_views_and_xarray():
+    res = bt.simulate("paper-straight-los", record_every=5)
+    n = len(res.trace)
+    assert res.states.shape == (6, n) and res.inputs.shape == (5, n) and res.outputs.shape == (3, n)
+    np.testing.assert_array_equal(res.states[2], res.psi)
+    np.testing.assert_array_equal(res.inputs[0], res["tau_u"])
+    np.testing.assert_array_equal(res.outputs[1], res["y_meas"])
+    np.testing.assert_array_equal(res.time, np.arange(n) * 5 * 0.02)
+    xr = pytest.importorskip("xarray")
+    ds = res.to_xarray()
+    assert isinstance(ds, xr.Dataset)
+    np.testing.assert_array_equal(ds["e_d"].values, res["e_d"])
+    np.testing.assert_array_equal(ds["time"].values, res.time)
+    assert ds.attrs["metric_ed_ss"] == res.metrics["ed_ss"] and ds.attrs["success"] == 1

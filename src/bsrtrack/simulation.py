@@ -101,6 +101,12 @@ class SimulationResult:
     """
 
     names = L.TRACE_NAMES
+    #: python-control style views (``TimeResponseData``): ``states``, ``inputs`` and
+    #: ``outputs`` are arrays of shape (len(labels), n) in this order.  Inputs: the
+    #: wrench the allocator applies and the disturbance; outputs: what the camera delivered.
+    state_labels = ("x", "y", "psi", "u", "v", "r")
+    input_labels = ("tau_u", "tau_r", "tau_du", "tau_dv", "tau_dr")
+    output_labels = ("x_meas", "y_meas", "psi_meas")
 
     def __init__(self, scenario, trace, metrics, success, message):
         self.scenario = scenario
@@ -120,6 +126,39 @@ class SimulationResult:
         if name.startswith("_") or name not in L.TRACE_NAMES:
             raise AttributeError(name)
         return self[name]
+
+    @property
+    def time(self):
+        """Control instants [s], shape (n,) (the ``t`` column)."""
+        return self["t"]
+
+    @property
+    def states(self):
+        """Plant state, shape (6, n), rows ``state_labels``."""
+        return np.array([self[n] for n in self.state_labels])
+
+    @property
+    def inputs(self):
+        """Applied wrench and disturbance, shape (5, n), rows ``input_labels``."""
+        return np.array([self[n] for n in self.input_labels])
+
+    @property
+    def outputs(self):
+        """Camera pose delivered to the controller, shape (3, n), rows ``output_labels``."""
+        return np.array([self[n] for n in self.output_labels])
+
+    def to_xarray(self):
+        """The trace as an `xarray.Dataset` over ``time``, metrics as attributes (needs xarray)."""
+        try:
+            import xarray as xr
+        except ImportError:
+            raise ImportError("to_xarray() needs xarray: pip install xarray") from None
+        data = {n: ("time", self[n]) for n in self.names if n != "t"}
+        attrs = {"scenario": self.scenario.name, "success": int(self.success),
+                 "message": self.message}
+        attrs.update({f"metric_{k}": v for k, v in self.metrics.items()
+                      if isinstance(v, (int, float)) and not isinstance(v, bool)})
+        return xr.Dataset(data, coords={"time": self.time}, attrs=attrs)
 
     def summary(self):
         """The summary.json entry: ``SUMMARY_KEYS`` of ``metrics``."""
