@@ -5,10 +5,14 @@ Two forms, both on the plain-Python controller of ``baseline.py``:
 - ``discrete``: one discrete-time ``nlsys`` (dt = control period) whose update
   runs the controller, the disturbance and the RK4 substeps, simulated by one
   ``input_output_response`` call.  Same arithmetic as bsrtrack.
-- ``continuous``: the plant as a continuous-time ``nlsys``; the loop calls
+- ``continuous``: the plant as a continuous-time ``nlsys``
+  (``bsrtrack.interop.plant_system``); the loop calls
   ``input_output_response`` once per control period with the propeller
   wrench held (python-control cannot interconnect a continuous plant with a
   discrete controller), so the plant is integrated by scipy's RK45.
+
+The package's own closed loop as an ``nlsys`` (its kernels, stepped by
+python-control) is ``bsrtrack.interop.closed_loop_system``.
 """
 
 import math
@@ -55,13 +59,11 @@ def discrete(sc, seed=0, n_steps=None):
 def continuous(sc, seed=0, n_steps=500):
     """States at the control instants from a continuous plant nlsys, shape (n, 6)."""
     import control as ct
+
+    from bsrtrack.interop import plant_system
     P, m, key, st0 = _setup(sc, seed)
     h = P.h
-
-    def plant_rhs(t, x, u, params):
-        return np.array(baseline.plant_deriv(x, u, m))
-
-    plant = ct.nlsys(plant_rhs, None, inputs=3, states=6, name="bsr")
+    plant = plant_system(sc.plant)
     st = np.array(st0, dtype=float)
     s = None
     out = []

@@ -31,13 +31,20 @@ class TrackVectorEnv(VectorEnv):
     that was reset), with Gymnasium's ``_e_d`` / ``_e_theta`` masks.
     ``copy=False`` returns the environment's own observation array (valid
     until the next call) instead of a copy.
+
+    ``threads`` (default: numba's thread count) splits the robots into that
+    many blocks stepped in parallel; 1 steps them on the calling thread with
+    no parallel region.  numba's OpenMP threads spin between parallel
+    regions, and every step is one: on cores shared with other work (a
+    learner, other jobs) start Python with ``OMP_WAIT_POLICY=PASSIVE``, or
+    use ``threads=1``, or a step can wait for a descheduled thread.
     """
 
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
 
     def __init__(self, num_envs=1024, scenario="paper-circle", overrides=None, action="wrench",
                  reward_weights=(1.0, 0.1, 0.01), lost_distance=2.0, observer_bandwidth=8.0,
-                 lookahead=(1.0, 2.0), copy=True, render_mode=None):
+                 lookahead=(1.0, 2.0), copy=True, threads=None, render_mode=None):
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or \
                 num_envs < 1:
             raise ConfigError(f"num_envs must be an integer >= 1, got {num_envs!r}")
@@ -55,14 +62,25 @@ class TrackVectorEnv(VectorEnv):
         self._autoreset = np.zeros(self.num_envs, dtype=np.bool_)
         self._act = np.zeros((self.num_envs, self.single_action_space.shape[0]))
         self._copy = copy
+        if threads is not None and not (isinstance(threads, (int, np.integer))
+                                        and 1 <= threads <= numba.config.NUMBA_NUM_THREADS):
+            raise ConfigError(f"threads must be between 1 and {numba.config.NUMBA_NUM_THREADS}, "
+                              f"got {threads!r}")
+        self._threads = threads
         self._started = False
 
     def _run(self, act):
-        n_chunks = min(numba.get_num_threads(), self.num_envs)
-        if n_chunks > 1:
-            self._s.call(KE.env_step_parallel, self._a, act, n_chunks)
-        else:
+        threads = self._threads or numba.get_num_threads()
+        n_chunks = min(threads, self.num_envs)
+        if n_chunks == 1:
             self._s.call(KE.env_step, self._a, act)
+            return
+        old = numba.get_num_threads()
+        numba.set_num_threads(threads)
+        try:
+            self._s.call(KE.env_step_parallel, self._a, act, n_chunks)
+        finally:
+            numba.set_num_threads(old)
 
     def _out(self, arr):
         return arr.copy() if self._copy else arr

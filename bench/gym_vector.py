@@ -1,0 +1,139 @@
+"""Throughput of the Gymnasium environments, side by side in one process.
+
+``python bench/gym_vector.py --out BENCHMARKS.md`` measures robot-steps per
+second (one step: one 20 ms control period of one robot: allocation, two
+RK4 substeps, disturbance and camera draws, observer, observation, reward)
+of ``TrackVectorEnv`` with 1,024 robots on 1 and 2 threads, and of a Python
+loop over 1,024 ``TrackEnv`` objects (``gymnasium.make``, the usual way to
+run many single environments), with the same random wrench actions.  It
+writes its section of BENCHMARKS.md between ``<!-- gym -->`` markers.
+"""
+
+import argparse
+import os
+import sys
+
+if __name__ == "__main__" and "--wait-policy" in sys.argv:
+    # Before numba loads OpenMP: how its threads wait between parallel regions.
+    os.environ["OMP_WAIT_POLICY"] = sys.argv[sys.argv.index("--wait-policy") + 1]
+import platform
+import re
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numba
+import numpy as np
+
+import bsrtrack
+import bsrtrack.gym  # noqa: F401
+
+N_ROBOTS = 1024
+
+
+def vector_rate(threads, steps, reps):
+    venv = bsrtrack.gym.TrackVectorEnv(N_ROBOTS, scenario="paper-circle", threads=threads)
+    rng = np.random.default_rng(0)
+    acts = rng.uniform(-1, 1, (steps, N_ROBOTS, 2)) * venv.single_action_space.high
+    venv.reset(seed=0)
+    venv.step(acts[0])  # compiled, caches warm
+    rates = []
+    for _ in range(reps):
+        t = time.perf_counter()
+        for k in range(steps):
+            venv.step(acts[k])
+        rates.append(N_ROBOTS * steps / (time.perf_counter() - t))
+    return rates
+
+
+def batch_rate(threads):
+    """The compiled closed loop (ADRC) of ``simulate_batch``, for scale: the same machine load."""
+    t = time.perf_counter()
+    bsrtrack.simulate_batch("paper-circle", seeds=64, keep="metrics", threads=threads)
+    return 64 * 7500 / (time.perf_counter() - t)
+
+
+def single_loop_rate(steps):
+    envs = [gym.make("bsrtrack/Track-v0", scenario="paper-circle") for _ in range(N_ROBOTS)]
+    rng = np.random.default_rng(0)
+    high = envs[0].action_space.high
+    acts = rng.uniform(-1, 1, (steps, N_ROBOTS, 2)) * high
+    for i, env in enumerate(envs):
+        env.reset(seed=i)
+    t = time.perf_counter()
+    for k in range(steps):
+        for i, env in enumerate(envs):
+            env.step(acts[k, i])
+    return N_ROBOTS * steps / (time.perf_counter() - t)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", help="BENCHMARKS.md to update (default: print only)")
+    ap.add_argument("--steps", type=int, default=300, help="vector steps per repetition")
+    ap.add_argument("--reps", type=int, default=5, help="repetitions per thread count")
+    ap.add_argument("--wait-policy", default="",
+                    help="OMP_WAIT_POLICY for numba's OpenMP threads (e.g. PASSIVE)")
+    args = ap.parse_args()
+    t0 = time.perf_counter()
+    v1, v2, b1, b2 = [], [], [], []
+    batch_rate(1)  # compiled
+    for _ in range(2):  # interleaved: every row sees the same machine load
+        v1 += vector_rate(1, args.steps, args.reps)
+        v2 += vector_rate(min(2, numba.config.NUMBA_NUM_THREADS), args.steps, args.reps)
+        b1.append(batch_rate(1))
+        b2.append(batch_rate(min(2, numba.config.NUMBA_NUM_THREADS)))
+    single = single_loop_rate(20)
+    wall = time.perf_counter() - t0
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+
+    def m(r):
+        return f"{max(r) / 1e6:.2f}", f"{np.median(r) / 1e6:.2f}"
+
+    lines = [
+        "<!-- gym -->",
+        "## (g) Gymnasium environments",
+        "",
+        f"Command: `python bench/gym_vector.py {' '.join(sys.argv[1:])}` ({wall:.0f} s; "
+        f"{os.cpu_count()} logical cores, load average {load:.1f} at the end; "
+        f"Python {platform.python_version()}, numba {numba.__version__}, "
+        f"gymnasium {gym.__version__}, bsrtrack {bsrtrack.__version__}; OMP_WAIT_POLICY "
+        f"{os.environ.get('OMP_WAIT_POLICY') or 'unset'}). A robot-step is one "
+        "20 ms control period of one robot on `paper-circle` (allocation, 2 RK4 substeps, "
+        "disturbance and camera draws, velocity observer, observation, reward), "
+        "random wrench actions.",
+        "",
+        "| environment | robots | threads | best [M robot-steps/s] | median [M robot-steps/s] |",
+        "|---|---|---|---|---|",
+        f"| `TrackVectorEnv` (one compiled call per step) | {N_ROBOTS} | 1 | {m(v1)[0]} | "
+        f"{m(v1)[1]} |",
+        f"| `TrackVectorEnv` (one compiled call per step) | {N_ROBOTS} | 2 | {m(v2)[0]} | "
+        f"{m(v2)[1]} |",
+        f"| Python loop over {N_ROBOTS} `gymnasium.make(\"bsrtrack/Track-v0\")` | {N_ROBOTS} | 1 | "
+        f"{single / 1e6:.3f} | - |",
+        f"| for scale: `simulate_batch` closed loop with ADRC, 64 runs | 64 | 1 | {m(b1)[0]} | "
+        f"{m(b1)[1]} |",
+        f"| for scale: `simulate_batch` closed loop with ADRC, 64 runs | 64 | 2 | {m(b2)[0]} | "
+        f"{m(b2)[1]} |",
+        "",
+        f"The vector environment is {max(v2) / single:.0f}x the loop over single environments "
+        f"(2 threads, best). {2 * len(v1)} repetitions of {args.steps} steps per thread count, "
+        "interleaved.",
+        "<!-- /gym -->",
+    ]
+    text = "\n".join(lines)
+    print(text)
+    if args.out:
+        path = Path(args.out)
+        old = path.read_text(encoding="utf-8") if path.exists() else ""
+        if "<!-- gym -->" in old:
+            new = re.sub(r"<!-- gym -->.*?<!-- /gym -->", lambda _: text, old, flags=re.S)
+        else:
+            new = old.rstrip("\n") + "\n\n" + text + "\n"
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text(new, encoding="utf-8")
+        tmp.replace(path)
+
+
+if __name__ == "__main__":
+    main()
