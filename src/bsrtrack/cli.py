@@ -111,11 +111,10 @@ def cmd_animate(args):
 
 
 def cmd_analyze(args):
-    try:
-        from .interop.analyze import analyze
-    except ImportError as exc:
-        raise BsrtrackError(f"analyze needs python-control: pip install \"bsrtrack[control]\" "
-                            f"({exc})") from None
+    import importlib.util
+    if importlib.util.find_spec("control") is None:
+        raise BsrtrackError('analyze needs python-control: pip install "bsrtrack[control]"')
+    from .interop.analyze import analyze
     from .scenario import load_scenario
     scenario = load_scenario(args.scenario, args.set)
     if args.delay is not None and args.delay < 0:
