@@ -11,13 +11,9 @@ writes its section of BENCHMARKS.md between ``<!-- gym -->`` markers.
 
 import argparse
 import os
-import sys
-
-if __name__ == "__main__" and "--wait-policy" in sys.argv:
-    # Before numba loads OpenMP: how its threads wait between parallel regions.
-    os.environ["OMP_WAIT_POLICY"] = sys.argv[sys.argv.index("--wait-policy") + 1]
 import platform
 import re
+import sys
 import time
 from pathlib import Path
 
@@ -72,8 +68,6 @@ def main():
     ap.add_argument("--out", help="BENCHMARKS.md to update (default: print only)")
     ap.add_argument("--steps", type=int, default=300, help="vector steps per repetition")
     ap.add_argument("--reps", type=int, default=5, help="repetitions per thread count")
-    ap.add_argument("--wait-policy", default="",
-                    help="OMP_WAIT_POLICY for numba's OpenMP threads (e.g. PASSIVE)")
     args = ap.parse_args()
     t0 = time.perf_counter()
     v1, v2, b1, b2 = [], [], [], []
@@ -97,8 +91,7 @@ def main():
         f"Command: `python bench/gym_vector.py {' '.join(sys.argv[1:])}` ({wall:.0f} s; "
         f"{os.cpu_count()} logical cores, load average {load:.1f} at the end; "
         f"Python {platform.python_version()}, numba {numba.__version__}, "
-        f"gymnasium {gym.__version__}, bsrtrack {bsrtrack.__version__}; OMP_WAIT_POLICY "
-        f"{os.environ.get('OMP_WAIT_POLICY') or 'unset'}). A robot-step is one "
+        f"gymnasium {gym.__version__}, bsrtrack {bsrtrack.__version__}). A robot-step is one "
         "20 ms control period of one robot on `paper-circle` (allocation, 2 RK4 substeps, "
         "disturbance and camera draws, velocity observer, observation, reward), "
         "random wrench actions.",

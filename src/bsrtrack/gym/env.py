@@ -79,11 +79,13 @@ class _Setup:
                     ed=np.zeros(n), eth=np.zeros(n), reset=np.zeros(n, dtype=np.bool_),
                     seeds=np.zeros(n, dtype=np.int64))
 
-    def call(self, kernel, a, act, *head):
+    def step(self, a, act, lo=0, hi=None):
+        """Step (or reset, where ``a["reset"]``) robots ``lo .. hi-1`` in compiled code."""
         v = self.v
-        kernel(*head, a["W"], a["keys"], act, a["reset"], a["seeds"], v.x0, v.plant, v.thrusters,
-               v.disturbance, v.camera, v.propellers, self.ref, v.sim, self.ep, a["obs"],
-               a["rew"], a["term"], a["trunc"], a["ed"], a["eth"])
+        KE.env_step(lo, a["W"].shape[0] if hi is None else hi, a["W"], a["keys"], act,
+                    a["reset"], a["seeds"], v.x0, v.plant, v.thrusters, v.disturbance, v.camera,
+                    v.propellers, self.ref, v.sim, self.ep, a["obs"], a["rew"], a["term"],
+                    a["trunc"], a["ed"], a["eth"])
 
 
 def _check_seed(seed):
@@ -181,7 +183,7 @@ class TrackEnv(gymnasium.Env):
         a = self._a
         a["reset"][0] = True
         a["seeds"][0] = episode_seed
-        self._s.call(KE.env_step, a, self._act)
+        self._s.step(a, self._act)
         a["reset"][0] = False
         self._done = False
         return a["obs"][0].copy(), self._info(False)
@@ -195,7 +197,7 @@ class TrackEnv(gymnasium.Env):
                               f"({self._s.action}), got {action!r}")
         self._act[0] = act
         a = self._a
-        self._s.call(KE.env_step, a, self._act)
+        self._s.step(a, self._act)
         term, trunc = bool(a["term"][0]), bool(a["trunc"][0])
         info = self._info(True)
         if term or trunc:

@@ -1,5 +1,7 @@
 """The compiled vector environment: N robots of ``bsrtrack/Track-v0`` stepped in one call."""
 
+from concurrent.futures import ThreadPoolExecutor
+
 import numba
 import numpy as np
 from gymnasium.utils import seeding
@@ -7,7 +9,6 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from ..errors import ConfigError
-from ..kernels import envstep as KE
 from .env import _MAX_SEED, _check_seed, _Setup
 
 __all__ = ["TrackVectorEnv"]
@@ -33,11 +34,10 @@ class TrackVectorEnv(VectorEnv):
     until the next call) instead of a copy.
 
     ``threads`` (default: numba's thread count) splits the robots into that
-    many blocks stepped in parallel; 1 steps them on the calling thread with
-    no parallel region.  numba's OpenMP threads spin between parallel
-    regions, and every step is one: on cores shared with other work (a
-    learner, other jobs) start Python with ``OMP_WAIT_POLICY=PASSIVE``, or
-    use ``threads=1``, or a step can wait for a descheduled thread.
+    many blocks, stepped in parallel by the calling thread and a pool of
+    ``threads - 1`` (the compiled step releases the GIL).  Threads that
+    wait block rather than spin, so cores shared with other work (a
+    learner, other jobs) slow a step down no more than they must.
     """
 
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
@@ -67,20 +67,32 @@ class TrackVectorEnv(VectorEnv):
             raise ConfigError(f"threads must be between 1 and {numba.config.NUMBA_NUM_THREADS}, "
                               f"got {threads!r}")
         self._threads = threads
+        self._pool, self._pool_size = None, 0
         self._started = False
 
     def _run(self, act):
-        threads = self._threads or numba.get_num_threads()
-        n_chunks = min(threads, self.num_envs)
-        if n_chunks == 1:
-            self._s.call(KE.env_step, self._a, act)
+        n = self.num_envs
+        blocks = min(self._threads or numba.get_num_threads(), n)
+        if blocks == 1:
+            self._s.step(self._a, act)
             return
-        old = numba.get_num_threads()
-        numba.set_num_threads(threads)
-        try:
-            self._s.call(KE.env_step_parallel, self._a, act, n_chunks)
-        finally:
-            numba.set_num_threads(old)
+        if self._pool is None or self._pool_size != blocks - 1:
+            self.close_extras()
+            self._pool = ThreadPoolExecutor(blocks - 1, thread_name_prefix="bsrtrack-env")
+            self._pool_size = blocks - 1
+        # Block 0 on this thread, the others on the pool; the kernel releases the GIL.
+        bounds = [b * n // blocks for b in range(blocks + 1)]
+        jobs = [self._pool.submit(self._s.step, self._a, act, bounds[b], bounds[b + 1])
+                for b in range(1, blocks)]
+        self._s.step(self._a, act, bounds[0], bounds[1])
+        for job in jobs:
+            job.result()
+
+    def close_extras(self, **kwargs):
+        """Stop the stepping threads."""
+        if getattr(self, "_pool", None) is not None:
+            self._pool.shutdown()
+            self._pool = None
 
     def _out(self, arr):
         return arr.copy() if self._copy else arr

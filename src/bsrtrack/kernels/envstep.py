@@ -21,7 +21,7 @@ reference velocity and heading rate, and two reference points ahead.
 
 import math
 
-from numba import njit, prange
+from numba import njit
 
 from .adrc import ESO_ZOH, eso_correct
 from .camera import N_CAMERA_STATE, camera_measure
@@ -194,25 +194,14 @@ def env_step_range(lo, hi, W, keys, act, reset, seeds, x0, p, q, dp, cam, ap, re
                       eth)
 
 
-@njit(cache=True, error_model="numpy")
-def env_step(W, keys, act, reset, seeds, x0, p, q, dp, cam, ap, ref, sp, ep, obs, rew, term,
-             trunc, ed, eth):
-    """`env_step_range` over every robot, on the calling thread."""
-    env_step_range(0, W.shape[0], W, keys, act, reset, seeds, x0, p, q, dp, cam, ap, ref, sp, ep,
-                   obs, rew, term, trunc, ed, eth)
+@njit(cache=True, error_model="numpy", nogil=True)
+def env_step(lo, hi, W, keys, act, reset, seeds, x0, p, q, dp, cam, ap, ref, sp, ep, obs, rew,
+             term, trunc, ed, eth):
+    """`env_step_range` over robots ``lo .. hi-1``, without the GIL.
 
-
-@njit(parallel=True, cache=True, error_model="numpy")
-def env_step_parallel(n_chunks, W, keys, act, reset, seeds, x0, p, q, dp, cam, ap, ref, sp, ep,
-                      obs, rew, term, trunc, ed, eth):
-    """`env_step_range` on ``n_chunks`` contiguous blocks of robots in parallel.
-
-    Blocks rather than robots: each call passes its arrays once, so threads
-    do not contend on their reference counts once per robot.
+    Threads stepping disjoint blocks of robots run in parallel
+    (``bsrtrack.gym.TrackVectorEnv``); each passes its arrays once per
+    block, so they do not contend on reference counts once per robot.
     """
-    n = W.shape[0]
-    for c in prange(n_chunks):
-        lo = c * n // n_chunks
-        hi = (c + 1) * n // n_chunks
-        env_step_range(lo, hi, W, keys, act, reset, seeds, x0, p, q, dp, cam, ap, ref, sp, ep,
-                       obs, rew, term, trunc, ed, eth)
+    env_step_range(lo, hi, W, keys, act, reset, seeds, x0, p, q, dp, cam, ap, ref, sp, ep, obs,
+                   rew, term, trunc, ed, eth)
