@@ -166,3 +166,18 @@ def test_bad_arguments_are_one_line_errors():
         env.reset(seed=-1)
     with pytest.raises(bt.ConfigError, match="num_envs"):
         TrackVectorEnv(0)
+
+
+def test_vector_env_same_result_on_any_thread_count():
+    runs = []
+    for threads in (1, 2, 3):
+        venv = TrackVectorEnv(37, scenario="paper-circle", threads=threads,
+                              overrides=["simulation.duration=0.5", "camera.noise=[0.01, 0.01, 0.01]"])
+        acts = np.random.default_rng(3).uniform(-1, 1, (60, 37, 2)) * venv.single_action_space.high
+        out = [venv.reset(seed=9)[0]]
+        for k in range(60):  # crosses two autoresets (25 steps per episode)
+            out.append(venv.step(acts[k])[0])
+        venv.close()
+        runs.append(np.array(out))
+    np.testing.assert_array_equal(runs[0], runs[1])
+    np.testing.assert_array_equal(runs[0], runs[2])

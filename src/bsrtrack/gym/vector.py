@@ -62,10 +62,9 @@ class TrackVectorEnv(VectorEnv):
         self._autoreset = np.zeros(self.num_envs, dtype=np.bool_)
         self._act = np.zeros((self.num_envs, self.single_action_space.shape[0]))
         self._copy = copy
-        if threads is not None and not (isinstance(threads, (int, np.integer))
-                                        and 1 <= threads <= numba.config.NUMBA_NUM_THREADS):
-            raise ConfigError(f"threads must be between 1 and {numba.config.NUMBA_NUM_THREADS}, "
-                              f"got {threads!r}")
+        if threads is not None and (isinstance(threads, bool) or not isinstance(
+                threads, (int, np.integer)) or threads < 1):
+            raise ConfigError(f"threads must be an integer >= 1, got {threads!r}")
         self._threads = threads
         self._pool, self._pool_size = None, 0
         self._started = False
