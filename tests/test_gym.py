@@ -72,7 +72,7 @@ def test_env_driven_by_adrc_equals_compiled_run(name, overrides):
     ctrl.reset(info["pose"], info["reference"])
     states, rewards, done = [], [], False
     while not done:
-        states.append(env.unwrapped._a["W"][0, :6].copy())
+        states.append(env.plant_state)
         forces = ctrl.step(info["t"], info["pose"], info["reference"])
         obs, r, term, trunc, info = env.step(forces)
         rewards.append(r)
@@ -116,6 +116,7 @@ def test_vector_env_robot_equals_single_env_with_its_seed():
     for k in range(steps):
         obs, *_ = venv.step(acts[k])
         traj.append(obs)
+    assert venv.unwrapped.plant_states.shape == (n, 6)
     traj = np.array(traj)
     for i in (0, 3, 5):
         single = TrackEnv("paper-straight", overrides=["camera.noise=[0.002, 0.002, 0.004]"])

@@ -166,6 +166,11 @@ class TrackEnv(gymnasium.Env):
         self._done = True
         self._h = self.scenario.simulation.period
 
+    @property
+    def plant_state(self):
+        """The true state ``[x, y, psi, u, v, r]`` now (privileged: not in the observation)."""
+        return self._a["W"][0, KE.E_X:KE.E_X + 6].copy()
+
     def _info(self, step):
         W = self._a["W"]
         k = int(W[0, KE.E_K])

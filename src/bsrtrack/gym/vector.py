@@ -9,6 +9,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from ..errors import ConfigError
+from ..kernels import envstep as KE
 from .env import _MAX_SEED, _check_seed, _Setup
 
 __all__ = ["TrackVectorEnv"]
@@ -92,6 +93,11 @@ class TrackVectorEnv(VectorEnv):
         if getattr(self, "_pool", None) is not None:
             self._pool.shutdown()
             self._pool = None
+
+    @property
+    def plant_states(self):
+        """True states of the robots now, shape (num_envs, 6) (privileged information)."""
+        return self._a["W"][:, KE.E_X:KE.E_X + 6].copy()
 
     def _out(self, arr):
         return arr.copy() if self._copy else arr
