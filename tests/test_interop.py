@@ -253,3 +253,18 @@ def test_result_views_and_xarray():
     np.testing.assert_array_equal(ds["e_d"].values, res["e_d"])
     np.testing.assert_array_equal(ds["time"].values, res.time)
     assert ds.attrs["metric_ed_ss"] == res.metrics["ed_ss"] and ds.attrs["success"] == 1
+
+
+def test_closed_loop_linearises_stable_at_the_end_of_a_converged_run():
+    sc = bt.load_scenario("paper-straight-los", ["disturbance.kind=none",
+                                                  "simulation.duration=100"])
+    cl = closed_loop_system(sc)
+    n = sc.simulation.n_steps
+    resp = ct.input_output_response(cl, np.arange(n) * 0.02, 0.0, X0=closed_loop_x0(sc))
+    lin = ct.linearize(cl, resp.states[:, -1], np.zeros(3), t=(n - 1) * 0.02, copy_names=True)
+    assert lin.dt == 0.02 and lin.state_labels[:3] == ["x", "y", "psi"]
+    mags = np.sort(np.abs(np.linalg.eigvals(lin.A)))
+    # Two modes at exactly 1: each angle unwrapper (heading, yaw reference) carries its
+    # branch offset (unwrapped - last), which nothing feeds back on.  The rest decay.
+    np.testing.assert_allclose(mags[-2:], 1.0, atol=1e-9)
+    assert mags[-3] < 0.999
