@@ -85,7 +85,7 @@ def _controller_state_names(ctype):
     return [f"{prefix}_{i}" for i in range(n)]
 
 
-class _Layout:
+class _StateMap:
     """Where each part of the loop's state sits in the system's state vector."""
 
     def __init__(self, scenario, v):
@@ -120,7 +120,7 @@ def _prepare(scenario):
                           f"{Ke.MAX_EVENTS - 1} disturbance.events, got "
                           f"{len(scenario.disturbance.events)}")
     v = scenario_vectors(scenario)
-    return scenario, v, _Layout(scenario, v)
+    return scenario, v, _StateMap(scenario, v)
 
 
 def closed_loop_state_names(scenario):
