@@ -3,9 +3,10 @@
 ``python bench/gym_vector.py --out BENCHMARKS.md`` measures robot-steps per
 second (one step: one 20 ms control period of one robot: allocation, two
 RK4 substeps, disturbance and camera draws, observer, observation, reward)
-of ``TrackVectorEnv`` with 1,024 robots on 1 and 2 threads, and of a Python
-loop over 1,024 ``TrackEnv`` objects (``gymnasium.make``, the usual way to
-run many single environments), with the same random wrench actions.  It
+of ``TrackVectorEnv`` with 1,024 robots on 1 and 2 threads, and of
+Gymnasium's ``SyncVectorEnv`` over 1,024 single ``TrackEnv`` (a Python loop
+over single environments, ``vectorization_mode="sync"``), with the same
+random wrench actions; and, for scale, the batch engine's closed loop.  It
 writes its section of BENCHMARKS.md between ``<!-- gym -->`` markers.
 """
 
@@ -49,18 +50,20 @@ def batch_rate(threads):
     return 64 * 7500 / (time.perf_counter() - t)
 
 
-def single_loop_rate(steps):
-    envs = [gym.make("bsrtrack/Track-v0", scenario="paper-circle") for _ in range(N_ROBOTS)]
+def sync_rate(steps):
+    """Gymnasium's ``SyncVectorEnv``: a Python loop over ``N_ROBOTS`` single environments."""
+    envs = gym.make_vec("bsrtrack/Track-v0", num_envs=N_ROBOTS, vectorization_mode="sync",
+                        scenario="paper-circle")
     rng = np.random.default_rng(0)
-    high = envs[0].action_space.high
-    acts = rng.uniform(-1, 1, (steps, N_ROBOTS, 2)) * high
-    for i, env in enumerate(envs):
-        env.reset(seed=i)
+    acts = rng.uniform(-1, 1, (steps, N_ROBOTS, 2)) * envs.single_action_space.high
+    envs.reset(seed=0)
+    envs.step(acts[0])
     t = time.perf_counter()
     for k in range(steps):
-        for i, env in enumerate(envs):
-            env.step(acts[k, i])
-    return N_ROBOTS * steps / (time.perf_counter() - t)
+        envs.step(acts[k])
+    rate = N_ROBOTS * steps / (time.perf_counter() - t)
+    envs.close()
+    return rate
 
 
 def main():
@@ -77,7 +80,7 @@ def main():
         v2 += vector_rate(min(2, numba.config.NUMBA_NUM_THREADS), args.steps, args.reps)
         b1.append(batch_rate(1))
         b2.append(batch_rate(min(2, numba.config.NUMBA_NUM_THREADS)))
-    single = single_loop_rate(20)
+    single = sync_rate(20)
     wall = time.perf_counter() - t0
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
 
@@ -102,8 +105,8 @@ def main():
         f"{m(v1)[1]} |",
         f"| `TrackVectorEnv` (one compiled call per step) | {N_ROBOTS} | 2 | {m(v2)[0]} | "
         f"{m(v2)[1]} |",
-        f"| Python loop over {N_ROBOTS} `gymnasium.make(\"bsrtrack/Track-v0\")` | {N_ROBOTS} | 1 | "
-        f"{single / 1e6:.3f} | - |",
+        f"| `SyncVectorEnv` (Gymnasium's loop over {N_ROBOTS} single `TrackEnv`) | {N_ROBOTS} | "
+        f"1 | {single / 1e6:.3f} | - |",
         f"| for scale: `simulate_batch` closed loop with ADRC, 64 runs | 64 | 1 | {m(b1)[0]} | "
         f"{m(b1)[1]} |",
         f"| for scale: `simulate_batch` closed loop with ADRC, 64 runs | 64 | 2 | {m(b2)[0]} | "
