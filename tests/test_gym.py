@@ -89,6 +89,7 @@ def test_env_driven_by_adrc_equals_compiled_run(name, overrides):
     np.testing.assert_allclose(rewards, expected, rtol=1e-12, atol=1e-15)
     for key in ("ed_ss", "iae", "etheta_max", "effort"):
         assert info["metrics"][key] == res.metrics[key], key
+    assert info["status"] == res.status and info["message"] == res.message
 
 
 def test_wrench_actions_go_through_the_allocator():

@@ -78,7 +78,8 @@ def test_closed_loop_matches_simulate(name):
     np.testing.assert_allclose(resp.states[:6], res.states, atol=1e-12)
     np.testing.assert_allclose(resp.time, res.time, atol=1e-12)
     assert list(res.state_labels) == resp.output_labels
-    assert cl.state_labels[:9] == ["x", "y", "psi", "u", "v", "r", "td_x1", "td_x2", "eso_x1"]
+    assert cl.state_labels[:9] == ["x", "y", "psi", "u", "v", "r", "adrc_x_v1", "adrc_x_v2",
+                                   "adrc_x_z1"]
 
 
 def test_closed_loop_with_disturbance_camera_and_propellers_matches_simulate():

@@ -8,12 +8,13 @@ from gymnasium import spaces
 
 from ..errors import ConfigError
 from ..kernels import envstep as KE
+from ..kernels import loop as L
 from ..kernels import metrics as KM
 from ..kernels.adrc import ESO_ZOH, eso_gains
 from ..kernels.envstep import OBS_NAMES
 from ..kernels.loop import SP_SS_START
 from ..scenario import Scenario, load_scenario
-from ..simulation import metrics_dict, scenario_vectors
+from ..simulation import metrics_dict, run_status, scenario_vectors
 
 __all__ = ["TrackEnv", "OBS_NAMES", "ACTIONS"]
 
@@ -53,14 +54,11 @@ class _Setup:
         t = np.arange(s.n_steps + max(ahead) + 1) * h
         self.ref = np.ascontiguousarray(scenario.trajectory.table(t))
         self.v = scenario_vectors(scenario, record_every=0, reference=self.ref)
-        ep = np.zeros(KE.N_EP)
-        ep[KE.EP_LOST] = lost_distance
-        ep[KE.EP_W_D], ep[KE.EP_W_THETA], ep[KE.EP_W_EFFORT] = w
-        ep[KE.EP_MODE] = KE.MODE_WRENCH if action == "wrench" else KE.MODE_FORCES
-        ep[KE.EP_L1], ep[KE.EP_L2], ep[KE.EP_L3] = eso_gains(float(observer_bandwidth), h, ESO_ZOH)
-        ep[KE.EP_AHEAD1], ep[KE.EP_AHEAD2] = ahead
-        ep[KE.EP_N_STEPS] = s.n_steps
-        self.ep = ep
+        self.ep = KE.ENV_PARAMS.pack({
+            "lost_distance": lost_distance, "w_d": w[0], "w_theta": w[1], "w_effort": w[2],
+            "mode": KE.MODE_WRENCH if action == "wrench" else KE.MODE_FORCES,
+            "l": eso_gains(float(observer_bandwidth), h, ESO_ZOH),
+            "ahead1": ahead[0], "ahead2": ahead[1], "n_steps": s.n_steps})
         self.action = action
         th = scenario.thrusters
         c = min(th.f_max - th.f_static, th.f_static - th.f_min)
@@ -124,7 +122,8 @@ class TrackEnv(gymnasium.Env):
         [0, 1] (0: propellers at rest thrust).
     lost_distance : float
         The episode terminates when the robot is farther than this from the
-        reference [m], or diverges (a non-finite or absurd state).  It is
+        reference [m], or diverges by the simulator's rule (a non-finite
+        state, ``simulation.diverge_distance`` or ``diverge_speed``).  It is
         truncated at the scenario's duration.
     observer_bandwidth : float
         Bandwidth of the kinematic observer that estimates the velocities
@@ -141,7 +140,8 @@ class TrackEnv(gymnasium.Env):
     reference points ahead [m].  ``info`` holds what a classical controller
     needs: the camera ``pose``, the ``reference`` row and ``t``; after a
     step also ``e_d`` and ``e_theta`` of that period, and at the end of an
-    episode its ``metrics`` (as `bsrtrack.simulate` reports them).
+    episode its ``status``, ``message`` and ``metrics`` (as `bsrtrack.simulate`
+    reports them; ``"lost"`` also when ``lost_distance`` ended it).
 
     Seeding: ``reset(seed=s)`` runs the scenario's random streams with seed
     ``s``, so the episode equals ``simulate(scenario, seed=s)`` driven by
@@ -213,5 +213,15 @@ class TrackEnv(gymnasium.Env):
             k = int(W[0, KE.E_K])
             KM.metrics_finalize(W[0, KE.E_ACC:KE.E_ACC + KM.N_ACC], met, k,
                                 int(self._s.v.sim[SP_SS_START]), self._h)
-            info["metrics"] = metrics_dict(met, self.scenario, not term)
+            code = int(W[0, KE.E_CODE])
+            if code == KE.OUTCOME_LOST:
+                status, message = "lost", (f"lost: farther than lost_distance = "
+                                           f"{self._s.ep[KE.EP_LOST]:g} m at t = {k * self._h:.2f} s")
+            else:
+                if term:
+                    met[KM.M_DIVERGED_T] = k * self._h
+                status, message = run_status(L.OUTCOME_COMPLETED if trunc else code, met,
+                                             self.scenario.simulation)
+            info["status"], info["message"] = status, message
+            info["metrics"] = metrics_dict(met, self.scenario, status)
         return a["obs"][0].copy(), float(a["rew"][0]), term, trunc, info

@@ -21,6 +21,7 @@ from ..errors import ConfigError
 from ..kernels import controllers as KC
 from ..kernels import tracking as Kt
 from ..kernels.camera import CAM_RATIO
+from ..kernels.outputs import N_CTRL_OUT, O_TAU_U_DEM
 from ..kernels.reference import N_REF, XR
 from ..thrusters import ThrusterParams
 
@@ -77,7 +78,7 @@ def _controller_matrices(gains, period, eso, td):
     idx = ([s + Kt.V1, s + Kt.V2] if td else []) + [s + Kt.Z1, s + Kt.Z2, s + Kt.Z3, Kt.S_UX]
     n = len(idx)
     ref = np.zeros((1, N_REF))
-    out = np.zeros(Kt.N_CTRL_OUT)
+    out = np.zeros(N_CTRL_OUT)
 
     def step(state, r, y):
         st = np.zeros(KC.N_CTRL_STATE)
@@ -85,7 +86,7 @@ def _controller_matrices(gains, period, eso, td):
         ref[0, XR] = r
         # Heading 0: the X channel alone makes the surge force (eq. 16).
         Kt.adrc_step(st, cp, q, y, 0.0, 0.0, ref, 0, out)
-        return st[idx].copy(), out[Kt.O_TAU_U_DEM]
+        return st[idx].copy(), out[O_TAU_U_DEM]
 
     x0, u0 = step(np.zeros(n), 0.0, 0.0)
     A, C = np.empty((n, n)), np.empty((1, n))
@@ -99,7 +100,7 @@ def _controller_matrices(gains, period, eso, td):
         xn, un = step(np.zeros(n), r, y)
         B[:, j], D[0, j] = (xn - x0) / _EPS, (un - u0) / _EPS
     names = (["td_v1", "td_v2"] if td else []) + ["eso_z1", "eso_z2", "eso_z3", "u_prev"]
-    return A, B, C, D, names, cp[Kt.CH_X + Kt.B0]
+    return A, B, C, D, names, cp[Kt.CH_X + Kt.AC_B0]
 
 
 def _close(plant, A, B, C, D, h):

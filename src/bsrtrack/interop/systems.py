@@ -19,6 +19,7 @@ from ..kernels import smc as Ks
 from ..kernels import tracking as Kt
 from ..kernels.actuators import actuators_ideal
 from ..kernels.model import bsr_deriv
+from ..kernels.outputs import N_CTRL_OUT
 from ..model import BSRParams
 from ..scenario import Scenario, load_scenario
 from ..simulation import reference_for, scenario_vectors
@@ -69,20 +70,10 @@ def plant_system(params=None, *, name="bsr"):
 
 
 def _controller_state_names(ctype):
-    """Names of the controller state entries (``bsrtrack.kernels.tracking``, ``pid``, ``smc``)."""
-    if ctype == KC.TYPE_ADRC:
-        names = [""] * Kt.N_ADRC_STATE
-        for ch, s in (("x", Kt.SX), ("y", Kt.SY), ("psi", Kt.SYAW)):
-            names[s + Kt.V1], names[s + Kt.V2] = f"td_{ch}1", f"td_{ch}2"
-            for j, f in enumerate((Kt.Z1, Kt.Z2, Kt.Z3)):
-                names[s + f] = f"eso_{ch}{j + 1}"
-        names[Kt.S_REF_LAST], names[Kt.S_REF_UNWRAP] = "yaw_ref_last", "yaw_ref_unwrapped"
-        names[Kt.S_PSI_LAST], names[Kt.S_PSI_UNWRAP] = "psi_last", "psi_unwrapped"
-        names[Kt.S_UX], names[Kt.S_UY], names[Kt.S_UR] = "eso_u_x", "eso_u_y", "eso_u_psi"
-        return names
-    n = Kp.N_PID_STATE if ctype == KC.TYPE_PID else Ks.N_SMC_STATE
-    prefix = "pid" if ctype == KC.TYPE_PID else "smc"
-    return [f"{prefix}_{i}" for i in range(n)]
+    """Names of the controller's state entries, from its kernel's field table."""
+    table = {KC.TYPE_ADRC: Kt.ADRC_STATE, KC.TYPE_PID: Kp.PID_STATE, KC.TYPE_SMC: Ks.SMC_STATE}
+    prefix = {KC.TYPE_ADRC: "adrc", KC.TYPE_PID: "pid", KC.TYPE_SMC: "smc"}[ctype]
+    return [f"{prefix}_{n}" for n in table[ctype].names]
 
 
 class _StateMap:
@@ -105,7 +96,7 @@ class _StateMap:
         if not (cam[Kc.CAM_RATIO] == 1 and cam[Kc.CAM_LATENCY] == 0 and cam[Kc.CAM_DROP] == 0
                 and not cam[Kc.CAM_SX:Kc.CAM_SPSI + 1].any()):
             self.cs = slice(len(names), len(names) + Kc.N_CAMERA_STATE)
-            names += [f"camera_{i}" for i in range(Kc.N_CAMERA_STATE)]
+            names += [f"camera_{n}" for n in Kc.CAMERA_STATE.names]
         self.names = names
 
 
@@ -198,7 +189,7 @@ def closed_loop_system(scenario, *, seed=None, name=None):
         cur = np.array(xs[lay.cur], dtype=np.float64) if lay.cur else np.zeros(2)
         cs = np.array(xs[lay.cs], dtype=np.float64) if lay.cs else np.zeros(Kc.N_CAMERA_STATE)
         pose = np.zeros(3)
-        out = np.zeros(Kt.N_CTRL_OUT)
+        out = np.zeros(N_CTRL_OUT)
         tau_d = np.zeros(3)
         Kc.camera_measure(v.camera, cs, x, k, key_cam, pose)
         if k == 0:

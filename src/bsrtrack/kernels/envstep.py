@@ -8,11 +8,11 @@ next pose with ``camera_measure``, so a robot of the environment and a run
 of ``simulate`` with the same seed and the same forces follow the same
 trajectory.
 
-Robot ``i`` owns row ``i`` of the work array ``W`` (``E_*``) and of the
-stream keys ``keys``; parameters are shared.  Environment vector ``ep``
-(``EP_*``) is built by ``bsrtrack.gym``.
+Robot ``i`` owns row ``i`` of the work array ``W`` (``ENV_WORK``) and of
+the stream keys ``keys``; parameters are shared.  Environment vector
+``ep`` (``ENV_PARAMS``) is built by ``bsrtrack.gym``.
 
-Observation (``OBS_NAMES``, float32), from what a real controller has,
+Observation (``OBSERVATION``, float32), from what a real controller has,
 the camera pose and a kinematic observer of it, in the body frame of the
 measured heading: the reference point's offset, the heading error
 ``wrap(psi_r - psi)``, the observer's velocities ``(u, v, r)``, the
@@ -28,43 +28,62 @@ from .camera import N_CAMERA_STATE, camera_measure
 from .common import wrap_angle
 from .environment import N_CURRENT_STATE
 from .guidance import unwrap, unwrap_reset
+from .layout import Layout
 from .loop import (
-    SP_DIV_POS,
-    SP_DIV_VEL,
+    RUNNING,
+    SP_DIV_DIST,
+    SP_DIV_SPEED,
     SP_H,
     SP_SETTLE_TOL,
     SP_SS_START,
     SP_SUBSTEPS,
     advance_period,
-    diverged,
+    check_state,
     stream_keys,
 )
 from .metrics import N_ACC, metrics_reset, metrics_update
+from .outputs import N_CTRL_OUT, O_F1, O_SCALE
 from .reference import PSIR, RR, VXR, VYR, XR, YR
 from .thrust import F_MAX, F_MIN, F_STATIC, allocate_kernel
-from .tracking import N_CTRL_OUT, O_F1, O_SCALE
 
-EP_LOST, EP_W_D, EP_W_THETA, EP_W_EFFORT, EP_MODE = range(5)
-EP_L1, EP_L2, EP_L3, EP_AHEAD1, EP_AHEAD2, EP_N_STEPS = range(5, 11)
-N_EP = 11
+ENV_PARAMS = Layout("environment", [
+    "lost_distance",  # [m] farther from the reference ends the episode
+    "w_d", "w_theta", "w_effort",  # reward weights
+    "mode",  # MODE_WRENCH or MODE_FORCES
+    ("l", 3),  # gains of the velocity observer (a linear ESO, ZOH form)
+    "ahead1", "ahead2",  # look-ahead [control periods]
+    "n_steps",  # periods of an episode
+])
+EP_LOST, EP_W_D, EP_W_THETA, EP_W_EFFORT, EP_MODE, EP_L, EP_AHEAD1, EP_AHEAD2, EP_N_STEPS = (
+    ENV_PARAMS.at("lost_distance w_d w_theta w_effort mode l ahead1 ahead2 n_steps"))
+N_EP = ENV_PARAMS.size
 MODE_WRENCH, MODE_FORCES = 0, 1
+#: How an episode ended besides the loop's outcomes: farther than ``lost_distance``.
+OUTCOME_LOST = -2
 
-OBS_NAMES = ("ex_body", "ey_body", "e_psi", "u_est", "v_est", "r_est", "ur_body", "vr_body",
-             "r_ref", "ahead1_x", "ahead1_y", "ahead2_x", "ahead2_y")
-N_OBS = len(OBS_NAMES)
+OBSERVATION = Layout("observation", [
+    "ex_body", "ey_body",  # [m] reference point from the robot, body frame
+    "e_psi",  # [rad] wrap(psi_r - psi)
+    "u_est", "v_est", "r_est",  # observer's body velocities [m/s, m/s, rad/s]
+    "ur_body", "vr_body",  # [m/s] reference velocity, body frame
+    "r_ref",  # [rad/s] reference heading rate
+    "ahead1_x", "ahead1_y", "ahead2_x", "ahead2_y",  # [m] reference points ahead, body frame
+])
+OBS_NAMES = OBSERVATION.names
+N_OBS = OBSERVATION.size
+_O_AHEAD = OBSERVATION.block("ahead1_x ahead1_y ahead2_x ahead2_y")
 
-E_X = 0
-E_CS = E_X + 6
-E_CUR = E_CS + N_CAMERA_STATE
-E_FA = E_CUR + N_CURRENT_STATE
-E_POSE = E_FA + 4
-E_OBSV = E_POSE + 3  # kinematic observer (z1, z2, z3) of x, y, psi
-E_UNW = E_OBSV + 9  # unwrapping of the measured heading: last, continuous
-E_K = E_UNW + 2
-E_ACC = E_K + 1
-E_OUT = E_ACC + N_ACC
-E_TAU_D = E_OUT + N_CTRL_OUT
-N_ENV_WORK = E_TAU_D + 3
+ENV_WORK = Layout("environment work", [
+    ("x", 6), ("cs", N_CAMERA_STATE), ("cur", N_CURRENT_STATE), ("fa", 4), ("pose", 3),
+    ("obsv", 9),  # velocity observer (z1, z2, z3) of x, y, psi
+    "psi_last", "psi_unwrap",  # unwrapping of the measured heading
+    "k",  # control period
+    "code",  # RUNNING, or how the episode ended (loop OUTCOME_* or OUTCOME_LOST)
+    ("acc", N_ACC), ("out", N_CTRL_OUT), ("tau_d", 3),
+])
+E_X, E_CS, E_CUR, E_FA, E_POSE, E_OBSV, E_UNW, E_K, E_CODE, E_ACC, E_OUT, E_TAU_D = ENV_WORK.at(
+    "x cs cur fa pose obsv psi_last k code acc out tau_d")
+N_ENV_WORK = ENV_WORK.size
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
@@ -89,8 +108,8 @@ def _write_obs(i, W, ref, k, ep, obs):
     for j, ahead in enumerate((int(ep[EP_AHEAD1]), int(ep[EP_AHEAD2]))):
         ka = min(k + ahead, last)
         ax, ay = ref[ka, XR] - x, ref[ka, YR] - y
-        o[9 + 2 * j] = c * ax + s * ay
-        o[10 + 2 * j] = -s * ax + c * ay
+        o[_O_AHEAD + 2 * j] = c * ax + s * ay
+        o[_O_AHEAD + 2 * j + 1] = -s * ax + c * ay
     for j in range(N_OBS):
         if not math.isfinite(o[j]):
             o[j] = 0.0  # a diverged robot: its episode ends on this step
@@ -115,7 +134,7 @@ def _measure(i, W, keys, cam, ep, k, h, first):
     for a in range(3):
         meas = psi_c if a == 2 else pose[a]
         z1, z2, z3 = eso_correct(ob[3 * a], ob[3 * a + 1], ob[3 * a + 2], meas, 0.0, 0.0, h,
-                                 ESO_ZOH, ep[EP_L1], ep[EP_L2], ep[EP_L3])
+                                 ESO_ZOH, ep[EP_L], ep[EP_L + 1], ep[EP_L + 2])
         ob[3 * a], ob[3 * a + 1], ob[3 * a + 2] = z1, z2, z3
 
 
@@ -123,6 +142,7 @@ def _measure(i, W, keys, cam, ep, k, h, first):
 def _reset_one(i, W, keys, seed, x0, q, cam, sp, ep, ref, obs):
     for j in range(N_ENV_WORK):
         W[i, j] = 0.0
+    W[i, E_CODE] = RUNNING
     for j in range(6):
         W[i, E_X + j] = x0[j]
     for j in range(4):
@@ -161,14 +181,17 @@ def _step_one(i, W, keys, act, p, q, dp, cam, ap, ref, sp, ep, obs, rew, term, t
     advance_period(x, out, p, q, dp, ap, W[i, E_CUR:E_CUR + N_CURRENT_STATE],
                    W[i, E_FA:E_FA + 4], keys[i, 0], keys[i, 2], k, t, h, int(sp[SP_SUBSTEPS]),
                    W[i, E_TAU_D:E_TAU_D + 3])
+    # The loop's divergence rule, then the tighter distance of the environment.
+    code = check_state(x, ref, k, sp[SP_DIV_DIST], sp[SP_DIV_SPEED])
     k += 1
     W[i, E_K] = k
-    lost = diverged(x, sp[SP_DIV_POS], sp[SP_DIV_VEL])
-    if not lost:
+    if code == RUNNING:
         ex, ey = ref[k, XR] - x[0], ref[k, YR] - x[1]
-        lost = math.sqrt(ex * ex + ey * ey) > ep[EP_LOST]
-    term[i] = lost
-    trunc[i] = (not lost) and k >= int(ep[EP_N_STEPS])
+        if math.sqrt(ex * ex + ey * ey) > ep[EP_LOST]:
+            code = OUTCOME_LOST
+    W[i, E_CODE] = code
+    term[i] = code != RUNNING
+    trunc[i] = code == RUNNING and k >= int(ep[EP_N_STEPS])
     _measure(i, W, keys, cam, ep, k, h, False)
     _write_obs(i, W, ref, k, ep, obs)
 
