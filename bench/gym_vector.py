@@ -36,18 +36,20 @@ def vector_rate(threads, steps, reps):
     venv.step(acts[0])  # compiled, caches warm
     rates = []
     for _ in range(reps):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         for k in range(steps):
             venv.step(acts[k])
-        rates.append(N_ROBOTS * steps / (time.perf_counter() - t))
+        n = N_ROBOTS * steps
+        rates.append((n / (time.perf_counter() - t), n / (time.process_time() - c)))
+    venv.close()
     return rates
 
 
 def batch_rate(threads):
     """The compiled closed loop (ADRC) of ``simulate_batch``, for scale: the same machine load."""
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     bsrtrack.simulate_batch("paper-circle", seeds=64, keep="metrics", threads=threads)
-    return 64 * 7500 / (time.perf_counter() - t)
+    return 64 * 7500 / (time.perf_counter() - t), 64 * 7500 / (time.process_time() - c)
 
 
 def sync_rate(steps):
@@ -85,7 +87,8 @@ def main():
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
 
     def m(r):
-        return f"{max(r) / 1e6:.2f}", f"{np.median(r) / 1e6:.2f}"
+        wall, cpu = np.array(r).T
+        return f"{wall.max() / 1e6:.2f}", f"{np.median(wall) / 1e6:.2f}", f"{np.median(cpu) / 1e6:.2f}"
 
     lines = [
         "<!-- gym -->",
@@ -99,22 +102,22 @@ def main():
         "disturbance and camera draws, velocity observer, observation, reward), "
         "random wrench actions.",
         "",
-        "| environment | robots | threads | best [M robot-steps/s] | median [M robot-steps/s] |",
-        "|---|---|---|---|---|",
-        f"| `TrackVectorEnv` (one compiled call per step) | {N_ROBOTS} | 1 | {m(v1)[0]} | "
-        f"{m(v1)[1]} |",
-        f"| `TrackVectorEnv` (one compiled call per step) | {N_ROBOTS} | 2 | {m(v2)[0]} | "
-        f"{m(v2)[1]} |",
+        "| environment | robots | threads | best, wall [M robot-steps/s] | median, wall | "
+        "median per CPU-second [M robot-steps/s] |",
+        "|---|---|---|---|---|---|",
+        f"| `TrackVectorEnv` (one compiled call per step) | {N_ROBOTS} | 1 | {' | '.join(m(v1))} |",
+        f"| `TrackVectorEnv` (one compiled call per step) | {N_ROBOTS} | 2 | {' | '.join(m(v2))} |",
         f"| `SyncVectorEnv` (Gymnasium's loop over {N_ROBOTS} single `TrackEnv`) | {N_ROBOTS} | "
-        f"1 | {single / 1e6:.3f} | - |",
-        f"| for scale: `simulate_batch` closed loop with ADRC, 64 runs | 64 | 1 | {m(b1)[0]} | "
-        f"{m(b1)[1]} |",
-        f"| for scale: `simulate_batch` closed loop with ADRC, 64 runs | 64 | 2 | {m(b2)[0]} | "
-        f"{m(b2)[1]} |",
+        f"1 | {single / 1e6:.3f} | - | - |",
+        f"| for scale: `simulate_batch` closed loop with ADRC, 64 runs | 64 | 1 | {' | '.join(m(b1))} |",
+        f"| for scale: `simulate_batch` closed loop with ADRC, 64 runs | 64 | 2 | {' | '.join(m(b2))} |",
         "",
-        f"The vector environment is {max(v2) / single:.0f}x the loop over single environments "
-        f"(2 threads, best). {2 * len(v1)} repetitions of {args.steps} steps per thread count, "
-        "interleaved.",
+        f"The vector environment is {max(w for w, _ in v2) / single:.0f}x the loop over single "
+        f"environments (2 threads, best). {len(v1)} repetitions of {args.steps} steps per thread "
+        "count, interleaved with the batch runs. Per CPU-second counts the time of all the "
+        "process's threads (`time.process_time`), which other work on the machine distorts "
+        "less than the wall clock: on idle cores the wall-clock rate of n threads approaches n "
+        "times it.",
         "<!-- /gym -->",
     ]
     text = "\n".join(lines)
