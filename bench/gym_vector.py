@@ -7,13 +7,12 @@ of ``TrackVectorEnv`` with 1,024 robots on 1 and 2 threads, and of
 Gymnasium's ``SyncVectorEnv`` over 1,024 single ``TrackEnv`` (a Python loop
 over single environments, ``vectorization_mode="sync"``), with the same
 random wrench actions; and, for scale, the batch engine's closed loop.  It
-writes its section of BENCHMARKS.md between ``<!-- gym -->`` markers.
+writes its section of BENCHMARKS.md (``bench/run.py`` keeps it).
 """
 
 import argparse
 import os
 import platform
-import re
 import sys
 import time
 from pathlib import Path
@@ -26,6 +25,7 @@ import bsrtrack
 import bsrtrack.gym  # noqa: F401
 
 N_ROBOTS = 1024
+HEADING = "## Gymnasium environments"
 
 
 def vector_rate(threads, steps, reps):
@@ -91,8 +91,7 @@ def main():
         return f"{wall.max() / 1e6:.2f}", f"{np.median(wall) / 1e6:.2f}", f"{np.median(cpu) / 1e6:.2f}"
 
     lines = [
-        "<!-- gym -->",
-        "## (g) Gymnasium environments",
+        HEADING,
         "",
         f"Command: `python bench/gym_vector.py {' '.join(sys.argv[1:])}` ({wall:.0f} s; "
         f"{os.cpu_count()} logical cores, load average {load:.1f} at the end; "
@@ -118,17 +117,17 @@ def main():
         "process's threads (`time.process_time`), which other work on the machine distorts "
         "less than the wall clock: on idle cores the wall-clock rate of n threads approaches n "
         "times it.",
-        "<!-- /gym -->",
     ]
     text = "\n".join(lines)
     print(text)
     if args.out:
         path = Path(args.out)
         old = path.read_text(encoding="utf-8") if path.exists() else ""
-        if "<!-- gym -->" in old:
-            new = re.sub(r"<!-- gym -->.*?<!-- /gym -->", lambda _: text, old, flags=re.S)
-        else:
-            new = old.rstrip("\n") + "\n\n" + text + "\n"
+        parts = old.rstrip("\n").split("\n## ")
+        # Replace this script's section (up to the next heading), or append it.
+        kept = [p for p in parts[1:] if not ("## " + p).startswith(HEADING)]
+        head = "\n## ".join([parts[0], *kept]).rstrip("\n")
+        new = head + "\n\n" + text + "\n" if old else text + "\n"
         tmp = path.with_suffix(".tmp")
         tmp.write_text(new, encoding="utf-8")
         tmp.replace(path)

@@ -229,7 +229,7 @@ def main():
 
 
 #: Sections of the report file written by other benchmark scripts (kept on rewrite).
-KEPT = ("## Closed-loop speed after the field tables",)
+KEPT = ("## Closed-loop speed after the field tables", "## Gymnasium environments")
 
 
 def _kept_sections(path):
