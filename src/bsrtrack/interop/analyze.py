@@ -40,8 +40,13 @@ def explain_unstable(ch, m):
             f"{nominal['gm_lower']:.3g} b0 to {nominal['gm_upper']:.3g} b0 "
             f"({nominal['gm_lower_db']:.1f} dB to +{nominal['gm_upper_db']:.1f} dB; phase margin "
             f"{nominal['pm']:.1f} deg at {nominal['wgc']:.2f} rad/s).")
-        side = "below the lower" if ratio < nominal["gm_lower"] else "above the upper"
-        lines.append(f"b/b0 = {ratio:.4g} lies {side} gain margin, so the closed loop has a pole "
+        if ratio < nominal["gm_lower"]:
+            side = "lies below the lower gain margin"
+        elif ratio > nominal["gm_upper"]:
+            side = "lies above the upper gain margin"
+        else:
+            side = "lies between the gain margins of one crossing but not of all"
+        lines.append(f"b/b0 = {ratio:.4g} {side}, so the closed loop has a pole "
                      f"at |z| = {rho:.5f}: the error grows {100 * (rho - 1):.2f}% per "
                      f"{1000 * ch.period:.0f} ms period and doubles every {grow:.2f} s.")
     else:
