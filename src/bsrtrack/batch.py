@@ -152,7 +152,7 @@ class BatchResult:
 
 
 def simulate_batch(scenario, seeds, overrides=None, keep="metrics", *, decimate=10,
-                   threads=None, progress=None):
+                   threads=None, progress=True):
     """Run many closed loops in compiled code on all cores.
 
     Parameters
@@ -173,8 +173,10 @@ def simulate_batch(scenario, seeds, overrides=None, keep="metrics", *, decimate=
         Trace decimation for ``keep="decimated"``.
     threads : int, optional
         Worker threads (default: numba's, all cores).
-    progress : callable, optional
-        Called as ``progress(done, total)`` while the batch runs.
+    progress : callable or True, optional
+        Called as ``progress(done, total)`` in runs while the batch goes (the
+        convention of `simulate`).  True (default): a tqdm bar on stderr once
+        the batch has run 2 s; None: quiet.
 
     Returns
     -------
@@ -219,14 +221,15 @@ def simulate_batch(scenario, seeds, overrides=None, keep="metrics", *, decimate=
     recs = np.full((n, n_rec, L.N_TRACE), np.nan) if n_rec else np.zeros((n, 0, L.N_TRACE))
     mets = np.zeros((n, M.N_MET))
     outcomes = np.zeros(n, dtype=np.int64)  # kernels.loop.OUTCOME_*
-    with _threads(threads):
+    from ._progress import callback
+    with _threads(threads), callback(progress, n, scenario.name, unit="run") as report:
         for lo in range(0, n, _CHUNK):
             hi = min(lo + _CHUNK, n)
             run_batch(x0s[lo:hi], plants[lo:hi], qs[lo:hi], dps[lo:hi], cams[lo:hi], aps[lo:hi],
                       ref, cps[lo:hi], base.sim, seeds[lo:hi], recs[lo:hi], mets[lo:hi],
                       outcomes[lo:hi])
-            if progress:
-                progress(hi, n)
+            if report:
+                report(hi, n)
 
     metrics = {name: mets[:, j].copy() for j, name in enumerate(M.METRIC_NAMES)}
     # Same status and derived metrics as a single run (simulation.simulate).

@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from ..io import atomic_savefig, atomic_write_json, atomic_write_text, prepare_out_dir
+from ..io import atomic_savefig, atomic_write_json, atomic_write_text, provenance, results_dir
 from .ladrc import channel_margins, ladrc_channel, loop_response, scenario_channels
 
 __all__ = ["analyze_scenario", "analyze", "explain_unstable", "CHANNELS"]
@@ -149,13 +149,13 @@ def _json(m):
     return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in m.items()}
 
 
-def analyze(scenario, out, *, overwrite=False, delay=None, figures=True, progress=print):
-    """Write ``analysis.md``, ``analysis.json`` and the Bode and Nyquist figures into ``out``.
+def analyze(scenario, out=None, *, overwrite=False, delay=None, figures=True, progress=print):
+    """Write ``analysis.md``, ``analysis.json``, ``provenance.json`` and the Bode and Nyquist
+    figures into ``out`` (default ``bsrtrack-results/analyze-NAME/<timestamp>``).
 
     Returns the per-channel margins of ``scenario``.
     """
     from ..scenario import list_scenarios, load_scenario
-    out = prepare_out_dir(out, overwrite, "analysis.json")
     result = analyze_scenario(scenario, delay)
     name = scenario.name
     d = next(iter(result.values()))[0].delay
@@ -176,23 +176,27 @@ def analyze(scenario, out, *, overwrite=False, delay=None, figures=True, progres
     lines += ["", "## Every shipped preset", "", _HEADER]
     table = {}
     for preset in list_scenarios():
-        sc = load_scenario(preset)
-        res = analyze_scenario(sc, delay)
+        res = analyze_scenario(load_scenario(preset), delay)
         table[preset] = {c: _json(m) for c, (_, m) in res.items()}
         lines += [_row(preset, c, m) for c, (_, m) in res.items()]
-    if figures:
-        for kind, fn in (("bode", plot_bode), ("nyquist", plot_nyquist)):
-            fig = fn(result, f"{name}: loop L(z) per channel")
-            atomic_savefig(fig, out / f"{name}-{kind}.png", dpi=110)
-            _plt().close(fig)
-        lines += ["", f"![Bode]({name}-bode.png)", f"![Nyquist]({name}-nyquist.png)"]
-    atomic_write_text(out / "analysis.md", "\n".join(lines) + "\n")
-    atomic_write_json(out / "analysis.json", {
-        "scenario": name, "delay_periods": d,
-        "channels": {c: _json(m) for c, (_, m) in result.items()},
-        "explanations": {c: explain_unstable(ch, m) for c, (ch, m) in result.items()
-                         if not m["stable"]},
-        "presets": table})
+    stable = all(m["stable"] for _, m in result.values())
+    with results_dir(out, label=f"analyze-{name}", overwrite=overwrite) as staging:
+        if figures:
+            for kind, fn in (("bode", plot_bode), ("nyquist", plot_nyquist)):
+                fig = fn(result, f"{name}: loop L(z) per channel")
+                atomic_savefig(fig, staging / f"{name}-{kind}.png", dpi=110)
+                _plt().close(fig)
+            lines += ["", f"![Bode]({name}-bode.png)", f"![Nyquist]({name}-nyquist.png)"]
+        atomic_write_text(staging / "analysis.md", "\n".join(lines) + "\n")
+        atomic_write_json(staging / "analysis.json", {
+            "scenario": name, "delay_periods": d,
+            "channels": {c: _json(m) for c, (_, m) in result.items()},
+            "explanations": {c: explain_unstable(ch, m) for c, (ch, m) in result.items()
+                             if not m["stable"]},
+            "presets": table})
+        atomic_write_json(staging / "provenance.json",
+                          provenance("analyze", "stable" if stable else "unstable",
+                                     scenario=name))
     if progress:
         progress(_HEADER)
         for c, (_, m) in result.items():
@@ -200,5 +204,4 @@ def analyze(scenario, out, *, overwrite=False, delay=None, figures=True, progres
         for c, (ch, m) in result.items():
             if not m["stable"]:
                 progress(f"{c}: {explain_unstable(ch, m)}")
-        progress(f"wrote {out}")
     return {c: m for c, (_, m) in result.items()}
