@@ -1,4 +1,4 @@
-"""Command line: ``bsrtrack list | run | reproduce``.
+"""Command line: ``bsrtrack list | run | reproduce | compare | ... | serve | sitl``.
 
 Every user error (unknown scenario, malformed file, bad value, existing
 results) prints one line and exits with status 2.
@@ -158,6 +158,9 @@ def build_parser():
     s.add_argument("--speed", type=float, default=10.0, help="simulated seconds per GIF second")
     s.add_argument("--overwrite", action="store_true", help="replace an existing GIF")
     s.set_defaults(fn=cmd_animate)
+
+    from .deploy.cli import add_commands  # serve, sitl, log-report, replay
+    add_commands(sub)
     return p
 
 

@@ -1,0 +1,389 @@
+"""The failsafe state machine and the reference timing of the real-time loop.
+
+`Supervisor` makes every decision of ``bsrtrack serve``: it is fed the
+events the loop receives (a pose with its stamp, a watchdog tick, a robot
+heartbeat, a start command, the timing of a reply) and returns the forces
+to send.  It reads no clock and does no I/O, so ``bsrtrack replay`` feeds it
+the logged events and gets the same forces bit for bit.
+
+Modes: ``waiting`` (before the reference starts), ``tracking``, ``failsafe``
+(one or more causes active), ``done`` (the scenario's duration is over).
+Failsafe causes (`CAUSES`), each entered and left as documented in
+docs/deploy.md:
+
+``pose_timeout``
+    no good pose for more than ``pose_timeout`` periods (checked by the
+    watchdog at every period); left after ``recover_poses`` good poses.
+``pose_invalid``
+    a pose with a non-finite value, ``|x|`` or ``|y|`` beyond
+    ``workspace``, or ``|psi| > 2 pi``; left after ``recover_poses`` good poses.
+``pose_jump``
+    a pose farther from the previous one than the robot can move in the
+    time between their stamps (``max_speed dt + jump_margin``,
+    ``max_yaw_rate dt + jump_margin_yaw``); left after ``recover_poses``
+    consecutive consistent poses (a real relocation is accepted then).
+``heartbeat_lost``
+    no robot HEARTBEAT for ``heartbeat_timeout`` s; left at the next one.
+``controller_error``
+    the controller raised or returned a non-finite force; left after
+    ``recover_poses`` good poses (the controller is re-initialised).
+``deadline_overrun``
+    ``overrun_limit`` consecutive replies sent later than ``deadline``
+    periods after their pose was received; left at the next reply on time.
+
+While any cause is active every reply (and, when no pose comes, one
+watchdog message per period) carries the safe output: ``neutral``, every
+propeller at ``f_static`` (zero net wrench, eq. 5-6), or ``off``, every
+propeller at 0 N.  When the last cause clears, the controller is reset from
+the current pose (ESOs at the pose with zero rate and disturbance, TDs at
+the pose: no bump from stale estimates) and the reference either resumes
+where it stopped (``on_recovery = "hold"``: the reference clock was held
+during the failsafe) or continues on the pose clock (``"resume"``).
+"""
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from .._validate import choice, nonnegative, positive
+from ..errors import ConfigError
+from ..kernels.controllers import controller_diag
+from ..kernels.loop import DIAG_NAMES
+from ..kernels.tracking import O_DIAG, O_PSI_D
+
+__all__ = ["CAUSES", "FailsafeConfig", "Supervisor", "Reply", "Transition"]
+
+CAUSES = ("pose_timeout", "pose_invalid", "pose_jump", "heartbeat_lost", "controller_error",
+          "deadline_overrun")
+_POSE_CAUSES = ("pose_timeout", "pose_invalid", "pose_jump", "controller_error")
+
+
+@dataclass(frozen=True)
+class FailsafeConfig:
+    """Failsafe thresholds and actions (times in control periods unless said).
+
+    Attributes
+    ----------
+    pose_timeout : float
+        Periods without a good pose before ``pose_timeout``.
+    recover_poses : int
+        Consecutive good poses that end a pose failsafe.
+    workspace : float
+        Largest ``|x|``, ``|y|`` of a valid pose [m].
+    max_speed : float
+        Fastest the robot can move [m/s] (the paper's robot: about 0.15).
+    max_yaw_rate : float
+        Fastest it can turn [rad/s] (its torque limit allows about 0.46).
+    jump_margin, jump_margin_yaw : float
+        Allowance for camera noise [m], [rad] in the jump test.
+    heartbeat_timeout : float
+        Seconds without a robot HEARTBEAT before ``heartbeat_lost`` (0: off;
+        armed by the first heartbeat).
+    deadline : float
+        Periods from receiving a pose to sending its reply.
+    overrun_limit : int
+        Consecutive late replies before ``deadline_overrun``.
+    safe_output : {"neutral", "off"}
+        Every propeller at ``f_static`` (zero net wrench), or at 0 N.
+    on_recovery : {"hold", "resume"}
+        Reference held during a failsafe and resumed where it stopped, or
+        continued on the pose clock.
+    """
+
+    pose_timeout: float = 3.0
+    recover_poses: int = 2
+    workspace: float = 100.0
+    max_speed: float = 1.0
+    max_yaw_rate: float = 2.0
+    jump_margin: float = 0.05
+    jump_margin_yaw: float = 0.1
+    heartbeat_timeout: float = 3.0
+    deadline: float = 0.25
+    overrun_limit: int = 3
+    safe_output: str = "neutral"
+    on_recovery: str = "hold"
+
+    def __post_init__(self):
+        positive(self, "pose_timeout", "workspace", "max_speed", "max_yaw_rate", "deadline")
+        nonnegative(self, "jump_margin", "jump_margin_yaw", "heartbeat_timeout")
+        for name in ("recover_poses", "overrun_limit"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ConfigError(f"FailsafeConfig.{name} must be an integer >= 1, got {value!r}")
+        choice(self, "safe_output", ("neutral", "off"))
+        choice(self, "on_recovery", ("hold", "resume"))
+
+    def to_dict(self):
+        return asdict(self)
+
+
+@dataclass
+class Transition:
+    """A failsafe entry or exit: at ``t`` [s], of ``cause``, ``action`` "enter" or "exit".
+
+    ``since`` is when the condition began (for the entry latency), ``detail``
+    says what was seen.
+    """
+
+    t: float
+    cause: str
+    action: str
+    since: float
+    detail: str = ""
+
+    @property
+    def text(self):
+        """The STATUSTEXT sent for it."""
+        return f"FAILSAFE {self.action.upper()} {self.cause}"
+
+
+@dataclass
+class Reply:
+    """Forces to send in answer to a pose (or a watchdog tick).
+
+    ``tracking`` is False for the safe output.  ``t_ref`` [s] and
+    ``reference`` (a reference row) are those the controller used.
+    """
+
+    stamp_us: int
+    forces: np.ndarray
+    tracking: bool
+    mode: str
+    active: tuple
+    t_ref: float = math.nan
+    reference: np.ndarray = None
+    internals: dict = None
+
+
+def _finite(values):
+    return all(math.isfinite(v) for v in values)
+
+
+class Supervisor:
+    """Failsafe states, reference timing and the controller, driven by events.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Its compiled controller, thrusters, trajectory, duration and rate.
+    config : FailsafeConfig
+    start_on_command : bool
+        Start the reference (t = 0) at `start` instead of the first good pose.
+    controller : object, optional
+        Replaces the scenario's controller (``reset``/``step`` as
+        `bsrtrack.ADRCController`); for tests.
+    """
+
+    def __init__(self, scenario, config=None, start_on_command=False, controller=None):
+        self.scenario = scenario
+        self.config = config or FailsafeConfig()
+        sim = scenario.simulation
+        self.h = sim.period
+        self.duration = sim.duration
+        if controller is None:
+            if not scenario.controller.compiled:
+                raise ConfigError(
+                    f"serve needs a compiled controller (adrc, adrc-plus, pid, smc), not "
+                    f"{type(scenario.controller).__name__}")
+            controller = scenario.controller.make(scenario.thrusters, self.h,
+                                                  scenario.nominal_model, scenario.trajectory)
+        self.controller = controller
+        self.trajectory = scenario.trajectory
+        th = scenario.thrusters
+        self.f_max = th.f_max
+        level = th.f_static if self.config.safe_output == "neutral" else 0.0
+        self.safe_forces = np.full(4, float(level))
+        self.start_on_command = bool(start_on_command)
+        self.active = {}  # cause -> time entered
+        self.transitions = []  # drained by the loop
+        self.commanded = False
+        self.started = False
+        self.done = False
+        self.t0_stamp = None
+        self.held = 0.0  # reference time held during failsafes [s]
+        self.last_t_ref = -self.h
+        self.last_stamp = None
+        self.prev_pose = None
+        self.prev_stamp = None
+        self.last_good_t = None
+        self.last_heartbeat = None
+        self.last_reply_t = None
+        self.good_run = 0
+        self.late_run = 0
+        self.needs_reset = True
+        self.counts = {"poses": 0, "stale": 0, "replies": 0, "late": 0, "ticks": 0}
+
+    # --- state ------------------------------------------------------------
+    @property
+    def mode(self):
+        """``waiting``, ``tracking``, ``failsafe`` or ``done``."""
+        if self.done:
+            return "done"
+        if self.active:
+            return "failsafe"
+        return "tracking" if self.started else "waiting"
+
+    def _enter(self, t, cause, since, detail=""):
+        self.good_run = 0
+        if cause not in self.active:
+            self.active[cause] = t
+            self.transitions.append(Transition(t, cause, "enter", since, detail))
+
+    def _exit(self, t, cause, detail=""):
+        if cause in self.active:
+            since = self.active.pop(cause)
+            self.transitions.append(Transition(t, cause, "exit", since, detail))
+            if not self.active:
+                self.needs_reset = True
+
+    def _safe(self, stamp_us, t):
+        self.last_reply_t = t
+        return Reply(stamp_us, self.safe_forces.copy(), False, self.mode,
+                     tuple(sorted(self.active)))
+
+    # --- events -----------------------------------------------------------
+    def start(self, t):
+        """A start command (MAV_CMD_MISSION_START) at ``t`` [s]."""
+        self.commanded = True
+
+    def heartbeat(self, t):
+        """A robot HEARTBEAT received at ``t`` [s]."""
+        self.last_heartbeat = t
+        self._exit(t, "heartbeat_lost")
+
+    def expiry(self):
+        """The next time [s] at which a `tick` could enter a failsafe (inf: none).
+
+        The loop ticks then as well as once per period, so a timeout is
+        detected when it expires, not up to a period later.
+        """
+        cfg = self.config
+        t = math.inf
+        if self.last_good_t is not None and "pose_timeout" not in self.active and not self.done:
+            t = self.last_good_t + cfg.pose_timeout * self.h
+        if (cfg.heartbeat_timeout > 0 and self.last_heartbeat is not None
+                and "heartbeat_lost" not in self.active):
+            t = min(t, self.last_heartbeat + cfg.heartbeat_timeout)
+        return t
+
+    def tick(self, t):
+        """The watchdog at ``t`` [s], once per control period.
+
+        Returns the safe output when in failsafe and nothing was sent in the
+        last period, else None (the robot holds the last command).
+        """
+        if self.done:
+            return None
+        self.counts["ticks"] += 1
+        cfg = self.config
+        if self.last_good_t is not None and "pose_timeout" not in self.active:
+            limit = self.last_good_t + cfg.pose_timeout * self.h
+            if t > limit:
+                self._enter(t, "pose_timeout", limit,
+                            f"no good pose for {t - self.last_good_t:.3f} s")
+        if cfg.heartbeat_timeout > 0 and self.last_heartbeat is not None:
+            limit = self.last_heartbeat + cfg.heartbeat_timeout
+            if t > limit:
+                self._enter(t, "heartbeat_lost", limit)
+        if self.active and (self.last_reply_t is None
+                            or t - self.last_reply_t >= 0.999 * self.h):
+            return self._safe(self.last_stamp or 0, t)
+        return None
+
+    def sent(self, t_recv, t_sent):
+        """Timing of the reply to the pose received at ``t_recv`` [s], sent at ``t_sent``."""
+        self.counts["replies"] += 1
+        cfg = self.config
+        due = t_recv + cfg.deadline * self.h
+        if t_sent > due:
+            self.counts["late"] += 1
+            self.late_run += 1
+            if self.late_run >= cfg.overrun_limit:
+                self._enter(t_sent, "deadline_overrun", due,
+                            f"{self.late_run} replies later than {cfg.deadline:g} periods")
+        else:
+            self.late_run = 0
+            self._exit(t_sent, "deadline_overrun")
+
+    def pose(self, t, stamp_us, pose):
+        """A pose ``(x, y, psi)`` [m, m, rad] stamped ``stamp_us`` [us], received at ``t``.
+
+        Returns the `Reply` to send, or None for a stale pose (not newer
+        than the last one) or once done.
+        """
+        if self.done:
+            return None
+        self.counts["poses"] += 1
+        if self.last_stamp is not None and stamp_us <= self.last_stamp:
+            self.counts["stale"] += 1
+            return None
+        self.last_stamp = stamp_us
+        cfg = self.config
+        x, y, psi = (float(v) for v in pose)
+        if not (_finite((x, y, psi)) and abs(x) <= cfg.workspace and abs(y) <= cfg.workspace
+                and abs(psi) <= 2 * math.pi):
+            self._enter(t, "pose_invalid", t, f"pose ({x}, {y}, {psi})")
+            return self._safe(stamp_us, t)
+        prev, prev_stamp = self.prev_pose, self.prev_stamp
+        self.prev_pose, self.prev_stamp = (x, y, psi), stamp_us
+        if prev is not None:
+            dt = (stamp_us - prev_stamp) * 1e-6
+            dist = math.hypot(x - prev[0], y - prev[1])
+            dpsi = abs(math.remainder(psi - prev[2], 2 * math.pi))
+            if (dist > cfg.max_speed * dt + cfg.jump_margin
+                    or dpsi > cfg.max_yaw_rate * dt + cfg.jump_margin_yaw):
+                self._enter(t, "pose_jump", t,
+                            f"moved {dist:.3f} m, {dpsi:.3f} rad in {dt:.3f} s")
+                return self._safe(stamp_us, t)
+        self.last_good_t = t
+        self.good_run += 1
+        if self.good_run >= cfg.recover_poses:
+            for cause in _POSE_CAUSES:
+                self._exit(t, cause)
+        if self.active:
+            return self._safe(stamp_us, t)
+        if not self.started:
+            if self.start_on_command and not self.commanded:
+                return self._safe(stamp_us, t)
+            self.started = True
+            self.t0_stamp = stamp_us
+            self.needs_reset = True
+        t_ref = (stamp_us - self.t0_stamp) * 1e-6 - self.held
+        if self.needs_reset and cfg.on_recovery == "hold" and t_ref > self.last_t_ref + self.h:
+            # Resume the reference one period after the last one tracked.
+            self.held += t_ref - (self.last_t_ref + self.h)
+            t_ref = (stamp_us - self.t0_stamp) * 1e-6 - self.held
+        if t_ref > self.duration - 0.5 * self.h:
+            self.done = True
+            return self._safe(stamp_us, t)
+        ref = self.trajectory.table(np.array([t_ref]))[0]
+        ctrl = self.controller
+        try:
+            if self.needs_reset:
+                ctrl.reset((x, y, psi), ref)
+            forces = np.asarray(ctrl.step(t_ref, (x, y, psi), ref), dtype=np.float64)
+            if forces.shape != (4,) or not _finite(forces):
+                raise ValueError(f"forces {forces!r}")
+        except Exception as exc:  # any controller failure is a failsafe, never a crash
+            self.needs_reset = True
+            self._enter(t, "controller_error", t, f"{type(exc).__name__}: {exc}")
+            return self._safe(stamp_us, t)
+        self.needs_reset = False
+        self.last_t_ref = t_ref
+        self.last_reply_t = t
+        return Reply(stamp_us, forces.copy(), True, self.mode, (), t_ref, ref,
+                     self._internals())
+
+    def _internals(self):
+        ctrl = self.controller
+        out = getattr(ctrl, "output", None)
+        if out is None or not hasattr(ctrl, "params"):
+            return None
+        controller_diag(ctrl.state, ctrl.params, out)
+        tu_d, tr_d = ctrl.demanded_wrench
+        tu, tr = ctrl.applied_wrench
+        vals = {"tau_u_dem": tu_d, "tau_r_dem": tr_d, "tau_u": tu, "tau_r": tr,
+                "scale": ctrl.scale, "psi_d": out[O_PSI_D]}
+        vals.update(zip(DIAG_NAMES, out[O_DIAG:O_DIAG + len(DIAG_NAMES)], strict=True))
+        return {k: float(v) for k, v in vals.items()}

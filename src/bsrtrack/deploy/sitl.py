@@ -1,0 +1,347 @@
+"""``bsrtrack sitl``: the scenario's robot as a MAVLink vehicle (software in the loop).
+
+The plant side is the simulator's own kernels, period by period, exactly
+as ``simulate`` runs them: the camera (``camera_measure``), the disturbance
+forces, the ocean current, the propeller dynamics and failures and RK4
+(``advance_period``), and the metrics (``metrics_update``).  What changes
+is the controller: at period ``k`` the SITL sends the camera's pose,
+stamped with the period's time on the shared `Clock`, waits up to
+``reply_wait`` (wall seconds) for the SET_ACTUATOR_CONTROL_TARGET that
+answers it, and integrates the period with the newest forces it has
+(zero-order hold; the propellers start at ``f_static``).  A reply that
+comes in time gives the same loop as ``simulate``.
+
+Faults (`Faults`) sit between the plant and the socket: packet loss and
+latency with jitter in both directions, camera blackouts, single invalid
+(NaN) or jumped poses, heartbeat gaps; a propeller failure is the
+scenario's ``[propellers] fail_*``.
+"""
+
+import heapq
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .._validate import nonnegative
+from ..errors import ConfigError
+from ..kernels import metrics as Km
+from ..kernels.camera import N_CAMERA_STATE, camera_measure
+from ..kernels.environment import N_CURRENT_STATE
+from ..kernels.loop import advance_period, stream_keys
+from ..kernels.thrust import F_STATIC
+from ..kernels.tracking import N_CTRL_OUT, O_SCALE
+from ..simulation import scenario_vectors
+from .clock import Clock
+from .link import (
+    ROBOT_ID,
+    forces_from_message,
+    open_link,
+    send_heartbeat,
+    send_pose,
+    wait_readable,
+)
+
+__all__ = ["Faults", "run_sitl", "SITL_TOPICS"]
+
+SITL_TOPICS = ("/sitl/meta", "/sitl/period")
+
+
+def _intervals(obj, name):
+    for iv in getattr(obj, name):
+        if len(iv) != 2 or not (math.isfinite(iv[0]) and math.isfinite(iv[1]) and iv[0] < iv[1]):
+            raise ConfigError(f"{name} intervals must be START:END with START < END [s], "
+                              f"got {iv!r}")
+
+
+@dataclass(frozen=True)
+class Faults:
+    """Faults the SITL injects (times [s] from its start).
+
+    Attributes
+    ----------
+    loss : float
+        Probability that a packet is lost, each direction.
+    latency, jitter : float
+        One-way delay [s]: ``latency + U(0, jitter)`` per packet, each
+        direction (jitter reorders packets).
+    blackouts : tuple of (start, end)
+        The camera delivers nothing in these intervals.
+    invalid_at : tuple of float
+        Send a pose with ``x = NaN`` at the first period at or after each time.
+    jump_at : tuple of float
+        Send a pose offset by ``jump`` [m] in x at the first period at or after each time.
+    jump : float
+    heartbeat_gaps : tuple of (start, end)
+        No HEARTBEAT in these intervals.
+    seed : int
+        Seed of the network faults.
+    """
+
+    loss: float = 0.0
+    latency: float = 0.0
+    jitter: float = 0.0
+    blackouts: tuple = ()
+    invalid_at: tuple = ()
+    jump_at: tuple = ()
+    jump: float = 0.5
+    heartbeat_gaps: tuple = ()
+    seed: int = 0
+
+    def __post_init__(self):
+        nonnegative(self, "loss", "latency", "jitter")
+        if self.loss >= 1:
+            raise ConfigError(f"--loss must be a probability below 1, got {self.loss!r}")
+        _intervals(self, "blackouts")
+        _intervals(self, "heartbeat_gaps")
+
+    def to_dict(self):
+        from dataclasses import asdict
+        return asdict(self)
+
+
+def _inside(t, intervals):
+    return any(a <= t < b for a, b in intervals)
+
+
+class _Network:
+    """Loss, latency and jitter on packets in both directions."""
+
+    def __init__(self, conn, faults, clock):
+        self.conn = conn
+        self.f = faults
+        self.clock = clock
+        self.rng = np.random.default_rng(faults.seed)
+        self.out, self.inbox = [], []
+        self.n = 0
+        self.lost_out = self.lost_in = 0
+
+    def _delay(self):
+        return self.f.latency + (self.rng.uniform(0.0, self.f.jitter) if self.f.jitter else 0.0)
+
+    def send(self, buf):
+        """Returns False if the packet was lost."""
+        if self.f.loss and self.rng.uniform() < self.f.loss:
+            self.lost_out += 1
+            return False
+        d = self._delay()
+        if d <= 0.0:
+            self.conn.write(buf)
+        else:
+            self.n += 1
+            heapq.heappush(self.out, (self.clock.now() + d, self.n, buf))
+        return True
+
+    def receive(self, msg, now):
+        if self.f.loss and self.rng.uniform() < self.f.loss:
+            self.lost_in += 1
+            return
+        self.n += 1
+        heapq.heappush(self.inbox, (now + self._delay(), self.n, msg))
+
+    def pump(self, now):
+        """Send what is due; return the messages due for delivery."""
+        while self.out and self.out[0][0] <= now:
+            self.conn.write(heapq.heappop(self.out)[2])
+        due = []
+        while self.inbox and self.inbox[0][0] <= now:
+            due.append(heapq.heappop(self.inbox)[2])
+        return due
+
+    def next_due(self):
+        times = [q[0][0] for q in (self.out, self.inbox) if q]
+        return min(times) if times else math.inf
+
+
+def run_sitl(scenario, link, *, faults=None, time_scale=1.0, reply_wait=0.005, log=None,
+             pose_message="ATT_POS_MOCAP", start_delay=0.5, progress=None, overwrite=False):
+    """Run the scenario's robot as a MAVLink vehicle for its duration.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    link : str
+        Where the controller is, e.g. ``udpout:127.0.0.1:14550``.
+    faults : Faults
+    time_scale : float
+        Simulated seconds per wall second (`Clock`), the same as the serve's.
+    reply_wait : float
+        Longest wait for the reply to a pose [wall s] (at most 80% of a period).
+    log : str or Path, optional
+        MCAP file (``/sitl/*`` topics).
+    pose_message : {"ATT_POS_MOCAP", "VISION_POSITION_ESTIMATE"}
+    start_delay : float
+        Wall seconds between opening the link and the first period.
+
+    Returns
+    -------
+    dict
+        The run's metrics (those of ``simulate``, ``e_d`` against the
+        reference started at the first pose delivered) and link statistics.
+    """
+    from .. import __version__
+    faults = faults or Faults()
+    if pose_message not in ("ATT_POS_MOCAP", "VISION_POSITION_ESTIMATE"):
+        raise ConfigError(f"--pose-message must be ATT_POS_MOCAP or VISION_POSITION_ESTIMATE, "
+                          f"got {pose_message!r}")
+    clock = Clock(time_scale)
+    sim = scenario.simulation
+    h, n_steps, n_sub = sim.period, sim.n_steps, sim.substeps
+    v = scenario_vectors(scenario, record_every=0)
+    ref = v.reference
+    ss_start = max(n_steps - int(round(sim.steady_window * sim.control_rate)), 0)
+    wait = min(float(reply_wait), 0.8 * clock.wall(h))
+    key_d, key_cam, key_c = (np.uint64(k) for k in stream_keys(v.seed))
+    x = v.x0.copy()
+    fs = v.thrusters[F_STATIC]
+    cmd = np.full(N_CTRL_OUT, np.nan)
+    cmd[:4] = fs
+    cmd[O_SCALE] = 1.0
+    cmd_stamp = -1
+    fa = np.full(4, fs)
+    cs, cur = np.zeros(N_CAMERA_STATE), np.zeros(N_CURRENT_STATE)
+    tau_d, pose = np.zeros(3), np.zeros(3)
+    acc = np.zeros(Km.N_ACC)
+    Km.metrics_reset(acc)
+    met = np.zeros(Km.N_MET)
+    met[Km.M_DIVERGED_T] = np.nan
+    writer = None
+    if log is not None:
+        from .mcaplog import LogWriter
+        writer = LogWriter(log, SITL_TOPICS, overwrite=overwrite)
+        writer.write("/sitl/meta", {"kind": "sitl", "version": __version__,
+                                    "scenario": scenario.to_dict(), "config": faults.to_dict(),
+                                    "options": {"link": str(link), "time_scale": clock.scale,
+                                                "reply_wait": wait, "period": h}})
+    # Load the compiled kernels before the clock starts (a cold call takes tens of ms).
+    scratch = [a.copy() for a in (x, cs, cur, fa, acc)]
+    camera_measure(v.camera, scratch[1], scratch[0], 0, key_cam, pose.copy())
+    Km.metrics_update(scratch[4], scratch[0], ref, 0, cmd, 0.0, h, ss_start, sim.settle_tol, fs)
+    advance_period(scratch[0], cmd, v.plant, v.thrusters, v.disturbance, v.propellers,
+                   scratch[2], scratch[3], key_d, key_c, 0, 0.0, h, n_sub, tau_d.copy())
+    conn = open_link(link, ROBOT_ID)
+    net = _Network(conn, faults, clock)
+    invalid = sorted(faults.invalid_at)
+    jumps = sorted(faults.jump_at)
+    sent_at = {}
+    stats = {"poses_sent": 0, "poses_lost": 0, "blackout_periods": 0, "on_time": 0,
+             "late_or_missing": 0, "statustext": 0,
+             "serve_done": False}
+    rtts = []
+    k0 = None  # period of the first pose delivered: the reference's t = 0
+    k_done = 0
+    ok = True
+    time.sleep(start_delay)
+    t0 = clock.now()
+    next_hb = t0
+    # Run until serve says DONE (its reference is held during failsafes, so it may end
+    # later than n_steps), at most 1.5 times the duration plus 10 s.
+    n_max = int(1.5 * n_steps) + int(round(10.0 / h))
+
+    def service(until, want_stamp=None):
+        """Run the network until ``until`` (or the reply to ``want_stamp``)."""
+        nonlocal cmd_stamp, next_hb
+        while True:
+            now = clock.now()
+            if now >= next_hb:
+                if not _inside(now - t0, faults.heartbeat_gaps):
+                    net.send(send_heartbeat(conn, robot=True, send=False))
+                next_hb += 1.0
+            while True:
+                m = conn.recv_msg()
+                if m is None:
+                    break
+                kind = m.get_type()
+                if kind == "SET_ACTUATOR_CONTROL_TARGET":
+                    net.receive(m, now)
+                elif kind == "STATUSTEXT":
+                    stats["statustext"] += 1
+                    if m.text.startswith("DONE"):
+                        stats["serve_done"] = True
+            for m in net.pump(now):
+                got = forces_from_message(m, scenario.thrusters.f_max)
+                if got is not None and got[0] > cmd_stamp:
+                    cmd_stamp = got[0]
+                    cmd[:4] = got[1]
+                    if cmd_stamp in sent_at:
+                        rtts.append(now - sent_at[cmd_stamp])
+            if want_stamp is not None and cmd_stamp >= want_stamp:
+                return True
+            if now >= until:
+                return False
+            nxt = min(until, next_hb, net.next_due())
+            wait_readable(conn, clock.wall(nxt - now))
+
+    try:
+        for k in range(n_max):
+            t_k = t0 + k * h
+            service(t_k)
+            camera_measure(v.camera, cs, x, k, key_cam, pose)
+            stamp = int(round(t_k * 1e6))
+            t_rel = k * h
+            sent = "blackout"
+            if _inside(t_rel, faults.blackouts):
+                stats["blackout_periods"] += 1
+            else:
+                p = (float(pose[0]), float(pose[1]), float(pose[2]))
+                if invalid and t_rel >= invalid[0]:
+                    invalid.pop(0)
+                    p, sent = (math.nan, p[1], p[2]), "invalid"
+                elif jumps and t_rel >= jumps[0]:
+                    jumps.pop(0)
+                    p, sent = (p[0] + faults.jump, p[1], p[2]), "jump"
+                else:
+                    sent = "pose"
+                if net.send(send_pose(conn, stamp, p, pose_message, send=False)):
+                    stats["poses_sent"] += 1
+                    sent_at[stamp] = clock.now()
+                    if k0 is None and sent == "pose":
+                        k0 = k
+                else:
+                    stats["poses_lost"] += 1
+                    sent = "lost"
+            on_time = sent != "blackout" and service(clock.now() + wait * clock.scale,
+                                                     want_stamp=stamp)
+            if k0 is not None:
+                stats["on_time" if on_time else "late_or_missing"] += 1
+            j = k - k0 if k0 is not None else -1
+            ed = eth = math.nan
+            if 0 <= j < n_steps:
+                ed, eth = Km.metrics_update(acc, x, ref, j, cmd, j * h, h, ss_start,
+                                            sim.settle_tol, fs)
+            xs = x.copy()
+            advance_period(x, cmd, v.plant, v.thrusters, v.disturbance, v.propellers, cur, fa,
+                           key_d, key_c, k, t_rel, h, n_sub, tau_d)
+            if writer is not None:
+                writer.write("/sitl/period", {
+                    "k": k, "t": t_rel, "stamp_us": stamp, "state": xs, "pose": pose,
+                    "sent": sent, "forces": cmd[:4], "forces_stamp_us": cmd_stamp,
+                    "on_time": bool(on_time), "t_ref": j * h if j >= 0 else math.nan,
+                    "e_d": ed, "e_theta": eth})
+            if j >= 0:
+                k_done = j + 1
+            if not np.isfinite(x).all() or np.abs(x[:2]).max() > 1e3:
+                ok = False
+                met[Km.M_DIVERGED_T] = t_rel
+                break
+            if stats["serve_done"]:
+                break
+    finally:
+        service(clock.now())
+        conn.close()
+        if writer is not None:
+            writer.close()
+    Km.metrics_finalize(acc, met, k_done, ss_start, h)
+    metrics = {name: (float(val) if math.isfinite(val) else None)
+               for name, val in zip(Km.METRIC_NAMES, met, strict=True)}
+    rt = np.asarray(rtts) if rtts else np.array([math.nan])
+    stats.update({
+        "ok": ok, "k0": k0, "packets_lost_out": net.lost_out, "packets_lost_in": net.lost_in,
+        "reply_rtt_s": {"p50": float(np.percentile(rt, 50)), "p95": float(np.percentile(rt, 95)),
+                        "p99": float(np.percentile(rt, 99)), "max": float(rt.max())},
+        "on_time_rate": stats["on_time"] / max(stats["on_time"] + stats["late_or_missing"], 1)})
+    if progress:
+        progress(f"sitl: {k_done} periods, ed_ss = {metrics['ed_ss']}, replies on time "
+                 f"{stats['on_time_rate']:.2%}")
+    return {"metrics": metrics, "link": stats}
