@@ -1,0 +1,366 @@
+"""The real-time deployment: MAVLink conventions, failsafe states, MCAP logs, replay, SITL."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+pytest.importorskip("pymavlink")
+pytest.importorskip("mcap")
+
+import bsrtrack as bt  # noqa: E402
+from bsrtrack.deploy.failsafe import CAUSES, FailsafeConfig, Supervisor  # noqa: E402
+from bsrtrack.deploy.link import (  # noqa: E402
+    parse_link,
+    quaternion_from_yaw,
+    yaw_from_quaternion,
+)
+from bsrtrack.errors import ConfigError  # noqa: E402
+
+H = 0.02
+US = 20000  # one period in microseconds
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    return bt.load_scenario("adrc-plus-circle")
+
+
+def _poses(sc, n, k0=0):
+    """Stamps and poses of a robot resting at the scenario's initial pose."""
+    x, y, psi = sc.initial.pose
+    return [((k0 + k) * US, (x, y, psi)) for k in range(n)]
+
+
+def _feed(sup, stream, t0=0.0):
+    replies = []
+    for stamp, pose in stream:
+        t = t0 + stamp * 1e-6
+        replies.append(sup.pose(t, stamp, pose))
+        sup.sent(t, t + 1e-4)
+        sup.tick(t)
+    return replies
+
+
+# --- conventions -----------------------------------------------------------
+
+def test_yaw_quaternion_hand_values():
+    # A yaw of pi/4 is the rotation by pi/4 about z: q = [cos(pi/8), 0, 0, sin(pi/8)].
+    q = quaternion_from_yaw(math.pi / 4)
+    assert q == pytest.approx([0.9238795325, 0.0, 0.0, 0.3826834324], abs=1e-10)
+    assert yaw_from_quaternion([0.9238795325112867, 0, 0, 0.3826834323650898]) == pytest.approx(
+        math.pi / 4, abs=1e-12)
+    # 90 degrees about z.
+    assert yaw_from_quaternion([math.sqrt(0.5), 0, 0, math.sqrt(0.5)]) == pytest.approx(math.pi / 2)
+    for psi in (-3.1, -1.0, 0.0, 0.5, 3.1):
+        assert yaw_from_quaternion(quaternion_from_yaw(psi)) == pytest.approx(psi, abs=1e-12)
+
+
+def test_link_urls():
+    assert parse_link("udpin:0.0.0.0:14550") == ("udpin:0.0.0.0:14550", 115200)
+    assert parse_link("udpout:127.0.0.1:14550")[0] == "udpout:127.0.0.1:14550"
+    assert parse_link("/dev/ttyUSB0:57600") == ("/dev/ttyUSB0", 57600)
+    assert parse_link("/dev/ttyACM0") == ("/dev/ttyACM0", 115200)
+    with pytest.raises(ConfigError, match="is not a link; use udpin:HOST:PORT"):
+        parse_link("http://robot")
+    with pytest.raises(ConfigError, match="needs HOST:PORT after the scheme"):
+        parse_link("udpin:14550")
+
+
+def test_mavlink_roundtrip_of_pose_and_forces():
+    from pymavlink.dialects.v20 import common
+
+    from bsrtrack.deploy.link import forces_from_message, pose_from_message, send_forces, send_pose
+    mav = common.MAVLink(None, srcSystem=1, srcComponent=1)
+
+    class Conn:
+        pass
+    conn = Conn()
+    conn.mav = mav
+    buf = send_pose(conn, 123456, (1.25, -2.5, 0.75), send=False)
+    msg = common.MAVLink(None).parse_char(buf)
+    stamp, pose = pose_from_message(msg)
+    assert stamp == 123456
+    assert pose == pytest.approx((1.25, -2.5, 0.75), abs=1e-6)  # float32 quaternion
+    buf = send_pose(conn, 7, (1.0, 2.0, -0.5), kind="VISION_POSITION_ESTIMATE", send=False)
+    assert pose_from_message(common.MAVLink(None).parse_char(buf)) == (7, (1.0, 2.0, -0.5))
+    buf = send_forces(conn, 99, [0.5, 1.0, 1.5, 2.0], f_max=2.0, send=False)
+    msg = common.MAVLink(None).parse_char(buf)
+    assert list(msg.controls) == [0.25, 0.5, 0.75, 1.0, 0, 0, 0, 0]
+    assert forces_from_message(msg, 2.0) == (99, [0.5, 1.0, 1.5, 2.0])
+
+
+# --- failsafe states -------------------------------------------------------
+
+def test_config_validation():
+    with pytest.raises(ConfigError, match="FailsafeConfig.safe_output must be one of"):
+        FailsafeConfig(safe_output="zero")
+    with pytest.raises(ConfigError, match="FailsafeConfig.recover_poses must be an integer >= 1"):
+        FailsafeConfig(recover_poses=0)
+
+
+def test_reference_starts_at_first_pose_and_tracks(scenario):
+    sup = Supervisor(scenario)
+    replies = _feed(sup, _poses(scenario, 5, k0=1000))
+    assert [r.t_ref for r in replies] == pytest.approx([0.0, 0.02, 0.04, 0.06, 0.08])
+    assert all(r.tracking for r in replies) and sup.mode == "tracking"
+    # The same forces as the controller stepped directly with the same reference.
+    ctrl = scenario.controller.make(scenario.thrusters, H, scenario.nominal_model)
+    pose = scenario.initial.pose
+    for r in replies:
+        ref = scenario.trajectory.table(np.array([r.t_ref]))[0]
+        if r is replies[0]:
+            ctrl.reset(pose, ref)
+        assert np.array_equal(ctrl.step(r.t_ref, pose, ref), r.forces)
+
+
+def _check_transition(sup, cause, action, t):
+    tr = [x for x in sup.transitions if x.cause == cause and x.action == action]
+    assert tr, f"no {action} of {cause}: {sup.transitions}"
+    assert tr[0].t == pytest.approx(t)
+    assert tr[0].text == f"FAILSAFE {action.upper()} {cause}"
+
+
+def _assert_bumpless(sup, scenario, reply, pose):
+    """The first reply after recovery is a controller freshly reset at that pose."""
+    ctrl = scenario.controller.make(scenario.thrusters, H, scenario.nominal_model)
+    ref = scenario.trajectory.table(np.array([reply.t_ref]))[0]
+    ctrl.reset(pose, ref)
+    assert np.array_equal(ctrl.step(reply.t_ref, pose, ref), reply.forces)
+
+
+def test_pose_timeout_enters_at_expiry_and_recovers_with_held_reference(scenario):
+    sup = Supervisor(scenario)
+    _feed(sup, _poses(scenario, 10))
+    last = 9 * H
+    assert sup.expiry() == pytest.approx(last + 3 * H)
+    assert sup.tick(last + 3 * H) is None  # not yet: exactly 3 periods
+    safe = sup.tick(last + 3 * H + 1e-6)
+    assert safe is not None and not safe.tracking
+    assert np.array_equal(safe.forces, np.full(4, scenario.thrusters.f_static))
+    _check_transition(sup, "pose_timeout", "enter", last + 3 * H + 1e-6)
+    assert sup.transitions[0].since == pytest.approx(last + 3 * H)
+    # One safe message per period while nothing comes.
+    assert sup.tick(last + 3.5 * H) is None and sup.tick(last + 4.1 * H) is not None
+    sup.transitions.clear()
+    back = _feed(sup, _poses(scenario, 2, k0=50))
+    assert not back[0].tracking and back[1].tracking
+    _check_transition(sup, "pose_timeout", "exit", 51 * H)
+    assert back[1].t_ref == pytest.approx(10 * H)  # held: resumes one period after the last
+    _assert_bumpless(sup, scenario, back[1], scenario.initial.pose)
+
+
+def test_resume_keeps_the_reference_clock(scenario):
+    sup = Supervisor(scenario, FailsafeConfig(on_recovery="resume"))
+    _feed(sup, _poses(scenario, 10))
+    sup.tick(1.0)
+    back = _feed(sup, _poses(scenario, 2, k0=60))
+    assert back[1].t_ref == pytest.approx(61 * H)
+
+
+@pytest.mark.parametrize("bad", [(math.nan, 0.0, 0.0), (0.0, math.inf, 0.0), (500.0, 0.0, 0.0),
+                                 (0.0, 0.0, 7.0)])
+def test_invalid_pose_switches_at_once(scenario, bad):
+    sup = Supervisor(scenario, FailsafeConfig(safe_output="off"))
+    _feed(sup, _poses(scenario, 5))
+    r = sup.pose(5 * H, 5 * US, bad)
+    assert not r.tracking and np.array_equal(r.forces, np.zeros(4))
+    _check_transition(sup, "pose_invalid", "enter", 5 * H)
+    back = _feed(sup, _poses(scenario, 2, k0=6))
+    assert [b.tracking for b in back] == [False, True]
+    _check_transition(sup, "pose_invalid", "exit", 7 * H)
+    _assert_bumpless(sup, scenario, back[1], scenario.initial.pose)
+
+
+def test_pose_jump(scenario):
+    sup = Supervisor(scenario)
+    _feed(sup, _poses(scenario, 5))
+    x, y, psi = scenario.initial.pose
+    # 1 m/s for 20 ms plus the 5 cm margin: 7 cm is allowed, 8 cm is not.
+    assert sup.pose(5 * H, 5 * US, (x + 0.069, y, psi)).tracking
+    r = sup.pose(6 * H, 6 * US, (x + 0.069 + 0.08, y, psi))
+    assert not r.tracking
+    _check_transition(sup, "pose_jump", "enter", 6 * H)
+    # Back where it was: a jump again; then two consistent poses end it.
+    back = _feed(sup, [(k * US, (x, y, psi)) for k in (7, 8, 9)])
+    assert [b.tracking for b in back] == [False, False, True]
+    _check_transition(sup, "pose_jump", "exit", 9 * H)
+
+
+def test_heartbeat_lost(scenario):
+    sup = Supervisor(scenario)
+    assert sup.tick(100.0) is None  # not armed before the first heartbeat
+    sup.heartbeat(0.0)
+    assert sup.expiry() == pytest.approx(3.0)
+    assert sup.tick(3.0) is None and not sup.active  # exactly 3 s: not yet
+    safe = sup.tick(3.0 + 1e-6)
+    assert safe is not None and not safe.tracking
+    _check_transition(sup, "heartbeat_lost", "enter", 3.0 + 1e-6)
+    assert sup.transitions[0].since == pytest.approx(3.0)
+    sup.heartbeat(3.01)
+    _check_transition(sup, "heartbeat_lost", "exit", 3.01)
+    assert sup.mode == "waiting"
+
+
+class _Failing:
+    """A controller that raises at its n-th step."""
+
+    def __init__(self, inner, fail_at):
+        self.inner, self.fail_at, self.n, self.resets = inner, fail_at, 0, 0
+
+    def reset(self, pose, ref):
+        self.resets += 1
+        self.inner.reset(pose, ref)
+
+    def step(self, t, pose, ref):
+        self.n += 1
+        if self.n == self.fail_at:
+            raise ValueError("pose must be finite")
+        return self.inner.step(t, pose, ref)
+
+
+def test_controller_error(scenario):
+    inner = scenario.controller.make(scenario.thrusters, H, scenario.nominal_model)
+    ctrl = _Failing(inner, fail_at=4)
+    sup = Supervisor(scenario, controller=ctrl)
+    replies = _feed(sup, _poses(scenario, 8))
+    assert [r.tracking for r in replies] == [True, True, True, False, False, True, True, True]
+    _check_transition(sup, "controller_error", "enter", 3 * H)
+    assert "ValueError: pose must be finite" in sup.transitions[0].detail
+    _check_transition(sup, "controller_error", "exit", 5 * H)
+    assert ctrl.resets == 2  # at the start and at the recovery
+
+
+def test_deadline_overrun(scenario):
+    sup = Supervisor(scenario, FailsafeConfig(overrun_limit=2))
+    _feed(sup, _poses(scenario, 3))
+    late = 0.25 * H + 1e-4
+    sup.pose(3 * H, 3 * US, scenario.initial.pose)
+    sup.sent(3 * H, 3 * H + late)
+    assert sup.mode == "tracking"
+    sup.pose(4 * H, 4 * US, scenario.initial.pose)
+    sup.sent(4 * H, 4 * H + late)
+    _check_transition(sup, "deadline_overrun", "enter", 4 * H + late)
+    assert not sup.pose(5 * H, 5 * US, scenario.initial.pose).tracking
+    sup.sent(5 * H, 5 * H + 1e-4)
+    _check_transition(sup, "deadline_overrun", "exit", 5 * H + 1e-4)
+    assert sup.pose(6 * H, 6 * US, scenario.initial.pose).tracking
+    assert sup.counts["late"] == 2
+
+
+def test_stale_pose_is_ignored_and_duration_ends(scenario):
+    sc = bt.load_scenario("adrc-plus-circle", ["simulation.duration=0.1"])
+    sup = Supervisor(sc)
+    _feed(sup, _poses(sc, 3))
+    assert sup.pose(0.1, 1 * US, sc.initial.pose) is None and sup.counts["stale"] == 1
+    replies = _feed(sup, [(k * US, sc.initial.pose) for k in (3, 4, 5)])
+    assert [r.tracking for r in replies[:2]] == [True, True]
+    assert not replies[2].tracking and sup.mode == "done"
+
+
+def test_every_cause_has_a_test():
+    names = {n for n in globals() if n.startswith("test_")}
+    for cause in CAUSES:
+        key = cause.split("_")[0] if cause != "pose_timeout" else "pose_timeout"
+        assert any(key in n for n in names), cause
+
+
+# --- logs and replay -------------------------------------------------------
+
+def _tiny_log(tmp_path, scenario):
+    """A serve-format log written from a supervisor fed by hand."""
+    from bsrtrack.deploy.mcaplog import LogWriter
+    from bsrtrack.deploy.serve import SERVE_TOPICS
+    path = tmp_path / "tiny.mcap"
+    cfg = FailsafeConfig()
+    sup = Supervisor(scenario, cfg)
+    w = LogWriter(path, SERVE_TOPICS)
+    w.write("/bsrtrack/meta", {"kind": "serve", "version": "x", "scenario": scenario.to_dict(),
+                               "config": cfg.to_dict(),
+                               "options": {"link": "none", "start_on_command": False,
+                                           "time_scale": 1.0, "period": H}})
+    seq = 0
+    stream = _poses(scenario, 20) + [(20 * US, (math.nan, 0.0, 0.0))] + _poses(scenario, 5, 21)
+    for stamp, pose in stream:
+        t = stamp * 1e-6
+        seq += 1
+        w.write("/bsrtrack/input", {"seq": seq, "kind": "pose", "t": t, "stamp_us": stamp,
+                                    "pose": list(pose)})
+        r = sup.pose(t, stamp, pose)
+        w.write("/bsrtrack/period", {"seq": seq, "stamp_us": stamp, "t_recv": t,
+                                     "t_sent": t + 1e-4, "compute": 1e-4, "age": 0.0,
+                                     "late": False, "mode": r.mode, "failsafe": list(r.active),
+                                     "tracking": r.tracking, "t_ref": r.t_ref,
+                                     "reference": r.reference if r.reference is not None
+                                     else [], "pose": list(pose), "forces": r.forces,
+                                     "controls": r.forces / 2.0, "internals": r.internals})
+        seq += 1
+        w.write("/bsrtrack/input", {"seq": seq, "kind": "sent", "t": t + 1e-4, "t_recv": t,
+                                    "t_sent": t + 1e-4})
+        sup.sent(t, t + 1e-4)
+        for tr in sup.transitions:
+            w.write("/bsrtrack/event", {"t": tr.t, "cause": tr.cause, "action": tr.action,
+                                        "since": tr.since, "detail": tr.detail,
+                                        "text": tr.text})
+        sup.transitions.clear()
+    w.close()
+    return path
+
+
+def test_log_opens_with_mcap_reader_and_replays(tmp_path, scenario):
+    from mcap.reader import make_reader
+
+    from bsrtrack.deploy.report import replay_log
+    path = _tiny_log(tmp_path, scenario)
+    with open(path, "rb") as fh:
+        reader = make_reader(fh)
+        summary = reader.get_summary()
+        topics = {c.topic for c in summary.channels.values()}
+        assert topics == {"/bsrtrack/meta", "/bsrtrack/input", "/bsrtrack/period",
+                          "/bsrtrack/event"}
+        assert {s.encoding for s in summary.schemas.values()} == {"jsonschema"}
+        msgs = list(reader.iter_messages(topics=["/bsrtrack/input"]))
+        nan_pose = [json.loads(m.data) for _, _, m in msgs if b'"NaN"' in m.data]
+        assert nan_pose and nan_pose[0]["pose"][0] == "NaN"
+    r = replay_log(path)
+    assert r["identical"], r["first_mismatch"]
+    assert r["replies"] == 26 and r["transitions"] == 2
+
+
+def test_replay_detects_a_changed_force(tmp_path, scenario):
+    from bsrtrack.deploy.mcaplog import LogWriter, read_log
+    from bsrtrack.deploy.report import replay_log
+    from bsrtrack.deploy.serve import SERVE_TOPICS
+    topics = read_log(_tiny_log(tmp_path, scenario))
+    topics["/bsrtrack/period"][7]["forces"][2] = np.nextafter(
+        topics["/bsrtrack/period"][7]["forces"][2], 3.0)  # one ulp
+    path = tmp_path / "changed.mcap"
+    w = LogWriter(path, SERVE_TOPICS)
+    for topic, msgs in topics.items():
+        for m in msgs:
+            w.write(topic, m)
+    w.close()
+    r = replay_log(path)
+    assert not r["identical"] and "forces" in r["first_mismatch"]
+
+
+def test_log_writer_refuses_to_overwrite(tmp_path):
+    from bsrtrack.deploy.mcaplog import LogWriter
+    from bsrtrack.errors import BsrtrackError
+    (tmp_path / "a.mcap").write_bytes(b"x")
+    with pytest.raises(BsrtrackError, match="exists; pass --overwrite"):
+        LogWriter(tmp_path / "a.mcap", ["/bsrtrack/meta"])
+
+
+def test_cli_user_errors(capsys):
+    from bsrtrack.cli import main
+    assert main(["serve", "paper-circle", "--link", "http://x"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "is not a link" in err
+    assert main(["serve", "paper-circle", "--link", "udpin:127.0.0.1:1", "--failsafe",
+                 "bogus=1"]) == 2
+    assert "unknown failsafe option 'bogus'" in capsys.readouterr().err
+    assert main(["sitl", "paper-circle", "--link", "udpout:127.0.0.1:1", "--blackout",
+                 "5"]) == 2
+    assert "START:END" in capsys.readouterr().err

@@ -1,0 +1,75 @@
+"""serve against the SITL on 127.0.0.1: two processes on one clock, faster than real time."""
+
+import math
+
+import pytest
+
+pytest.importorskip("pymavlink")
+pytest.importorskip("mcap")
+
+import bsrtrack as bt  # noqa: E402
+from bsrtrack.deploy.loopback import run_loopback  # noqa: E402
+from bsrtrack.deploy.report import replay_log, summarize_log  # noqa: E402
+
+H = 0.02
+# The circle from a point on it (40 s, final 20 s): converged well inside the run.
+ON_PATH = ["simulation.duration=40", "simulation.steady_window=20",
+           "initial.pose=[1.0, 0.0, 1.5707963267948966]"]
+
+
+@pytest.mark.timeout(180)
+def test_sitl_and_serve_track_like_simulate(tmp_path):
+    offline = [bt.simulate(bt.load_scenario("adrc-plus-circle", ON_PATH), seed=s).metrics["ed_ss"]
+               for s in range(3)]
+    r = run_loopback("adrc-plus-circle", tmp_path, overrides=ON_PATH, time_scale=4)
+    assert r["rc_sitl"] == 0 and r["rc_serve"] == 0, (tmp_path / "serve.out").read_text()
+    s = summarize_log(r["serve_log"], r["sitl_log"])
+    print({k: s[k] for k in ("ed_ss", "deadline_miss_rate", "compute_s", "pose_age_s")},
+          s["failsafe_transitions"], r["sitl"]["link"]["on_time_rate"], offline)
+    assert r["sitl"]["link"]["serve_done"]
+    # The true error over the final window, against the reference serve used.
+    assert s["ed_ss"] <= 1.5 * max(offline) and s["ed_ss"] >= min(offline) / 1.5
+    rep = replay_log(r["serve_log"])
+    assert rep["identical"], rep["first_mismatch"]
+
+
+@pytest.mark.timeout(180)
+def test_failsafes_over_the_link_switch_within_a_period(tmp_path):
+    sitl_args = ["--blackout", "4:5", "--invalid-at", "7", "--jump-at", "9",
+                 "--heartbeat-gap", "10.5:15", "--propeller-fail", "2:18:dead"]
+    r = run_loopback("adrc-plus-circle", tmp_path, overrides=["simulation.duration=20"],
+                     time_scale=2, sitl_args=sitl_args)
+    assert r["rc_sitl"] == 0, (tmp_path / "sitl.out").read_text()
+    s = summarize_log(r["serve_log"], r["sitl_log"])
+    seen = {(t["cause"], t["action"]) for t in s["failsafe_transitions"]}
+    for cause in ("pose_timeout", "pose_invalid", "pose_jump", "heartbeat_lost"):
+        assert (cause, "enter") in seen and (cause, "exit") in seen, (cause, seen)
+    for cause in ("pose_timeout", "pose_invalid", "pose_jump"):
+        tr = next(t for t in s["failsafe_transitions"]
+                  if t["cause"] == cause and t["action"] == "enter")
+        assert tr["switch_latency"] is not None and tr["switch_latency"] <= H, tr
+    # The blackout starts at 4 s: the timeout fires 3 periods after the last pose.
+    tr = next(t for t in s["failsafe_transitions"] if t["cause"] == "pose_timeout")
+    assert "no good pose" in tr["detail"]
+    assert r["sitl"]["link"]["statustext"] >= 8  # an entry and an exit per cause
+    rep = replay_log(r["serve_log"])
+    assert rep["identical"], rep["first_mismatch"]
+    assert math.isfinite(s["ed_ss"])
+
+
+@pytest.mark.timeout(240)
+def test_soak_short(tmp_path):
+    """The soak of bench/soak.py, short: 5% loss each way, 0-20 ms jitter, two blackouts."""
+    sitl_args = ["--loss", "0.05", "--jitter", "0.02", "--blackout", "8:10", "--blackout",
+                 "16:17", "--fault-seed", "3"]
+    r = run_loopback("adrc-plus-circle", tmp_path, overrides=["simulation.duration=24"],
+                     time_scale=3, sitl_args=sitl_args)
+    assert r["rc_sitl"] == 0 and r["sitl"]["link"]["ok"]
+    s = summarize_log(r["serve_log"], r["sitl_log"])
+    lost = r["sitl"]["link"]["packets_lost_out"] / max(r["sitl"]["link"]["poses_sent"], 1)
+    assert 0.02 < lost < 0.1
+    causes = [t["cause"] for t in s["failsafe_transitions"] if t["action"] == "enter"]
+    assert causes.count("pose_timeout") >= 2  # at least the two blackouts
+    assert s["pose_age_s"]["p50"] > 0.005  # the jitter is there
+    rep = replay_log(r["serve_log"])
+    assert rep["identical"], rep["first_mismatch"]
