@@ -364,3 +364,60 @@ def test_cli_user_errors(capsys):
     assert main(["sitl", "paper-circle", "--link", "udpout:127.0.0.1:1", "--blackout",
                  "5"]) == 2
     assert "START:END" in capsys.readouterr().err
+
+
+def test_start_on_command_and_at_a_time(scenario):
+    sup = Supervisor(scenario, start_on_command=True)
+    replies = _feed(sup, _poses(scenario, 3))
+    assert not any(r.tracking for r in replies) and sup.mode == "waiting"
+    sup.start(0.05)
+    r = sup.pose(3 * H, 3 * US, scenario.initial.pose)
+    assert r.tracking and r.t_ref == 0.0
+    sup = Supervisor(scenario, start_at=0.05)
+    replies = _feed(sup, _poses(scenario, 5))
+    assert [r.tracking for r in replies] == [False, False, False, True, True]
+    assert replies[3].t_ref == 0.0
+
+
+def test_lost_poses_step_the_controller_on_the_last_pose(scenario):
+    """Two poses lost: the next one steps the controller for them on the last pose first,
+    as ``simulate``'s camera does on a dropout."""
+    sup = Supervisor(scenario)
+    x, y, psi = scenario.initial.pose
+    moved = [(k * US, (x + 0.001 * k, y, psi)) for k in range(10)]
+    got = _feed(sup, moved[:5] + moved[7:])
+    ctrl = scenario.controller.make(scenario.thrusters, H, scenario.nominal_model)
+    want = []
+    for k in range(10):
+        pose = moved[min(k, 4) if k in (5, 6) else k][1]
+        ref = scenario.trajectory.table(np.array([k * H]))[0]
+        if k == 0:
+            ctrl.reset(pose, ref)
+        want.append(ctrl.step(k * H, pose, ref))
+    assert len(got) == 8 and sup.counts["held_steps"] == 2
+    for r, w in zip(got, want[:5] + want[7:], strict=True):
+        assert np.array_equal(r.forces, w)
+
+
+def test_recovery_seeds_the_observer_rates_with_the_robots_velocity(scenario):
+    """Bumpless on a moving robot: after a blackout the ESO rates start at the velocity
+    fitted to the recent poses (here exactly 0.1 m/s north, 0.05 m/s east, 0.02 rad/s)."""
+    from bsrtrack.kernels.tracking import SX, SY, SYAW, Z2
+    sup = Supervisor(scenario)
+    x0, y0, psi0 = scenario.initial.pose
+
+    def at(k):
+        t = k * H
+        return k * US, (x0 + 0.1 * t, y0 + 0.05 * t, psi0 + 0.02 * t)
+    _feed(sup, [at(k) for k in range(20)])
+    sup.tick(19 * H + 3 * H + 1e-6)  # blackout: pose_timeout
+    assert sup.mode == "failsafe"
+    back = _feed(sup, [at(k) for k in (40, 41)])
+    assert back[1].tracking
+    assert sup.velocity() == pytest.approx((0.1, 0.05, 0.02), abs=1e-9)
+    # After the first step the ESOs have made one correction from there; unseeded
+    # they would start from 0.
+    st = sup.controller.state
+    assert st[SX + Z2] == pytest.approx(0.1, abs=0.01)
+    assert st[SY + Z2] == pytest.approx(0.05, abs=0.01)
+    assert st[SYAW + Z2] == pytest.approx(0.02, abs=0.005)

@@ -73,3 +73,34 @@ def test_soak_short(tmp_path):
     assert s["pose_age_s"]["p50"] > 0.005  # the jitter is there
     rep = replay_log(r["serve_log"])
     assert rep["identical"], rep["first_mismatch"]
+
+
+@pytest.mark.timeout(60)
+def test_minimal_robot_side_example_is_answered(tmp_path):
+    """examples/robot_side.py (pymavlink only, the Interface section) against serve."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from bsrtrack.deploy.loopback import free_udp_port
+    port = free_udp_port()
+    example = Path(__file__).resolve().parents[1] / "examples" / "robot_side.py"
+    serve = subprocess.Popen([sys.executable, "-m", "bsrtrack", "serve", "paper-straight-los",
+                              "--link", f"udpin:127.0.0.1:{port}", "--idle-stop", "1",
+                              "--log", str(tmp_path / "ex.mcap")],
+                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        import time
+        time.sleep(1.0)
+        robot = subprocess.run([sys.executable, str(example), "--link",
+                                f"udpout:127.0.0.1:{port}", "--seconds", "2"],
+                               capture_output=True, text=True, timeout=30)
+        out, _ = serve.communicate(timeout=30)
+    finally:
+        if serve.poll() is None:
+            serve.kill()
+    answered, sent = (int(w) for w in robot.stdout.split()[-8:-5:2])
+    assert sent >= 50 and answered >= 0.9 * sent, robot.stdout
+    assert serve.returncode == 0, out
+    s = summarize_log(tmp_path / "ex.mcap")
+    assert s["tracking_replies"] >= 0.9 * sent

@@ -54,10 +54,13 @@ def cmd_serve(args):
     from .serve import serve
     scenario = load_scenario(args.scenario, args.set)
     summary = serve(scenario, args.link, log=args.log, config=_failsafe_config(args),
-                    start_on_command=args.start_on_command, time_scale=args.time_scale,
+                    start_on_command=args.start_on_command, start_after=args.start_after,
+                    time_scale=args.time_scale,
                     idle_stop=args.idle_stop, progress=_print, overwrite=args.overwrite)
     _write_json(args.summary, summary)
-    return 0 if summary["stopped"] in ("completed", "interrupted") or summary["stopped"].startswith("no pose for") else 1
+    ok = summary["stopped"] in ("completed", "interrupted") or summary["stopped"].startswith(
+        "no pose for")
+    return 0 if ok else 1
 
 
 def cmd_sitl(args):
@@ -125,6 +128,8 @@ def add_commands(sub):
                         "on_recovery=resume (repeatable)")
     s.add_argument("--start-on-command", action="store_true",
                    help="start the reference at MAV_CMD_MISSION_START, not the first pose")
+    s.add_argument("--start-after", type=float, metavar="S",
+                   help="start the reference at the first pose S s after serve starts")
     s.add_argument("--time-scale", type=float, default=1.0,
                    help="simulated seconds per wall second (the same as the sitl's)")
     s.add_argument("--idle-stop", type=float, metavar="S",

@@ -31,12 +31,18 @@ docs/deploy.md:
     ``overrun_limit`` consecutive replies sent later than ``deadline``
     periods after their pose was received; left at the next reply on time.
 
+A lost pose (fewer than ``pose_timeout`` in a row) is no failsafe: the next
+pose first steps the controller once per missed period on the last pose, as
+the simulator's camera does on a dropout.
+
 While any cause is active every reply (and, when no pose comes, one
 watchdog message per period) carries the safe output: ``neutral``, every
 propeller at ``f_static`` (zero net wrench, eq. 5-6), or ``off``, every
 propeller at 0 N.  When the last cause clears, the controller is reset from
-the current pose (ESOs at the pose with zero rate and disturbance, TDs at
-the pose: no bump from stale estimates) and the reference either resumes
+the current pose (ESOs and TDs at the pose, their rates at the velocity
+fitted to the good poses of the last ``rate_window`` s, the disturbance
+estimates at zero: no bump from stale estimates, none from a moving robot
+seen as standing still) and the reference either resumes
 where it stopped (``on_recovery = "hold"``: the reference clock was held
 during the failsafe) or continues on the pose clock (``"resume"``).
 """
@@ -48,9 +54,9 @@ import numpy as np
 
 from .._validate import choice, nonnegative, positive
 from ..errors import ConfigError
-from ..kernels.controllers import controller_diag
+from ..kernels.controllers import TYPE_ADRC, controller_diag
 from ..kernels.loop import DIAG_NAMES
-from ..kernels.tracking import O_DIAG, O_PSI_D
+from ..kernels.tracking import O_DIAG, O_PSI_D, SX, SY, SYAW, V2, Z2
 
 __all__ = ["CAUSES", "FailsafeConfig", "Supervisor", "Reply", "Transition"]
 
@@ -86,6 +92,9 @@ class FailsafeConfig:
         Consecutive late replies before ``deadline_overrun``.
     safe_output : {"neutral", "off"}
         Every propeller at ``f_static`` (zero net wrench), or at 0 N.
+    rate_window : float
+        Seconds of good poses whose least-squares velocity seeds the ADRC's
+        observer and differentiator rates at a recovery (0: start at rest).
     on_recovery : {"hold", "resume"}
         Reference held during a failsafe and resumed where it stopped, or
         continued on the pose clock.
@@ -102,11 +111,12 @@ class FailsafeConfig:
     deadline: float = 0.25
     overrun_limit: int = 3
     safe_output: str = "neutral"
+    rate_window: float = 0.5
     on_recovery: str = "hold"
 
     def __post_init__(self):
         positive(self, "pose_timeout", "workspace", "max_speed", "max_yaw_rate", "deadline")
-        nonnegative(self, "jump_margin", "jump_margin_yaw", "heartbeat_timeout")
+        nonnegative(self, "jump_margin", "jump_margin_yaw", "heartbeat_timeout", "rate_window")
         for name in ("recover_poses", "overrun_limit"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
@@ -170,12 +180,16 @@ class Supervisor:
     config : FailsafeConfig
     start_on_command : bool
         Start the reference (t = 0) at `start` instead of the first good pose.
+    start_at : float, optional
+        Start it at the first good pose received at or after this time [s,
+        the loop's clock].
     controller : object, optional
         Replaces the scenario's controller (``reset``/``step`` as
         `bsrtrack.ADRCController`); for tests.
     """
 
-    def __init__(self, scenario, config=None, start_on_command=False, controller=None):
+    def __init__(self, scenario, config=None, start_on_command=False, controller=None,
+                 start_at=None):
         self.scenario = scenario
         self.config = config or FailsafeConfig()
         sim = scenario.simulation
@@ -195,6 +209,7 @@ class Supervisor:
         level = th.f_static if self.config.safe_output == "neutral" else 0.0
         self.safe_forces = np.full(4, float(level))
         self.start_on_command = bool(start_on_command)
+        self.start_at = start_at
         self.active = {}  # cause -> time entered
         self.transitions = []  # drained by the loop
         self.commanded = False
@@ -203,6 +218,9 @@ class Supervisor:
         self.t0_stamp = None
         self.held = 0.0  # reference time held during failsafes [s]
         self.last_t_ref = -self.h
+        self.last_n = -1  # control period of the last step
+        self.last_pose = None
+        self.recent = []  # (stamp_us, x, y, psi) of the good poses of the last rate_window s
         self.last_stamp = None
         self.prev_pose = None
         self.prev_stamp = None
@@ -212,7 +230,8 @@ class Supervisor:
         self.good_run = 0
         self.late_run = 0
         self.needs_reset = True
-        self.counts = {"poses": 0, "stale": 0, "replies": 0, "late": 0, "ticks": 0}
+        self.counts = {"poses": 0, "stale": 0, "replies": 0, "late": 0, "ticks": 0,
+                       "held_steps": 0}
 
     # --- state ------------------------------------------------------------
     @property
@@ -310,7 +329,11 @@ class Supervisor:
         """A pose ``(x, y, psi)`` [m, m, rad] stamped ``stamp_us`` [us], received at ``t``.
 
         Returns the `Reply` to send, or None for a stale pose (not newer
-        than the last one) or once done.
+        than the last one, or in a control period already stepped) or once
+        done.  The control period is ``round(t_ref / h)``; when periods were
+        skipped (lost poses, fewer than ``pose_timeout``), the controller is
+        first stepped once for each on the last pose, so that its observers
+        keep one step per period.
         """
         if self.done:
             return None
@@ -338,13 +361,17 @@ class Supervisor:
                 return self._safe(stamp_us, t)
         self.last_good_t = t
         self.good_run += 1
+        self.recent.append((stamp_us, x, y, psi))
+        while len(self.recent) > 1 and (stamp_us - self.recent[0][0]) * 1e-6 > cfg.rate_window:
+            self.recent.pop(0)
         if self.good_run >= cfg.recover_poses:
             for cause in _POSE_CAUSES:
                 self._exit(t, cause)
         if self.active:
             return self._safe(stamp_us, t)
         if not self.started:
-            if self.start_on_command and not self.commanded:
+            if (self.start_on_command and not self.commanded) or (
+                    self.start_at is not None and t < self.start_at):
                 return self._safe(stamp_us, t)
             self.started = True
             self.t0_stamp = stamp_us
@@ -357,11 +384,24 @@ class Supervisor:
         if t_ref > self.duration - 0.5 * self.h:
             self.done = True
             return self._safe(stamp_us, t)
-        ref = self.trajectory.table(np.array([t_ref]))[0]
+        n = round(t_ref / self.h)  # the control period this pose belongs to
+        if not self.needs_reset and n <= self.last_n:
+            self.counts["stale"] += 1  # a second pose in a period already stepped
+            return None
         ctrl = self.controller
         try:
             if self.needs_reset:
-                ctrl.reset((x, y, psi), ref)
+                ctrl.reset((x, y, psi), self.trajectory.table(np.array([t_ref]))[0])
+                self._seed_rates()
+            else:
+                # Periods whose pose never came: step on the last pose, as the
+                # simulator's camera does on a dropout, so the observers and
+                # differentiators keep advancing one period per step.
+                for m in range(self.last_n + 1, n):
+                    tm = t_ref - (n - m) * self.h
+                    ctrl.step(tm, self.last_pose, self.trajectory.table(np.array([tm]))[0])
+                    self.counts["held_steps"] += 1
+            ref = self.trajectory.table(np.array([t_ref]))[0]
             forces = np.asarray(ctrl.step(t_ref, (x, y, psi), ref), dtype=np.float64)
             if forces.shape != (4,) or not _finite(forces):
                 raise ValueError(f"forces {forces!r}")
@@ -370,10 +410,40 @@ class Supervisor:
             self._enter(t, "controller_error", t, f"{type(exc).__name__}: {exc}")
             return self._safe(stamp_us, t)
         self.needs_reset = False
-        self.last_t_ref = t_ref
+        self.last_t_ref, self.last_n, self.last_pose = t_ref, n, (x, y, psi)
         self.last_reply_t = t
         return Reply(stamp_us, forces.copy(), True, self.mode, (), t_ref, ref,
                      self._internals())
+
+    def velocity(self):
+        """Least-squares ``(vx, vy, r)`` [m/s, m/s, rad/s] of the recent good poses
+        (zeros with fewer than two)."""
+        if len(self.recent) < 2:
+            return 0.0, 0.0, 0.0
+        a = np.array(self.recent, dtype=np.float64)
+        t = (a[:, 0] - a[-1, 0]) * 1e-6
+        psi = a[-1, 3] + np.remainder(a[:, 3] - a[-1, 3] + np.pi, 2 * np.pi) - np.pi
+        tc = t - t.mean()
+        den = float(tc @ tc)
+        if den <= 0.0:
+            return 0.0, 0.0, 0.0
+        return tuple(float(tc @ (c - c.mean()) / den) for c in (a[:, 1], a[:, 2], psi))
+
+    def _seed_rates(self):
+        """Start the ADRC's ESO and TD rates at the robot's velocity (bumpless recovery).
+
+        The ESOs' rate estimates are the world-frame velocity and the yaw
+        rate; the X/Y TDs start at the pose (``td_init = "measured"``) with
+        the same rate.  Other controllers keep their own reset.
+        """
+        ctrl = self.controller
+        params = getattr(ctrl, "params", None)
+        if params is None or int(params[0]) != TYPE_ADRC or not self.started:
+            return
+        vx, vy, r = self.velocity()
+        st = ctrl.state
+        st[SX + Z2], st[SY + Z2], st[SYAW + Z2] = vx, vy, r
+        st[SX + V2], st[SY + V2] = vx, vy
 
     def _internals(self):
         ctrl = self.controller

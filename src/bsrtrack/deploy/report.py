@@ -84,15 +84,15 @@ def summarize_log(path, sitl=None):
     if sitl is not None:
         st = read_log(sitl).get("/sitl/period", [])
         eds = _true_errors(tracked, st)
-        ss = [e for t_ref, e in eds if t_ref >= duration - window]
+        ss = [e for t_ref, e, _ in eds if t_ref >= duration - window]
         out["ed_ss"] = float(np.mean(ss)) if ss else None
-        out["ed_true_max"] = float(max(e for _, e in eds)) if eds else None
+        out["ed_true_max"] = float(max(e for _, e, _ in eds)) if eds else None
         out["sitl_on_time_rate"] = (sum(1 for r in st if r["on_time"]) / len(st)) if st else None
     return out
 
 
 def _true_errors(tracked, sitl_periods):
-    """``(t_ref, e_d)`` of each pose the controller tracked: the SITL's true position at
+    """``(t_ref, e_d, t_sent)`` of each pose the controller tracked: the SITL's true position at
     the pose's instant against the reference the controller used for it (matched by
     stamp), as ``simulate`` defines e_d."""
     by_stamp = {p["stamp_us"]: p for p in tracked}
@@ -101,7 +101,8 @@ def _true_errors(tracked, sitl_periods):
         p = by_stamp.get(r["stamp_us"])
         if p is not None:
             out.append((p["t_ref"], math.hypot(p["reference"][0] - r["state"][0],
-                                               p["reference"][1] - r["state"][1])))
+                                               p["reference"][1] - r["state"][1]),
+                        p["t_sent"]))
     return out
 
 
@@ -128,7 +129,8 @@ def replay_log(path):
     meta, topics = _serve_log(path)
     scenario = scenario_from_dict(meta["scenario"])
     sup = Supervisor(scenario, FailsafeConfig(**meta["config"]),
-                     meta["options"]["start_on_command"])
+                     meta["options"]["start_on_command"],
+                     start_at=meta["options"].get("start_at"))
     logged = {p["seq"]: p for p in topics.get("/bsrtrack/period", [])}
     events = topics.get("/bsrtrack/event", [])
     n_rep, mismatch, transitions = 0, None, []
@@ -261,12 +263,10 @@ def _figures(path, out, sitl=None):
               for p in tracked]
         ax.semilogy(tr, ed, lw=0.6, label="from poses received")
     if sitl is not None:
-        st = read_log(sitl).get("/sitl/period", [])
-        ts = [r["t"] for r in st if math.isfinite(r["e_d"])]
-        es = [r["e_d"] for r in st if math.isfinite(r["e_d"])]
-        if ts:
-            # The SITL's clock starts at its first period, close to the serve's first reply.
-            ax.semilogy(ts, es, lw=0.6, label="true (SITL)")
+        eds = _true_errors(tracked, read_log(sitl).get("/sitl/period", []))
+        if eds:
+            ax.semilogy([t - t0 for _, _, t in eds], [e for _, e, _ in eds], lw=0.6,
+                        label="true (SITL state at the pose's instant)")
     _shade(ax, events, t0)
     ax.set(xlabel="time [s]", ylabel="e_d [m]", title="distance error")
     ax.legend(fontsize=8)

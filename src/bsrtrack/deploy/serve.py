@@ -44,8 +44,8 @@ class _Recorder:
         return self.seq
 
 
-def serve(scenario, link, *, log=None, config=None, start_on_command=False, time_scale=1.0,
-          idle_stop=None, progress=None, overwrite=False):
+def serve(scenario, link, *, log=None, config=None, start_on_command=False, start_after=None,
+          time_scale=1.0, idle_stop=None, progress=None, overwrite=False):
     """Run the controller against a MAVLink robot until the scenario's duration is over.
 
     Parameters
@@ -60,6 +60,9 @@ def serve(scenario, link, *, log=None, config=None, start_on_command=False, time
     start_on_command : bool
         Start the reference at a COMMAND_LONG MAV_CMD_MISSION_START instead
         of the first good pose.
+    start_after : float, optional
+        Start the reference at the first good pose this many (scaled)
+        seconds after serve starts.
     time_scale : float
         Simulated seconds per wall second, shared with a SITL (`Clock`).
     idle_stop : float, optional
@@ -77,9 +80,10 @@ def serve(scenario, link, *, log=None, config=None, start_on_command=False, time
     """
     from .. import __version__
     config = config or FailsafeConfig()
-    sup = Supervisor(scenario, config, start_on_command)
     _warm_up(scenario, config)
     clock = Clock(time_scale)
+    start_at = None if start_after is None else clock.now() + float(start_after)
+    sup = Supervisor(scenario, config, start_on_command, start_at=start_at)
     writer = None
     if log is not None:
         from .mcaplog import LogWriter
@@ -88,6 +92,7 @@ def serve(scenario, link, *, log=None, config=None, start_on_command=False, time
             "kind": "serve", "version": __version__, "scenario": scenario.to_dict(),
             "config": config.to_dict(),
             "options": {"link": str(link), "start_on_command": bool(start_on_command),
+                        "start_at": start_at,
                         "time_scale": clock.scale, "period": sup.h}})
     conn = None
     rec = _Recorder(sup, writer)
@@ -100,6 +105,13 @@ def serve(scenario, link, *, log=None, config=None, start_on_command=False, time
         next_tick = t_begin + h
         next_hb = t_begin
         while not sup.done:
+            # Messages first: after a stall, poses waiting in the socket did arrive.
+            msg = conn.recv_msg()
+            if msg is not None:
+                last_pose = _handle(msg, conn, sup, rec, clock, writer, computes, ages,
+                                    last_pose)
+                _report(conn, sup, writer, progress)
+                continue
             now = clock.now()
             if now >= next_hb:
                 send_heartbeat(conn, robot=False, ok=not sup.active)
@@ -110,40 +122,17 @@ def serve(scenario, link, *, log=None, config=None, start_on_command=False, time
                 reply = sup.tick(now)
                 if reply is not None:
                     _send(conn, sup, reply, seq, now, clock, writer, None)
+                _report(conn, sup, writer, progress)
                 if now >= next_tick:
                     next_tick += h
                     if next_tick < now:  # fell behind by more than a period: re-phase
                         next_tick = now + h
-            msg = conn.recv_msg()
-            if msg is None:
-                if idle_stop is not None and clock.wall(now - last_pose) > idle_stop:
-                    stop = f"no pose for {idle_stop:g} s"
-                    break
-                wake = min(next_tick, next_hb, expiry + 1e-6)
-                wait_readable(conn, clock.wall(wake - clock.now()))
-                continue
-            kind = msg.get_type()
-            if kind in POSE_MESSAGES:
-                t_recv = last_pose = clock.now()
-                stamp, pose = pose_from_message(msg)
-                seq = rec.event("pose", t_recv, stamp_us=stamp, pose=list(pose))
-                reply = sup.pose(t_recv, stamp, pose)
-                if reply is not None:
-                    t_sent = _send(conn, sup, reply, seq, t_recv, clock, writer, pose)
-                    rec.event("sent", t_sent, t_recv=t_recv, t_sent=t_sent)
-                    sup.sent(t_recv, t_sent)
-                    computes.append(t_sent - t_recv)
-                    ages.append(t_recv - stamp * 1e-6)
-            elif kind == "HEARTBEAT":
-                t = clock.now()
-                rec.event("heartbeat", t)
-                sup.heartbeat(t)
-            elif kind == "COMMAND_LONG" and msg.command == _MISSION_START:
-                t = clock.now()
-                rec.event("start", t)
-                sup.start(t)
-                conn.mav.command_ack_send(_MISSION_START, 0)  # MAV_RESULT_ACCEPTED
-            _report(conn, sup, writer, progress)
+                expiry = sup.expiry()
+            if idle_stop is not None and clock.wall(now - last_pose) > idle_stop:
+                stop = f"no pose for {idle_stop:g} s"
+                break
+            wake = min(next_tick, next_hb, expiry + 1e-6)
+            wait_readable(conn, clock.wall(wake - clock.now()))
         for _ in range(3):  # the SITL stops at this; three in case of packet loss
             send_statustext(conn, DONE_TEXT, 6)
     except KeyboardInterrupt:
@@ -162,6 +151,32 @@ def serve(scenario, link, *, log=None, config=None, start_on_command=False, time
         progress(f"serve: {stop}; {summary['replies']} replies, "
                  f"{summary['deadline_misses']} late ({summary['deadline_miss_rate']:.3%})")
     return summary
+
+
+def _handle(msg, conn, sup, rec, clock, writer, computes, ages, last_pose):
+    """One received message; returns the time of the last pose."""
+    kind = msg.get_type()
+    if kind in POSE_MESSAGES:
+        t_recv = last_pose = clock.now()
+        stamp, pose = pose_from_message(msg)
+        seq = rec.event("pose", t_recv, stamp_us=stamp, pose=list(pose))
+        reply = sup.pose(t_recv, stamp, pose)
+        if reply is not None:
+            t_sent = _send(conn, sup, reply, seq, t_recv, clock, writer, pose)
+            rec.event("sent", t_sent, t_recv=t_recv, t_sent=t_sent)
+            sup.sent(t_recv, t_sent)
+            computes.append(t_sent - t_recv)
+            ages.append(t_recv - stamp * 1e-6)
+    elif kind == "HEARTBEAT":
+        t = clock.now()
+        rec.event("heartbeat", t)
+        sup.heartbeat(t)
+    elif kind == "COMMAND_LONG" and msg.command == _MISSION_START:
+        t = clock.now()
+        rec.event("start", t)
+        sup.start(t)
+        conn.mav.command_ack_send(_MISSION_START, 0)  # MAV_RESULT_ACCEPTED
+    return last_pose
 
 
 def _warm_up(scenario, config):
