@@ -21,6 +21,18 @@ def free_udp_port():
         return s.getsockname()[1]
 
 
+def _wait_for(path, text, proc, timeout):
+    """Wait until ``proc`` has written ``text`` to ``path`` (it is ready)."""
+    t_end = time.monotonic() + timeout
+    while time.monotonic() < t_end:
+        if path.exists() and text in path.read_text():
+            return
+        if proc.poll() is not None:
+            raise RuntimeError(f"serve exited early: {path.read_text()}")
+        time.sleep(0.05)
+    raise RuntimeError(f"serve not ready after {timeout} s: {path.read_text()}")
+
+
 def run_loopback(scenario, out, *, overrides=(), time_scale=1.0, sitl_args=(), serve_args=(),
                  timeout=None):
     """Run one serve/sitl pair to the end of the scenario.
@@ -63,7 +75,7 @@ def run_loopback(scenario, out, *, overrides=(), time_scale=1.0, sitl_args=(), s
     with open(out / "serve.out", "w") as so, open(out / "sitl.out", "w") as to:
         serve = subprocess.Popen(serve_cmd, stdout=so, stderr=subprocess.STDOUT)
         try:
-            time.sleep(0.5)  # let serve bind its port
+            _wait_for(out / "serve.out", "listening on", serve, 60.0)
             sitl = subprocess.run(sitl_cmd, stdout=to, stderr=subprocess.STDOUT, timeout=timeout)
             rc_serve = serve.wait(timeout=60)
         finally:

@@ -9,7 +9,7 @@ from ..errors import BsrtrackError
 from .failsafe import FailsafeConfig, Supervisor
 from .mcaplog import read_log
 
-__all__ = ["summarize_log", "replay_log", "write_report"]
+__all__ = ["summarize_log", "replay_log", "write_report", "percentiles"]
 
 
 def _serve_log(path):
@@ -21,7 +21,8 @@ def _serve_log(path):
     return meta[0], topics
 
 
-def _pct(values):
+def percentiles(values):
+    """p50, p95, p99, max and count of the finite values (None if there are none)."""
     a = np.asarray([v for v in values if v is not None and math.isfinite(v)])
     if a.size == 0:
         return None
@@ -74,9 +75,9 @@ def summarize_log(path, sitl=None):
         "safe_replies": sum(1 for p in periods if not p["tracking"]),
         "deadline": meta["config"]["deadline"] * h, "deadline_misses": late,
         "deadline_miss_rate": late / len(replies) if replies else 0.0,
-        "compute_s": _pct(p["compute"] for p in replies),
-        "pose_age_s": _pct(p["age"] for p in replies),
-        "pose_interarrival_s": _pct(arrivals),
+        "compute_s": percentiles(p["compute"] for p in replies),
+        "pose_age_s": percentiles(p["age"] for p in replies),
+        "pose_interarrival_s": percentiles(arrivals),
         "failsafe_transitions": transitions,
         "all_within_period": all(t["within_period"] for t in transitions),
         "ed_measured_ss": float(np.mean(ss)) if ss else None,

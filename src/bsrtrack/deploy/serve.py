@@ -101,6 +101,8 @@ def serve(scenario, link, *, log=None, config=None, start_on_command=False, star
     stop = "completed"
     try:
         conn = open_link(link, SERVE_ID)
+        if progress:
+            progress(f"serve: {scenario.name} listening on {link}")
         t_begin = last_pose = clock.now()
         next_tick = t_begin + h
         next_hb = t_begin
@@ -220,19 +222,11 @@ def _report(conn, sup, writer, progress):
             progress(f"  t = {tr.t:.3f} s: {tr.text}" + (f" ({tr.detail})" if tr.detail else ""))
 
 
-def _percentiles(values):
-    import numpy as np
-    if not values:
-        return None
-    a = np.asarray(values)
-    return {"p50": float(np.percentile(a, 50)), "p95": float(np.percentile(a, 95)),
-            "p99": float(np.percentile(a, 99)), "max": float(a.max())}
-
-
 def _summary(sup, stop, computes, ages):
+    from .report import percentiles
     c = sup.counts
     return {"stopped": stop, "poses": c["poses"], "stale": c["stale"], "replies": c["replies"],
             "deadline_misses": c["late"],
             "deadline_miss_rate": c["late"] / c["replies"] if c["replies"] else 0.0,
-            "compute_s": _percentiles(computes), "pose_age_s": _percentiles(ages),
+            "compute_s": percentiles(computes), "pose_age_s": percentiles(ages),
             "mode": sup.mode}

@@ -335,11 +335,10 @@ def run_sitl(scenario, link, *, faults=None, time_scale=1.0, reply_wait=0.005, l
     Km.metrics_finalize(acc, met, k_done, ss_start, h)
     metrics = {name: (float(val) if math.isfinite(val) else None)
                for name, val in zip(Km.METRIC_NAMES, met, strict=True)}
-    rt = np.asarray(rtts) if rtts else np.array([math.nan])
+    from .report import percentiles
     stats.update({
         "ok": ok, "k0": k0, "packets_lost_out": net.lost_out, "packets_lost_in": net.lost_in,
-        "reply_rtt_s": {"p50": float(np.percentile(rt, 50)), "p95": float(np.percentile(rt, 95)),
-                        "p99": float(np.percentile(rt, 99)), "max": float(rt.max())},
+        "reply_rtt_s": percentiles(rtts),
         "on_time_rate": stats["on_time"] / max(stats["on_time"] + stats["late_or_missing"], 1)})
     if progress:
         progress(f"sitl: {k_done} periods, ed_ss = {metrics['ed_ss']}, replies on time "
