@@ -44,16 +44,20 @@ def test_failsafes_over_the_link_switch_within_a_period(tmp_path):
     seen = {(t["cause"], t["action"]) for t in s["failsafe_transitions"]}
     for cause in ("pose_timeout", "pose_invalid", "pose_jump", "heartbeat_lost"):
         assert (cause, "enter") in seen and (cause, "exit") in seen, (cause, seen)
-    for cause in ("pose_timeout", "pose_invalid", "pose_jump"):
-        tr = next(t for t in s["failsafe_transitions"]
-                  if t["cause"] == cause and t["action"] == "enter")
+    # Every entry and exit reached the robot within one period of its condition
+    # (from the log's timestamps: condition start to the first reply of the new state).
+    for tr in s["failsafe_transitions"]:
         assert tr["switch_latency"] is not None and tr["switch_latency"] <= H, tr
     # The blackout starts at 4 s: the timeout fires 3 periods after the last pose.
     tr = next(t for t in s["failsafe_transitions"] if t["cause"] == "pose_timeout")
     assert "no good pose" in tr["detail"]
     assert r["sitl"]["link"]["statustext"] >= 8  # an entry and an exit per cause
-    rep = replay_log(r["serve_log"])
-    assert rep["identical"], rep["first_mismatch"]
+    from bsrtrack.cli import main
+    assert main(["replay", r["serve_log"]]) == 0
+    assert main(["log-report", r["serve_log"], "--sitl", r["sitl_log"], "--out",
+                 str(tmp_path / "report")]) == 0
+    assert (tmp_path / "report" / "serve-log.png").stat().st_size > 10_000
+    assert "pose_jump | enter" in (tmp_path / "report" / "REPORT.md").read_text()
     assert math.isfinite(s["ed_ss"])
 
 

@@ -289,8 +289,9 @@ class Supervisor:
     def tick(self, t):
         """The watchdog at ``t`` [s], once per control period.
 
-        Returns the safe output when in failsafe and nothing was sent in the
-        last period, else None (the robot holds the last command).
+        Returns the safe output at once when it enters a failsafe, then
+        whenever nothing was sent in the last period; else None (the robot
+        holds the last command).
         """
         if self.done:
             return None
@@ -305,7 +306,8 @@ class Supervisor:
             limit = self.last_heartbeat + cfg.heartbeat_timeout
             if t > limit:
                 self._enter(t, "heartbeat_lost", limit)
-        if self.active and (self.last_reply_t is None
+        entered = any(tr.action == "enter" and tr.t == t for tr in self.transitions)
+        if self.active and (entered or self.last_reply_t is None
                             or t - self.last_reply_t >= 0.999 * self.h):
             return self._safe(self.last_stamp or 0, t)
         return None
