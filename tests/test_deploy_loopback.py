@@ -23,6 +23,7 @@ def test_sitl_and_serve_track_like_simulate(tmp_path):
                for s in range(3)]
     r = run_loopback("adrc-plus-circle", tmp_path, overrides=ON_PATH, time_scale=4)
     assert r["rc_sitl"] == 0 and r["rc_serve"] == 0, (tmp_path / "serve.out").read_text()
+    assert r["serve"]["stopped"] == "completed", r["serve"]
     s = summarize_log(r["serve_log"], r["sitl_log"])
     print({k: s[k] for k in ("ed_ss", "deadline_miss_rate", "compute_s", "pose_age_s")},
           s["failsafe_transitions"], r["sitl"]["link"]["on_time_rate"], offline)

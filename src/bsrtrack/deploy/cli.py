@@ -133,7 +133,7 @@ def add_commands(sub):
     s.add_argument("--time-scale", type=float, default=1.0,
                    help="simulated seconds per wall second (the same as the sitl's)")
     s.add_argument("--idle-stop", type=float, metavar="S",
-                   help="stop after S wall-clock seconds without a pose")
+                   help="stop after S wall-clock seconds without a pose, once poses have come")
     s.add_argument("--summary", help="write the run's summary JSON here")
     s.add_argument("--overwrite", action="store_true", help="replace an existing log")
     s.set_defaults(fn=cmd_serve)

@@ -66,9 +66,8 @@ def serve(scenario, link, *, log=None, config=None, start_on_command=False, star
     time_scale : float
         Simulated seconds per wall second, shared with a SITL (`Clock`).
     idle_stop : float, optional
-        Stop after this many wall-clock seconds without a pose (before the
-        first or after the last; None: wait until the duration is over or
-        SIGINT).
+        Stop after this many wall-clock seconds without a pose, once poses
+        have come (None: wait until the duration is over or SIGINT).
     progress : callable, optional
         Receives one line per failsafe transition and at the end.
 
@@ -130,7 +129,8 @@ def serve(scenario, link, *, log=None, config=None, start_on_command=False, star
                     if next_tick < now:  # fell behind by more than a period: re-phase
                         next_tick = now + h
                 expiry = sup.expiry()
-            if idle_stop is not None and clock.wall(now - last_pose) > idle_stop:
+            if (idle_stop is not None and sup.last_stamp is not None
+                    and clock.wall(now - last_pose) > idle_stop):
                 stop = f"no pose for {idle_stop:g} s"
                 break
             wake = min(next_tick, next_hb, expiry + 1e-6)
