@@ -242,6 +242,8 @@ def test_deadline_overrun(scenario):
     sup.pose(4 * H, 4 * US, scenario.initial.pose)
     sup.sent(4 * H, 4 * H + late)
     _check_transition(sup, "deadline_overrun", "enter", 4 * H + late)
+    safe = sup.tick(4 * H + late)  # the loop ticks at once after the late reply
+    assert safe is not None and not safe.tracking and not sup.safe_due
     assert not sup.pose(5 * H, 5 * US, scenario.initial.pose).tracking
     sup.sent(5 * H, 5 * H + 1e-4)
     _check_transition(sup, "deadline_overrun", "exit", 5 * H + 1e-4)

@@ -55,8 +55,8 @@ import numpy as np
 from .._validate import choice, nonnegative, positive
 from ..errors import ConfigError
 from ..kernels.controllers import TYPE_ADRC, controller_diag
-from ..kernels.loop import DIAG_NAMES
-from ..kernels.tracking import O_DIAG, O_PSI_D, SX, SY, SYAW, V2, Z2
+from ..kernels.outputs import DIAG_NAMES, O_DIAG, O_PSI_D
+from ..kernels.tracking import SX, SY, SYAW, V2, Z2
 
 __all__ = ["CAUSES", "FailsafeConfig", "Supervisor", "Reply", "Transition"]
 
@@ -229,6 +229,7 @@ class Supervisor:
         self.last_reply_t = None
         self.good_run = 0
         self.late_run = 0
+        self.safe_due = False
         self.needs_reset = True
         self.counts = {"poses": 0, "stale": 0, "replies": 0, "late": 0, "ticks": 0,
                        "held_steps": 0}
@@ -247,6 +248,7 @@ class Supervisor:
         self.good_run = 0
         if cause not in self.active:
             self.active[cause] = t
+            self.safe_due = True  # the safe output goes out with the next reply or tick
             self.transitions.append(Transition(t, cause, "enter", since, detail))
 
     def _exit(self, t, cause, detail=""):
@@ -258,6 +260,7 @@ class Supervisor:
 
     def _safe(self, stamp_us, t):
         self.last_reply_t = t
+        self.safe_due = False
         return Reply(stamp_us, self.safe_forces.copy(), False, self.mode,
                      tuple(sorted(self.active)))
 
@@ -289,9 +292,10 @@ class Supervisor:
     def tick(self, t):
         """The watchdog at ``t`` [s], once per control period.
 
-        Returns the safe output at once when it enters a failsafe, then
-        whenever nothing was sent in the last period; else None (the robot
-        holds the last command).
+        Returns the safe output when a failsafe was entered since the last
+        reply (``safe_due``), then whenever nothing was sent in the last
+        period; else None (the robot holds the last command).  The loop
+        ticks at once after a reply whose timing entered ``deadline_overrun``.
         """
         if self.done:
             return None
@@ -306,8 +310,7 @@ class Supervisor:
             limit = self.last_heartbeat + cfg.heartbeat_timeout
             if t > limit:
                 self._enter(t, "heartbeat_lost", limit)
-        entered = any(tr.action == "enter" and tr.t == t for tr in self.transitions)
-        if self.active and (entered or self.last_reply_t is None
+        if self.active and (self.safe_due or self.last_reply_t is None
                             or t - self.last_reply_t >= 0.999 * self.h):
             return self._safe(self.last_stamp or 0, t)
         return None
@@ -321,7 +324,8 @@ class Supervisor:
             self.counts["late"] += 1
             self.late_run += 1
             if self.late_run >= cfg.overrun_limit:
-                self._enter(t_sent, "deadline_overrun", due,
+                # Knowable only once the reply has left: the condition starts then.
+                self._enter(t_sent, "deadline_overrun", t_sent,
                             f"{self.late_run} replies later than {cfg.deadline:g} periods")
         else:
             self.late_run = 0

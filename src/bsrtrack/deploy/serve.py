@@ -169,6 +169,12 @@ def _handle(msg, conn, sup, rec, clock, writer, computes, ages, last_pose):
             sup.sent(t_recv, t_sent)
             computes.append(t_sent - t_recv)
             ages.append(t_recv - stamp * 1e-6)
+            if sup.safe_due:  # the reply was late: switch now, not at the next pose
+                now = clock.now()
+                seq = rec.event("tick", now)
+                reply = sup.tick(now)
+                if reply is not None:
+                    _send(conn, sup, reply, seq, now, clock, writer, None)
     elif kind == "HEARTBEAT":
         t = clock.now()
         rec.event("heartbeat", t)

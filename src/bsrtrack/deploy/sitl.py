@@ -30,8 +30,8 @@ from ..kernels import metrics as Km
 from ..kernels.camera import N_CAMERA_STATE, camera_measure
 from ..kernels.environment import N_CURRENT_STATE
 from ..kernels.loop import advance_period, stream_keys
+from ..kernels.outputs import N_CTRL_OUT, O_SCALE
 from ..kernels.thrust import F_STATIC
-from ..kernels.tracking import N_CTRL_OUT, O_SCALE
 from ..simulation import scenario_vectors
 from .clock import Clock
 from .link import (
