@@ -23,6 +23,7 @@ def test_sitl_and_serve_track_like_simulate(tmp_path):
                for s in range(3)]
     r = run_loopback("adrc-plus-circle", tmp_path, overrides=ON_PATH, time_scale=4)
     assert r["rc_sitl"] == 0 and r["rc_serve"] == 0, (tmp_path / "serve.out").read_text()
+    assert r["sitl"]["status"] == "tracking"
     assert r["serve"]["stopped"] == "completed", r["serve"]
     s = summarize_log(r["serve_log"], r["sitl_log"])
     print({k: s[k] for k in ("ed_ss", "deadline_miss_rate", "compute_s", "pose_age_s")},
@@ -40,7 +41,8 @@ def test_failsafes_over_the_link_switch_within_a_period(tmp_path):
                  "--heartbeat-gap", "10.5:15", "--propeller-fail", "2:18:dead"]
     r = run_loopback("adrc-plus-circle", tmp_path, overrides=["simulation.duration=20"],
                      time_scale=2, sitl_args=sitl_args)
-    assert r["rc_sitl"] == 0, (tmp_path / "sitl.out").read_text()
+    # 20 s is too short to converge from the paper's start: "lost" (exit 3), not diverged.
+    assert r["rc_sitl"] == 3 and r["sitl"]["status"] == "lost", (tmp_path / "sitl.out").read_text()
     s = summarize_log(r["serve_log"], r["sitl_log"])
     seen = {(t["cause"], t["action"]) for t in s["failsafe_transitions"]}
     for cause in ("pose_timeout", "pose_invalid", "pose_jump", "heartbeat_lost"):
@@ -69,7 +71,7 @@ def test_soak_short(tmp_path):
                  "16:17", "--fault-seed", "3"]
     r = run_loopback("adrc-plus-circle", tmp_path, overrides=["simulation.duration=24"],
                      time_scale=3, sitl_args=sitl_args)
-    assert r["rc_sitl"] == 0 and r["sitl"]["link"]["ok"]
+    assert r["rc_sitl"] == 3 and r["sitl"]["status"] == "lost"  # 24 s: not converged yet
     s = summarize_log(r["serve_log"], r["sitl_log"])
     lost = r["sitl"]["link"]["packets_lost_out"] / max(r["sitl"]["link"]["poses_sent"], 1)
     assert 0.02 < lost < 0.1

@@ -86,7 +86,8 @@ def cmd_sitl(args):
     _write_json(args.summary, result)
     for k in ("ed_ss", "etheta_ss_mean", "surge_ss"):
         _print(f"  {k:20s} {result['metrics'][k]}")
-    return 0 if result["link"]["ok"] else 1
+    from ..cli import EXIT_STATUS
+    return EXIT_STATUS[result["status"]]
 
 
 def cmd_log_report(args):

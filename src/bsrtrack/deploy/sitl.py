@@ -29,10 +29,10 @@ from ..errors import ConfigError
 from ..kernels import metrics as Km
 from ..kernels.camera import N_CAMERA_STATE, camera_measure
 from ..kernels.environment import N_CURRENT_STATE
-from ..kernels.loop import advance_period, stream_keys
+from ..kernels.loop import OUTCOME_COMPLETED, RUNNING, advance_period, check_state, stream_keys
 from ..kernels.outputs import N_CTRL_OUT, O_SCALE
 from ..kernels.thrust import F_STATIC
-from ..simulation import scenario_vectors
+from ..simulation import run_status, scenario_vectors
 from .clock import Clock
 from .link import (
     ROBOT_ID,
@@ -177,8 +177,10 @@ def run_sitl(scenario, link, *, faults=None, time_scale=1.0, reply_wait=0.005, l
     Returns
     -------
     dict
-        The run's metrics (those of ``simulate``, ``e_d`` against the
-        reference started at the first pose delivered) and link statistics.
+        ``status`` and ``message`` (as ``simulate``'s: tracking, lost,
+        diverged; failed when fewer periods than the scenario's were
+        tracked), the run's metrics (those of ``simulate``, ``e_d`` against
+        the reference started at the first pose delivered) and link statistics.
     """
     from .. import __version__
     faults = faults or Faults()
@@ -232,6 +234,7 @@ def run_sitl(scenario, link, *, faults=None, time_scale=1.0, reply_wait=0.005, l
     k0 = None  # period of the first pose delivered: the reference's t = 0
     k_done = 0
     ok = True
+    outcome = OUTCOME_COMPLETED
     time.sleep(start_delay)
     t0 = clock.now()
     next_hb = t0
@@ -321,9 +324,12 @@ def run_sitl(scenario, link, *, faults=None, time_scale=1.0, reply_wait=0.005, l
                     "e_d": ed, "e_theta": eth})
             if j >= 0:
                 k_done = j + 1
-            if not np.isfinite(x).all() or np.abs(x[:2]).max() > 1e3:
-                ok = False
-                met[Km.M_DIVERGED_T] = t_rel
+            # The simulator's divergence rule, against the reference row in use.
+            code = check_state(x, ref, min(max(j, 0), n_steps - 1), sim.diverge_distance,
+                               sim.diverge_speed)
+            if code != RUNNING:
+                ok, outcome = False, code
+                met[Km.M_DIVERGED_T] = t_rel + h
                 break
             if stats["serve_done"]:
                 break
@@ -333,6 +339,10 @@ def run_sitl(scenario, link, *, faults=None, time_scale=1.0, reply_wait=0.005, l
         if writer is not None:
             writer.close()
     Km.metrics_finalize(acc, met, k_done, ss_start, h)
+    if outcome == OUTCOME_COMPLETED and k_done < n_steps:
+        status, message = "failed", f"only {k_done} of {n_steps} periods tracked"
+    else:
+        status, message = run_status(outcome, met, sim)
     metrics = {name: (float(val) if math.isfinite(val) else None)
                for name, val in zip(Km.METRIC_NAMES, met, strict=True)}
     from .report import percentiles
@@ -341,6 +351,6 @@ def run_sitl(scenario, link, *, faults=None, time_scale=1.0, reply_wait=0.005, l
         "reply_rtt_s": percentiles(rtts),
         "on_time_rate": stats["on_time"] / max(stats["on_time"] + stats["late_or_missing"], 1)})
     if progress:
-        progress(f"sitl: {k_done} periods, ed_ss = {metrics['ed_ss']}, replies on time "
-                 f"{stats['on_time_rate']:.2%}")
-    return {"metrics": metrics, "link": stats}
+        progress(f"sitl: {message}; {k_done} periods, ed_ss = {metrics['ed_ss']}, replies on "
+                 f"time {stats['on_time_rate']:.2%}")
+    return {"status": status, "message": message, "metrics": metrics, "link": stats}
