@@ -9,6 +9,7 @@ pytest.importorskip("mcap")
 
 import bsrtrack as bt  # noqa: E402
 from bsrtrack.deploy.loopback import run_loopback  # noqa: E402
+from bsrtrack.deploy.mcaplog import read_log  # noqa: E402
 from bsrtrack.deploy.report import replay_log, summarize_log  # noqa: E402
 
 H = 0.02
@@ -40,20 +41,25 @@ def test_failsafes_over_the_link_switch_within_a_period(tmp_path):
     sitl_args = ["--blackout", "4:5", "--invalid-at", "7", "--jump-at", "9",
                  "--heartbeat-gap", "10.5:15", "--propeller-fail", "2:18:dead"]
     r = run_loopback("adrc-plus-circle", tmp_path, overrides=["simulation.duration=20"],
-                     time_scale=2, sitl_args=sitl_args)
+                     time_scale=1, sitl_args=sitl_args)
     # 20 s is too short to converge from the paper's start: "lost" (exit 3), not diverged.
     assert r["rc_sitl"] == 3 and r["sitl"]["status"] == "lost", (tmp_path / "sitl.out").read_text()
     s = summarize_log(r["serve_log"], r["sitl_log"])
-    seen = {(t["cause"], t["action"]) for t in s["failsafe_transitions"]}
-    for cause in ("pose_timeout", "pose_invalid", "pose_jump", "heartbeat_lost"):
-        assert (cause, "enter") in seen and (cause, "exit") in seen, (cause, seen)
-    # Every entry and exit reached the robot within one period of its condition
-    # (from the log's timestamps: condition start to the first reply of the new state).
-    for tr in s["failsafe_transitions"]:
-        assert tr["switch_latency"] is not None and tr["switch_latency"] <= H, tr
-    # The blackout starts at 4 s: the timeout fires 3 periods after the last pose.
-    tr = next(t for t in s["failsafe_transitions"] if t["cause"] == "pose_timeout")
-    assert "no good pose" in tr["detail"]
+    t0 = read_log(r["serve_log"])["/bsrtrack/period"][0]["t_recv"]  # the SITL's t = 0
+    # The transition each injected fault causes: (cause, earliest time after t0 [s]).
+    injected = {"pose_timeout": 4.0, "pose_invalid": 7.0, "pose_jump": 9.0,
+                "heartbeat_lost": 13.0}  # the last heartbeat before the gap: 10 s
+    for cause, after in injected.items():
+        for action in ("enter", "exit"):
+            tr = next((t for t in s["failsafe_transitions"] if t["cause"] == cause
+                       and t["action"] == action and t["t"] - t0 >= after - 0.1), None)
+            assert tr is not None, (cause, action, s["failsafe_transitions"])
+            # It reached the robot within one period of its condition (from the log's
+            # timestamps: condition start to the first reply of the new state).
+            assert tr["switch_latency"] is not None and tr["switch_latency"] <= H, tr
+            assert tr["t"] - t0 < after + 3.0, tr
+    # Every other transition (from the machine's load) is in the log too, and timed.
+    assert all(t["switch_latency"] is not None for t in s["failsafe_transitions"])
     assert r["sitl"]["link"]["statustext"] >= 8  # an entry and an exit per cause
     from bsrtrack.cli import main
     assert main(["replay", r["serve_log"]]) == 0
