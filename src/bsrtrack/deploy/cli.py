@@ -92,12 +92,12 @@ def cmd_sitl(args):
 
 def cmd_log_report(args):
     from .report import write_report
-    s = write_report(args.log, args.out or f"bsrtrack-results/{_stem(args.log)}-report",
-                     sitl=args.sitl, figures=not args.no_figures, overwrite=args.overwrite)
+    s = write_report(args.log, args.out, sitl=args.sitl, figures=not args.no_figures,
+                     overwrite=args.overwrite)
     _print(f"{s['replies']} replies, {s['deadline_misses']} deadline misses "
            f"({s['deadline_miss_rate']:.4%}), {len(s['failsafe_transitions'])} failsafe "
            f"transitions, all switched within a period: {s['all_within_period']}")
-    _print(f"wrote {args.out or f'bsrtrack-results/{_stem(args.log)}-report'}")
+    _print(f"wrote {args.out or f'bsrtrack-results/{_stem(args.log)}-report/latest'}")
     return 0
 
 
@@ -174,7 +174,7 @@ def add_commands(sub):
     s = sub.add_parser("log-report", help="figures and summary of a serve log")
     s.add_argument("log", help="MCAP log written by serve --log")
     s.add_argument("--sitl", help="the SITL's log of the same run (true tracking error)")
-    s.add_argument("--out", help="output folder (default bsrtrack-results/LOG-report)")
+    s.add_argument("--out", help="output folder (default bsrtrack-results/LOG-report/<timestamp>)")
     s.add_argument("--no-figures", action="store_true", help="skip the figure")
     s.add_argument("--overwrite", action="store_true", help="replace earlier results in --out")
     s.set_defaults(fn=cmd_log_report)

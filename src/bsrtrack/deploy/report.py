@@ -171,15 +171,21 @@ def replay_log(path):
             "identical": mismatch is None, "first_mismatch": mismatch}
 
 
-def write_report(path, out, sitl=None, figures=True, overwrite=False):
-    """``summary.json``, ``REPORT.md`` and figures of a serve log in folder ``out``."""
-    from ..io import atomic_write_json, atomic_write_text, prepare_out_dir
-    out = prepare_out_dir(out, overwrite, "summary.json")
+def write_report(path, out=None, sitl=None, figures=True, overwrite=False):
+    """``summary.json``, ``REPORT.md`` and ``serve-log.png`` of a serve log.
+
+    Written as a whole into ``out`` (`bsrtrack.io.results_dir`; None:
+    ``bsrtrack-results/LOG-report/<timestamp>/``).  Returns the summary.
+    """
+    from pathlib import Path
+
+    from ..io import atomic_write_json, atomic_write_text, results_dir
     s = summarize_log(path, sitl)
-    atomic_write_json(out / "summary.json", s)
-    atomic_write_text(out / "REPORT.md", _markdown(s))
-    if figures:
-        _figures(path, out, sitl)
+    with results_dir(out, label=f"{Path(path).stem}-report", overwrite=overwrite) as staging:
+        atomic_write_json(staging / "summary.json", s)
+        atomic_write_text(staging / "REPORT.md", _markdown(s))
+        if figures:
+            _figures(path, staging, sitl)
     return s
 
 
