@@ -74,8 +74,8 @@ def _table(data, prefix, lines):
                 _table(item, name, lines)
 
 
-def dumps(data):
-    """``data`` (a nested dict) as TOML text."""
-    lines = []
+def dumps(data, header=""):
+    """``data`` (a nested dict) as TOML text; ``header`` becomes comment lines on top."""
+    lines = [f"# {line}" if line else "#" for line in header.splitlines()]
     _table(data, "", lines)
     return "\n".join(lines).lstrip("\n") + "\n"

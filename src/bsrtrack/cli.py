@@ -1,5 +1,5 @@
-"""Command line: ``bsrtrack list | run | reproduce | compare | adrc-plus | animate |
-serve | sitl | log-report | replay``.
+"""Command line: ``bsrtrack list | run | reproduce | compare | adrc-plus | animate | sweep |
+sweep-report | tune | serve | sitl | log-report | replay``.
 
 Exit status: 0 when the run tracks, 3 when it finished but lost the path, 1
 when it diverged or failed (`EXIT_STATUS`), 2 for a user error (unknown
@@ -185,6 +185,8 @@ def build_parser():
     s.add_argument("--overwrite", action="store_true", help="replace an existing GIF")
     s.set_defaults(fn=cmd_animate)
 
+    from .experiments.sweep_cli import register
+    register(sub)  # sweep, sweep-report, tune
     from .deploy.cli import add_commands  # serve, sitl, log-report, replay
     add_commands(sub)
     return p

@@ -27,7 +27,8 @@ from pathlib import Path
 
 from .errors import BsrtrackError
 
-__all__ = ["atomic_write_text", "atomic_write_json", "atomic_savefig", "results_dir",
+__all__ = ["atomic_write_text", "atomic_write_json", "atomic_savefig", "atomic_write_parquet",
+           "results_dir",
            "folder_label", "provenance", "DEFAULT_ROOT", "RESULT_MARKERS"]
 
 #: Where results go without ``--out``.
@@ -345,3 +346,9 @@ def provenance(kind, status, seeds=None, **extra):
         "finished_utc": datetime.now(UTC).isoformat(timespec="seconds"),
         **extra,
     }
+
+
+def atomic_write_parquet(path, table):
+    """Write a `pyarrow.Table` to ``path`` as Parquet, atomically."""
+    import pyarrow.parquet as pq
+    _atomic(path, lambda fh: pq.write_table(table, fh))
