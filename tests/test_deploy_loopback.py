@@ -1,0 +1,120 @@
+"""serve against the SITL on 127.0.0.1: two processes on one clock, faster than real time."""
+
+import math
+
+import pytest
+
+pytest.importorskip("pymavlink")
+pytest.importorskip("mcap")
+
+import bsrtrack as bt  # noqa: E402
+from bsrtrack.deploy.loopback import run_loopback  # noqa: E402
+from bsrtrack.deploy.mcaplog import read_log  # noqa: E402
+from bsrtrack.deploy.report import replay_log, summarize_log  # noqa: E402
+
+H = 0.02
+# The circle from a point on it (40 s, final 20 s): converged well inside the run.
+ON_PATH = ["simulation.duration=40", "simulation.steady_window=20",
+           "initial.pose=[1.0, 0.0, 1.5707963267948966]"]
+
+
+@pytest.mark.timeout(180)
+def test_sitl_and_serve_track_like_simulate(tmp_path):
+    offline = [bt.simulate(bt.load_scenario("adrc-plus-circle", ON_PATH), seed=s).metrics["ed_ss"]
+               for s in range(3)]
+    r = run_loopback("adrc-plus-circle", tmp_path, overrides=ON_PATH, time_scale=4)
+    assert r["rc_sitl"] == 0 and r["rc_serve"] == 0, (tmp_path / "serve.out").read_text()
+    assert r["sitl"]["status"] == "tracking"
+    assert r["serve"]["stopped"] == "completed", r["serve"]
+    s = summarize_log(r["serve_log"], r["sitl_log"])
+    print({k: s[k] for k in ("ed_ss", "deadline_miss_rate", "compute_s", "pose_age_s")},
+          s["failsafe_transitions"], r["sitl"]["link"]["on_time_rate"], offline)
+    assert r["sitl"]["link"]["serve_done"]
+    # The true error over the final window, against the reference serve used.
+    assert s["ed_ss"] <= 1.5 * max(offline) and s["ed_ss"] >= min(offline) / 1.5
+    rep = replay_log(r["serve_log"])
+    assert rep["identical"], rep["first_mismatch"]
+
+
+@pytest.mark.timeout(180)
+def test_failsafes_over_the_link_switch_within_a_period(tmp_path):
+    sitl_args = ["--blackout", "4:5", "--invalid-at", "7", "--jump-at", "9",
+                 "--heartbeat-gap", "10.5:15", "--propeller-fail", "2:18:dead"]
+    r = run_loopback("adrc-plus-circle", tmp_path, overrides=["simulation.duration=20"],
+                     time_scale=1, sitl_args=sitl_args)
+    # 20 s is too short to converge from the paper's start: "lost" (exit 3), not diverged.
+    assert r["rc_sitl"] == 3 and r["sitl"]["status"] == "lost", (tmp_path / "sitl.out").read_text()
+    s = summarize_log(r["serve_log"], r["sitl_log"])
+    t0 = read_log(r["serve_log"])["/bsrtrack/period"][0]["t_recv"]  # the SITL's t = 0
+    # The transition each injected fault causes: (cause, earliest time after t0 [s]).
+    injected = {"pose_timeout": 4.0, "pose_invalid": 7.0, "pose_jump": 9.0,
+                "heartbeat_lost": 13.0}  # the last heartbeat before the gap: 10 s
+    for cause, after in injected.items():
+        for action in ("enter", "exit"):
+            tr = next((t for t in s["failsafe_transitions"] if t["cause"] == cause
+                       and t["action"] == action and t["t"] - t0 >= after - 0.1), None)
+            assert tr is not None, (cause, action, s["failsafe_transitions"])
+            # It reached the robot within one period of its condition (from the log's
+            # timestamps: condition start to the first reply of the new state).
+            assert tr["switch_latency"] is not None and tr["switch_latency"] <= H, tr
+            assert tr["t"] - t0 < after + 3.0, tr
+    # Every other transition (from the machine's load) is in the log too, and timed.
+    assert all(t["switch_latency"] is not None for t in s["failsafe_transitions"])
+    assert r["sitl"]["link"]["statustext"] >= 8  # an entry and an exit per cause
+    from bsrtrack.cli import main
+    assert main(["replay", r["serve_log"]]) == 0
+    assert main(["log-report", r["serve_log"], "--sitl", r["sitl_log"], "--out",
+                 str(tmp_path / "report")]) == 0
+    assert (tmp_path / "report" / "serve-log.png").stat().st_size > 10_000
+    assert "pose_jump | enter" in (tmp_path / "report" / "REPORT.md").read_text()
+    assert math.isfinite(s["ed_ss"])
+
+
+@pytest.mark.timeout(240)
+def test_soak_short(tmp_path):
+    """The soak of bench/soak.py, short: 5% loss each way, 0-20 ms jitter, two blackouts."""
+    sitl_args = ["--loss", "0.05", "--jitter", "0.02", "--blackout", "8:10", "--blackout",
+                 "16:17", "--fault-seed", "3"]
+    r = run_loopback("adrc-plus-circle", tmp_path, overrides=["simulation.duration=24"],
+                     time_scale=3, sitl_args=sitl_args)
+    assert r["rc_sitl"] == 3 and r["sitl"]["status"] == "lost"  # 24 s: not converged yet
+    s = summarize_log(r["serve_log"], r["sitl_log"])
+    lost = r["sitl"]["link"]["packets_lost_out"] / max(r["sitl"]["link"]["poses_sent"], 1)
+    assert 0.02 < lost < 0.1
+    causes = [t["cause"] for t in s["failsafe_transitions"] if t["action"] == "enter"]
+    assert causes.count("pose_timeout") >= 2  # at least the two blackouts
+    assert s["pose_age_s"]["p50"] > 0.005  # the jitter is there
+    rep = replay_log(r["serve_log"])
+    assert rep["identical"], rep["first_mismatch"]
+
+
+@pytest.mark.timeout(60)
+def test_minimal_robot_side_example_is_answered(tmp_path):
+    """examples/robot_side.py (pymavlink only, the Interface section) against serve."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from bsrtrack.deploy.loopback import free_udp_port
+    port = free_udp_port()
+    example = Path(__file__).resolve().parents[1] / "examples" / "robot_side.py"
+    serve = subprocess.Popen([sys.executable, "-m", "bsrtrack", "serve", "paper-straight-los",
+                              "--link", f"udpin:127.0.0.1:{port}", "--idle-stop", "1",
+                              "--log", str(tmp_path / "ex.mcap")],
+                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        first = serve.stdout.readline()
+        assert "listening on" in first, first
+        robot = subprocess.run([sys.executable, str(example), "--link",
+                                f"udpout:127.0.0.1:{port}", "--seconds", "2"],
+                               capture_output=True, text=True, timeout=30)
+        out, _ = serve.communicate(timeout=30)
+    finally:
+        if serve.poll() is None:
+            serve.kill()
+    answered, sent = (int(w) for w in robot.stdout.split()[-8:-5:2])
+    # Within its 5 ms wait: most, on this shared machine not all (the rest come later).
+    assert sent >= 50 and answered >= 0.5 * sent, robot.stdout
+    assert serve.returncode == 0, out
+    s = summarize_log(tmp_path / "ex.mcap")
+    assert s["tracking_replies"] >= 0.9 * sent
