@@ -9,7 +9,8 @@ from numpy.testing import assert_array_equal
 import bsrtrack as bt
 from bsrtrack import ADRCController
 from bsrtrack.adrc import LinearESO, TrackingDifferentiator, fal, fhan, pd_law
-from bsrtrack.controller import reference_row
+from bsrtrack.baselines import PIDConfig, SMCConfig
+from bsrtrack.controller import ADRCConfig, ADRCPlusConfig, reference_row
 from bsrtrack.errors import InputError
 from bsrtrack.kernels.reference import AXR, AYR, PSIR, RR, VXR, VYR
 from bsrtrack.model import rhs, rk4
@@ -163,3 +164,41 @@ def test_reference_sizes_per_controller():
     assert bt.PIDConfig().reference_size == 4 and bt.SMCConfig().reference_size == 6
     ctrl = ADRCController(bt.load_scenario("paper-circle").controller)
     ctrl.step(0.0, (0.0, 0.0, 0.0), (1.0, 1.0))  # the azimuth ADRC needs positions only
+
+
+@pytest.mark.parametrize("config", [ADRCConfig(), ADRCConfig(eso="euler"), ADRCConfig(eso="textbook"),
+                                    ADRCPlusConfig(), PIDConfig(), SMCConfig()],
+                         ids=["adrc-zoh", "adrc-euler", "adrc-textbook", "adrc-plus", "pid", "smc"])
+@pytest.mark.parametrize("slot,value", [("x", NAN), ("psi", -INF), ("x", 1e308), ("y", 1e308),
+                                        ("vxr", NAN)])
+def test_every_compiled_controller_skips_a_bad_sample(config, slot, value):
+    # A 1e308 m pose is finite but overflows the ESO / PID / SMC state (it
+    # used to return NaN forces, or poison the state for good): refused too.
+    traj = bt.load_scenario("paper-circle").trajectory
+    good = traj.table(np.arange(40) * 0.02)
+    ctrl, twin = config.make(period=0.02), config.make(period=0.02)
+    for k in range(20):
+        p = (math.cos(0.1 * k), math.sin(0.1 * k), 0.3)
+        ctrl.step(k * 0.02, p, good[k])
+        twin.step(k * 0.02, p, good[k])
+    pose, ref = [0.9, 0.4, 0.3], good[20].copy()
+    if slot in ("x", "y", "psi"):
+        pose["x y psi".split().index(slot)] = value
+    else:
+        ref[{"xr": 0, "vxr": 2}[slot]] = value
+    state, output = ctrl.state.copy(), ctrl.output.copy()
+    with pytest.raises(InputError, match="must be finite|overflow the controller's state"):
+        ctrl.step(0.4, tuple(pose), ref)
+    assert_array_equal(ctrl.state, state)
+    assert_array_equal(ctrl.output, output)
+    for k in range(20, 40):
+        p = (math.cos(0.1 * k), math.sin(0.1 * k), 0.3)
+        assert_array_equal(ctrl.step(k * 0.02, p, good[k]), twin.step(k * 0.02, p, good[k]))
+
+
+def test_a_refused_first_sample_resets_on_the_next():
+    ctrl, twin = ADRCConfig().make(period=0.02), ADRCConfig().make(period=0.02)
+    with pytest.raises(InputError, match="overflow the controller's state"):
+        ctrl.step(0.0, (1e308, 0.0, 0.0), (0.0, 0.0))
+    assert_array_equal(ctrl.step(0.0, (0.1, 0.2, 0.3), (0.0, 0.0)),
+                       twin.step(0.0, (0.1, 0.2, 0.3), (0.0, 0.0)))

@@ -52,6 +52,9 @@ SAME = [
     ("thrusters.f_max", "0.5", np.array([0.5]),
      "thrusters.f_static must lie strictly between f_min and f_max, "
      "got 'f_min=0.0, f_static=1.0, f_max=0.5'"),
+    # A camera so slow its sample ratio overflows (it raised OverflowError).
+    ("camera.rate", "1e-320", np.array([1e-320]), "camera.rate must be at least 2.32831e-08 Hz "
+     "(one sample in 2147483647 control periods), got 1e-320"),
     ("plant.m12", "1.0", np.array([1.0]),
      "unknown key plant.m12; valid keys of plant: d11, d22, d33, m11, m22, m33"),
 ]

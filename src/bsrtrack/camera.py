@@ -8,6 +8,9 @@ from .kernels import camera as C
 
 __all__ = ["Camera", "check_camera_rate"]
 
+#: Most control periods between two camera samples (2**31 - 1, as many as a run has).
+MAX_CAMERA_RATIO = 2**31 - 1
+
 
 def check_camera_rate(rate, control_rate):
     """Samples per control period for a camera at ``rate`` [Hz] (0: every period).
@@ -18,6 +21,9 @@ def check_camera_rate(rate, control_rate):
     if rate == 0:
         return 1
     ratio = control_rate / rate
+    if ratio > MAX_CAMERA_RATIO:  # also inf: the kernel keeps the ratio as an int64
+        raise ConfigError(f"camera.rate must be at least {control_rate / MAX_CAMERA_RATIO:.6g} Hz"
+                          f" (one sample in {MAX_CAMERA_RATIO} control periods), got {rate!r}")
     if ratio < 1 or abs(ratio - round(ratio)) > 1e-9 * ratio:
         raise ConfigError(f"camera.rate must divide the control rate {control_rate:g} Hz "
                           f"(e.g. {control_rate / 2:g} or {control_rate:g}), got {rate!r}")

@@ -95,6 +95,34 @@ def reference_row(reference, out=None):
     return row
 
 
+@njit(cache=True, error_model="numpy")
+def _guarded_step(st, saved, cp, q, x, y, psi, row, out):
+    """``controller_step``, undone unless its state and outputs stay finite.
+
+    A finite but absurd sample (a pose of 1e308 m) can overflow the
+    controller's state; it is then restored (state and outputs) and False
+    returned, so the next good sample continues as if this one was skipped.
+    ``saved`` has room for both.
+    """
+    n = st.size
+    for i in range(n):
+        saved[i] = st[i]
+    for i in range(out.size):
+        saved[n + i] = out[i]
+    KC.controller_step(st, cp, q, x, y, psi, row, 0, out)
+    ok = True
+    for i in range(st.size):
+        ok = ok and math.isfinite(st[i])
+    for i in range(4):
+        ok = ok and math.isfinite(out[i])
+    if not ok:
+        for i in range(n):
+            st[i] = saved[i]
+        for i in range(out.size):
+            out[i] = saved[n + i]
+    return ok
+
+
 def _pose(pose):
     """``(x, y, psi)`` as floats, or InputError (nothing else is touched)."""
     try:
@@ -300,6 +328,7 @@ class CompiledController:
         self.q = self.thrusters.as_array()
         self.state = np.zeros(KC.N_CTRL_STATE)
         self.output = np.zeros(KO.N_CTRL_OUT)
+        self._saved = np.zeros(KC.N_CTRL_STATE + KO.N_CTRL_OUT)  # to undo a step
         self._row = np.zeros((1, N_REF))
         self._needs = getattr(config, "reference_size", 2)
         self._initialised = False
@@ -334,14 +363,22 @@ class CompiledController:
         ``t`` [s] is accepted for the common controller interface; the
         compiled controllers do not use it.  The first call resets the
         controller if `reset` was not called.  A malformed or non-finite
-        pose or reference raises `InputError` before anything changes, so
-        the next good sample continues from the same state.
+        pose or reference raises `InputError` before anything changes, and
+        so does a finite one so large that the state would overflow (the
+        step is undone), so the next good sample continues from the same
+        state.
         """
-        if not self._initialised:
+        fresh = not self._initialised
+        if fresh:
             self.reset(pose, reference)
         x, y, psi = _pose(pose)
         self._reference(reference)
-        KC.controller_step(self.state, self.params, self.q, x, y, psi, self._row, 0, self.output)
+        if not _guarded_step(self.state, self._saved, self.params, self.q, x, y, psi,
+                             self._row, self.output):
+            self._initialised = not fresh  # a first sample refused: reset on the next one
+            raise InputError(f"pose {(x, y, psi)!r} and reference "
+                             f"{show(tuple(self._row[0].tolist()), 200)} overflow the "
+                             "controller's state: sample refused, state untouched")
         return self.output[:4].copy()
 
     def _reference(self, reference):
