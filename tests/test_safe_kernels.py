@@ -202,3 +202,36 @@ def test_a_refused_first_sample_resets_on_the_next():
         ctrl.step(0.0, (1e308, 0.0, 0.0), (0.0, 0.0))
     assert_array_equal(ctrl.step(0.0, (0.1, 0.2, 0.3), (0.0, 0.0)),
                        twin.step(0.0, (0.1, 0.2, 0.3), (0.0, 0.0)))
+
+
+@pytest.mark.parametrize("call,message", [
+    # Finite arguments whose result overflows float64 (they returned NaN or inf).
+    (lambda: fhan(0.0, 0.0, 1.0, 1e-320), "fhan overflows float64 (result nan)"),
+    (lambda: pd_law(0.0, 1e308, 0.0, 1e308), "pd_law overflows float64 (result inf)"),
+    (lambda: wrench([1e308, 1.0, 1.0, 1.0], 1e308), "wrench overflows float64"),
+    (lambda: rk4([0, 0, 0, 1e308, 0, 0], [0, 0, 0], 1.0), "rk4 overflows float64 (result"),
+    (lambda: rhs([0, 0, 0, 1e308, 1e308, 1e308], [1e308, 0, 0]), "rhs overflows float64"),
+    # A Python int beyond float64 is not a finite parameter (it raised OverflowError).
+    (lambda: ThrusterParams(a=10**400), "ThrusterParams.a must be a finite number > 0, got 1000"),
+])
+def test_overflowing_arguments_raise_a_value_error(call, message):
+    with pytest.raises(InputError if "overflows" in message else ValueError) as exc:
+        call()
+    assert str(exc.value).startswith(message)
+
+
+def test_observer_and_differentiator_refuse_an_overflowing_update():
+    eso, td = LinearESO(8.0, 0.24, 0.02, "zoh"), TrackingDifferentiator(2.0, 0.3, 0.02)
+    eso.update(1.0, 0.5)
+    td.update(1.0)
+    z, v = eso.z, (td.v1, td.v2)
+    with pytest.raises(InputError, match="^LinearESO.update overflows float64"):
+        eso.update(1e308, 0.0)
+    with pytest.raises(InputError, match="^TrackingDifferentiator.update overflows float64"):
+        td.update(1e308)
+    assert eso.z == z and (td.v1, td.v2) == v
+
+
+def test_allocate_takes_an_integer_moment_arm():
+    # `a` as a Python int beyond int64 reached a numba kernel untyped (TypingError).
+    assert_array_equal(allocate(1.0, 0.0, 2**70, 1.0, 0.0, 2.0), [0.75, 1.25, 1.25, 0.75])

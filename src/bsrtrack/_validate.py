@@ -17,6 +17,14 @@ def _number(value):
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
+def _finite(value):
+    """A finite number (an int beyond float64 is not: it would overflow the kernels)."""
+    try:
+        return _number(value) and math.isfinite(value)
+    except OverflowError:
+        return False
+
+
 def show(value, limit=80):
     """``repr(value)`` on one line, at most about ``limit`` characters (for messages)."""
     text = " ".join(repr(value).split())
@@ -32,7 +40,7 @@ def positive(obj, *names):
     """Raise ConfigError unless each named field is a finite number > 0."""
     for name in names:
         value = getattr(obj, name)
-        if not (_number(value) and math.isfinite(value) and value > 0):
+        if not (_finite(value) and value > 0):
             fail(obj, name, "must be a finite number > 0", value)
 
 
@@ -40,7 +48,7 @@ def nonnegative(obj, *names):
     """Raise ConfigError unless each named field is a finite number >= 0."""
     for name in names:
         value = getattr(obj, name)
-        if not (_number(value) and math.isfinite(value) and value >= 0):
+        if not (_finite(value) and value >= 0):
             fail(obj, name, "must be a finite number >= 0", value)
 
 
@@ -49,7 +57,7 @@ def finite(obj, *names):
     for name in names:
         value = getattr(obj, name)
         items = value if isinstance(value, tuple) else (value,)
-        if not all(_number(v) and math.isfinite(v) for v in items):
+        if not all(_finite(v) for v in items):
             fail(obj, name, "must be finite numbers", value)
 
 
@@ -108,3 +116,16 @@ def scalar(value, name, finite_only=True):
         raise InputError(f"{name} must be {'finite' if finite_only else 'a number, not NaN'}, "
                          f"got {show(value)}")
     return out
+
+
+def finite_result(value, call):
+    """``value`` unless it holds a non-finite number, else InputError.
+
+    Finite arguments can still overflow float64 (a 1e308 state, a TD step
+    of 1e-320 s); ``call`` names the function for the message.
+    """
+    from .errors import InputError
+    if not np.isfinite(value).all():
+        raise InputError(f"{call} overflows float64 (result {show(value)}): "
+                         "its arguments are too large or too small")
+    return value

@@ -9,7 +9,7 @@ ValueError) for a non-numeric or non-finite argument, before any state
 changes.
 """
 
-from ._validate import nonnegative, positive, scalar
+from ._validate import finite_result, nonnegative, positive, scalar
 from .errors import ConfigError, InputError
 from .kernels import adrc as K
 from .kernels.adrc import (
@@ -44,13 +44,15 @@ def fhan(x1, x2, r0, h0):
     In its linear zone ``fhan = -(x1 + 2 h0 x2) / h0^2``.  ``x1, x2`` finite,
     ``r0, h0`` finite and > 0.
     """
-    return K.fhan(scalar(x1, "x1"), scalar(x2, "x2"), _positive(r0, "r0"), _positive(h0, "h0"))
+    return finite_result(K.fhan(scalar(x1, "x1"), scalar(x2, "x2"), _positive(r0, "r0"),
+                                _positive(h0, "h0")), "fhan")
 
 
 def fal(e, alpha, delta):
     """Han's power function: ``e / delta^(1-alpha)`` inside ``|e| <= delta``,
     ``|e|^alpha sign(e)`` outside.  ``e, alpha`` finite, ``delta`` > 0."""
-    return K.fal(scalar(e, "e"), scalar(alpha, "alpha"), _positive(delta, "delta"))
+    return finite_result(K.fal(scalar(e, "e"), scalar(alpha, "alpha"), _positive(delta, "delta")),
+                         "fal")
 
 
 class TrackingDifferentiator:
@@ -84,9 +86,13 @@ class TrackingDifferentiator:
         self.v1, self.v2 = scalar(v1, "v1"), scalar(v2, "v2")
 
     def update(self, v):
-        """Advance one step toward input ``v``; returns ``(v1, v2)``."""
-        self.v1, self.v2 = td_update(self.v1, self.v2, scalar(v, "v"), self.r0, self.h0,
-                                     self.h, self.v_max)
+        """Advance one step toward input ``v``; returns ``(v1, v2)``.
+
+        An update that would overflow raises InputError and leaves the state.
+        """
+        self.v1, self.v2 = finite_result(
+            td_update(self.v1, self.v2, scalar(v, "v"), self.r0, self.h0, self.h, self.v_max),
+            "TrackingDifferentiator.update")
         return self.v1, self.v2
 
 
@@ -125,22 +131,31 @@ class LinearESO:
         self.z = (scalar(y0, "y0"), scalar(dy0, "dy0"), scalar(f0, "f0"))
 
     def update(self, y, u):
-        """Correct with measurement ``y`` and input ``u`` of the last period.
+        """Advance the observer one period ``h`` with measurement ``y`` and input ``u``.
+
+        Which ones a caller passes at step k depends on the method, as in the
+        tracking framework (``bsrtrack.kernels.tracking.adrc_step``): "zoh"
+        and "euler" take ``y_k`` and ``u_{k-1}`` (the input held over the
+        period that just ended) and return the estimate ``z_k`` the law uses
+        at step k; "textbook" takes ``y_k`` and ``u_k``, after the law has
+        used ``z_k``, and returns ``z_{k+1}``.  An update that would overflow
+        raises InputError and leaves the state as it was.
 
         Returns ``(z1, z2, z3)``: estimates of ``y``, ``y'`` and ``f``.
         """
-        self.z = eso_update(*self.z, scalar(y, "y"), scalar(u, "u"), self.b0, self.wo, self.h,
-                            self._code)
+        self.z = finite_result(eso_update(*self.z, scalar(y, "y"), scalar(u, "u"), self.b0,
+                                          self.wo, self.h, self._code), "LinearESO.update")
         return self.z
 
 
 def pd_law(e1, e2, kp, kd):
     """The PD law of eq. (13): ``kp e1 + kd e2``."""
-    return feedback(scalar(e1, "e1"), scalar(e2, "e2"), scalar(kp, "kp"), scalar(kd, "kd"),
-                    LAW_PD, 0.0, 0.0, 1.0)
+    return finite_result(feedback(scalar(e1, "e1"), scalar(e2, "e2"), scalar(kp, "kp"),
+                                  scalar(kd, "kd"), LAW_PD, 0.0, 0.0, 1.0), "pd_law")
 
 
 def fal_law(e1, e2, kp, kd, a1, a2, delta):
     """Han's nonlinear feedback ``kp fal(e1, a1, delta) + kd fal(e2, a2, delta)``."""
-    return feedback(scalar(e1, "e1"), scalar(e2, "e2"), scalar(kp, "kp"), scalar(kd, "kd"),
-                    LAW_FAL, scalar(a1, "a1"), scalar(a2, "a2"), _positive(delta, "delta"))
+    return finite_result(feedback(scalar(e1, "e1"), scalar(e2, "e2"), scalar(kp, "kp"),
+                                  scalar(kd, "kd"), LAW_FAL, scalar(a1, "a1"), scalar(a2, "a2"),
+                                  _positive(delta, "delta")), "fal_law")

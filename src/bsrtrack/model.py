@@ -4,7 +4,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from ._validate import positive, scalar, vector
+from ._validate import finite_result, positive, scalar, vector
 from .errors import InputError
 from .kernels.model import PLANT, bsr_rhs, rk4_step
 
@@ -70,7 +70,7 @@ def rhs(x, tau, params=BSRParams(), current=(0.0, 0.0)):
     xa, ta, p, cur = _arguments(x, tau, params, current)
     out = np.empty(6)
     bsr_rhs(xa, ta, p, out, cur[0], cur[1])
-    return out
+    return finite_result(out, "rhs")
 
 
 def rk4(x, tau, dt, params=BSRParams(), current=(0.0, 0.0)):
@@ -82,7 +82,7 @@ def rk4(x, tau, dt, params=BSRParams(), current=(0.0, 0.0)):
     xa, ta, p, cur = _arguments(x, tau, params, current)
     step = scalar(dt, "dt")
     rk4_step(xa, ta[0], ta[1], ta[2], p, step, cur[0], cur[1])
-    return xa
+    return finite_result(xa, "rk4")
 
 
 def _arguments(x, tau, params, current):

@@ -5,9 +5,19 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._validate import choice, fail, finite, integer, nonnegative, positive, scalar, vector
+from ._validate import (
+    choice,
+    fail,
+    finite,
+    finite_result,
+    integer,
+    nonnegative,
+    positive,
+    scalar,
+    vector,
+)
 from .errors import InputError
-from .kernels.thrust import THRUSTERS, allocate_kernel, wrench_kernel
+from .kernels.thrust import A_ARM, THRUSTERS, allocate_kernel, wrench_kernel
 
 __all__ = ["ThrusterParams", "Propellers", "Allocation", "allocate", "allocate_report", "wrench"]
 
@@ -79,8 +89,9 @@ def allocate_report(tau_u, tau_r, params=ThrusterParams()):
     tu_dem = scalar(tau_u, "tau_u", finite_only=False)
     tr_dem = scalar(tau_r, "tau_r", finite_only=False)
     forces = np.empty(4)
-    scale = allocate_kernel(tu_dem, tr_dem, params.as_array(), forces)
-    tu, tr = wrench_kernel(forces, params.a)
+    q = params.as_array()
+    scale = allocate_kernel(tu_dem, tr_dem, q, forces)
+    tu, tr = wrench_kernel(forces, q[A_ARM])  # float64 (``a`` may be a Python int)
     return Allocation(forces, scale, tu, tr)
 
 
@@ -119,7 +130,7 @@ def wrench(forces, a=0.0275):
     arm = scalar(a, "a")
     if arm <= 0:
         raise InputError(f"a must be > 0 m, got {a!r}")
-    return wrench_kernel(f, arm)
+    return finite_result(wrench_kernel(f, arm), "wrench")
 
 
 @dataclass(frozen=True)
