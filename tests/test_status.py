@@ -136,3 +136,27 @@ def test_cli_exit_status_follows_the_run_status(capsys, tmp_path, preset, overri
     assert summary["scenarios"][preset]["status"] == status
     assert summary["success"] == (status == "tracking")
     assert f"{preset}: {status}" in out or f"{preset}: diverged" in out
+
+
+def test_status_at_the_boundaries_of_a_real_run():
+    sc = load_scenario("paper-circle-as-printed", ["simulation.duration=10"])
+    base = simulate(sc)
+    ed = base.metrics["ed_ss_max"]
+    # e_d exactly lost_distance is tracking ("at most"); one ulp below it, lost.
+    at = simulate(load_scenario("paper-circle-as-printed",
+                                ["simulation.duration=10", f"simulation.lost_distance={ed!r}"]))
+    below = simulate(load_scenario("paper-circle-as-printed", [
+        "simulation.duration=10", f"simulation.lost_distance={float(np.nextafter(ed, 0))!r}"]))
+    assert (at.status, below.status) == ("tracking", "lost")
+    # A run that leaves diverge_distance in its very last period is diverged,
+    # with every row kept.  The state after the last period (row 500 of a
+    # run one period longer) against the reference of that period (row 499).
+    longer = simulate(load_scenario("paper-circle-as-printed", ["simulation.duration=10.02"]))
+    d_end = float(np.hypot(longer["x"][500] - longer["xr"][499],
+                           longer["y"][500] - longer["yr"][499]))
+    for factor, status in ((1 - 1e-9, "diverged"), (1 + 1e-9, "lost")):
+        res = simulate(load_scenario("paper-circle-as-printed", [
+            "simulation.duration=10", f"simulation.diverge_distance={d_end * factor!r}"]))
+        assert res.status == status and res.trace.shape[0] == 500
+        assert res.metrics["steps_done"] == 500
+    assert res.message.startswith("lost: e_d up to")

@@ -92,6 +92,9 @@ def test_batch_overrides_are_not_coerced_silently():
      "simulation.duration must be at most 2147483647 control periods (4.29497e+07 s), got 1e+300"),
     ("camera.rate=17.0", "camera.rate must divide the control rate 50 Hz (e.g. 25 or 50), got 17.0"),
     ("plant.m11=1e400", "plant.m11 must be a finite number > 0, got inf"),
+    # An empty steady window made a tracking run "lost: e_d up to nan m".
+    ("simulation.steady_window=0.001",
+     "simulation.steady_window must be at least one control period (0.02 s), got 0.001"),
 ])
 def test_bounds_and_cross_field_rules(override, message):
     with pytest.raises(ConfigError) as exc:

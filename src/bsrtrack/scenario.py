@@ -68,7 +68,8 @@ class SimulationConfig:
     seed : int
         Disturbance seed (0 to 2**63 - 1).
     steady_window : float
-        Final part of the run the ``*_ss`` metrics average over [s].
+        Final part of the run the ``*_ss`` metrics average over [s]: at
+        least one control period.
     lost_distance : float
         A finished run is ``"tracking"`` when e_d stays at most this over
         the steady window, ``"lost"`` when it does not [m].
@@ -109,6 +110,10 @@ class SimulationConfig:
             fail(self, "duration", f"must be a whole number of control periods "
                  f"({self.period:g} s); nearest valid: {nearest * self.period:.10g}",
                  self.duration)
+        if round(self.steady_window * self.control_rate) < 1:
+            # An empty window has no e_d to classify (it read as "lost", e_d nan).
+            fail(self, "steady_window", f"must be at least one control period ({self.period:g} s)",
+                 self.steady_window)
 
     @property
     def period(self):
