@@ -148,3 +148,16 @@ def test_batch_scenario_equals_the_file_path(key, value):
     node[key.split(".")[-1]] = value.tolist() if isinstance(value, np.ndarray) else (
         value.item() if isinstance(value, np.generic) else value)
     assert ScenarioEditor(sc, [key]).with_values({key: value}) == scenario_from_dict(data)
+
+
+def test_numpy_scalars_inside_a_list_are_numbers():
+    # A per-run row built from numpy scalars ([np.int64(1), ...]) was refused as
+    # "not a list of numbers"; a numpy bool in a list still is not a number.
+    sc = load_scenario("paper-circle", ["simulation.duration=1"])
+    b = bt.simulate_batch(sc, 2, {"initial.pose": [[np.int64(1), np.float32(0.5), 0.0],
+                                                   (np.float64(-1.0), 0, np.array(0.25))]},
+                          keep="full")
+    assert [b.run(i).scenario.initial.pose for i in range(2)] == [(1.0, 0.5, 0.0),
+                                                                  (-1.0, 0.0, 0.25)]
+    with pytest.raises(ConfigError, match=r"^initial.pose must be a list of numbers, got \[np.True_"):
+        bt.simulate_batch(sc, 1, {"initial.pose": [[np.bool_(True), 0.0, 0.0]]})

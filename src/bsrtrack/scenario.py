@@ -242,6 +242,8 @@ def _coerce(value, tp, path):
         return value
     if tp is tuple:
         def numbers(v):
+            if isinstance(v, (np.ndarray, np.generic)):  # numpy inside a list (batch rows)
+                v = v.tolist()
             if isinstance(v, (list, tuple)):
                 return tuple(numbers(x) for x in v)
             if isinstance(v, bool) or not isinstance(v, (int, float)):
