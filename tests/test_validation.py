@@ -161,3 +161,22 @@ def test_numpy_scalars_inside_a_list_are_numbers():
                                                                   (-1.0, 0.0, 0.25)]
     with pytest.raises(ConfigError, match=r"^initial.pose must be a list of numbers, got \[np.True_"):
         bt.simulate_batch(sc, 1, {"initial.pose": [[np.bool_(True), 0.0, 0.0]]})
+
+
+@pytest.mark.parametrize("traj", [{"kind": "straight"}, {"kind": "sinusoid"}, {
+    "kind": "waypoints", "points": [[0, 0], [1, 0], [1, 1], [5, 5], [0, 3]]}])
+def test_memory_check_covers_the_reference_table_peak(traj):
+    # The check counted the 64-byte table rows only; building them peaks at
+    # 137-281 bytes per period, so a 4e6 s run with record_every=1000 passed
+    # and was killed for memory.  The constant must cover the measured peak.
+    import tracemalloc
+
+    from bsrtrack.simulation import REFERENCE_BYTES_PER_STEP, check_memory, reference_for
+    sc = scenario_from_dict({"simulation": {"duration": 4000.0}, "trajectory": traj})  # 2e5 periods
+    n = sc.simulation.n_steps
+    tracemalloc.start()
+    reference_for(sc)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert peak <= REFERENCE_BYTES_PER_STEP * n
+    assert check_memory(sc, record_every=0) == REFERENCE_BYTES_PER_STEP * n

@@ -58,6 +58,14 @@ def run_status(outcome, met, sim, error=None):
     return "failed", f"controller failed at step {step}: {error or 'unknown controller type code'}"
 
 
+#: Peak memory of building the reference table (`reference_for`), per control
+#: period [bytes]: the table is 64, its temporaries more; measured with
+#: tracemalloc over 10^6 periods, 137 (straight) to 281 (waypoints).  Counting
+#: the table alone let a 4e6 s run with record_every=1000 pass the check and
+#: be killed for memory at 23 GB.
+REFERENCE_BYTES_PER_STEP = 320
+
+
 def check_memory(scenario, record_every, runs=1, columns=None):
     """Refuse a run whose trace and reference table would not fit in memory.
 
@@ -67,7 +75,7 @@ def check_memory(scenario, record_every, runs=1, columns=None):
     columns = L.N_TRACE if columns is None else columns
     n = scenario.simulation.n_steps
     n_rec = -(-n // record_every) if record_every > 0 else 0
-    need = 8 * (runs * n_rec * columns + n * 8)  # trace rows + reference rows (N_REF = 8)
+    need = 8 * runs * n_rec * columns + REFERENCE_BYTES_PER_STEP * n  # trace + reference
     try:
         avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
     except (ValueError, OSError, AttributeError):
