@@ -228,7 +228,7 @@ class SimulationResult:
         return f"<SimulationResult {self.scenario.name!r}: {self.message}{tail}>"
 
 
-def simulate(scenario, *, seed=None, record_every=1, controller=None, progress=None):
+def simulate(scenario, *, seed=None, record_every=1, controller=None, progress=True):
     """Run one closed-loop simulation.
 
     The camera samples the plant, the controller runs every ``1 /
@@ -250,9 +250,11 @@ def simulate(scenario, *, seed=None, record_every=1, controller=None, progress=N
         (reference: a row of ``bsrtrack.kernels.reference``).  It runs in a
         loop driven from Python over the same compiled plant, camera,
         propeller and metric kernels.
-    progress : callable, optional
-        For a loop driven from Python (slow controllers): receives a line at
-        every tenth of the run.
+    progress : callable or True, optional
+        Called as ``progress(done, total)`` in control periods while the run
+        goes (the convention of `simulate_batch`).  True (default): a tqdm bar
+        on stderr for a loop driven from Python that lasts over 2 s; None:
+        quiet.  A compiled run is one kernel call: a callable hears only its end.
 
     Returns
     -------
@@ -278,14 +280,22 @@ def simulate(scenario, *, seed=None, record_every=1, controller=None, progress=N
             raise ConfigError(f"seed must be an integer from 0 to {MAX_SEED}, got {seed!r}")
     seed = v.seed if seed is None else int(seed)
     error = None
-    if controller is None and scenario.controller.compiled:
-        outcome = L.run_closed_loop(v.x0, v.plant, v.thrusters, v.disturbance, v.camera,
-                                    v.propellers, v.reference, v.controller, v.sim, seed, rec, met)
-    else:
-        if controller is None:
-            controller = scenario.controller.make(scenario.thrusters, scenario.simulation.period,
-                                                  scenario.nominal_model, scenario.trajectory)
-        outcome, error = run_python_loop(v, controller, seed, rec, met, progress)
+    from ._progress import callback
+    compiled = controller is None and scenario.controller.compiled
+    with callback(None if compiled and progress is True else progress, n, scenario.name,
+                  unit="step") as report:
+        if compiled:
+            outcome = L.run_closed_loop(v.x0, v.plant, v.thrusters, v.disturbance, v.camera,
+                                        v.propellers, v.reference, v.controller, v.sim, seed,
+                                        rec, met)
+            if report:
+                report(n, n)
+        else:
+            if controller is None:
+                controller = scenario.controller.make(scenario.thrusters,
+                                                      scenario.simulation.period,
+                                                      scenario.nominal_model, scenario.trajectory)
+            outcome, error = run_python_loop(v, controller, seed, rec, met, report)
     ok = outcome == L.OUTCOME_COMPLETED
     status, message = run_status(outcome, met, scenario.simulation, error)
     metrics = metrics_dict(met, scenario, status)
@@ -361,8 +371,8 @@ def run_python_loop(v, controller, seed, rec, met, progress=None):
         code = L.finish_period(work, v.plant, v.thrusters, v.disturbance, v.propellers,
                                v.reference, sp, key_d, key_c, k, rec, met)
         k_done = k + 1
-        if progress and k_done % max(n_steps // 10, 1) == 0:
-            progress(f"  t = {k_done * h:.0f} s of {n_steps * h:.0f} s")
+        if progress and k_done % max(n_steps // 200, 1) == 0:
+            progress(k_done, n_steps)
         if code != L.RUNNING:
             outcome = code
             break
