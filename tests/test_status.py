@@ -95,6 +95,45 @@ def test_controller_error_is_failed_with_its_message():
     assert res.message == "controller failed at step 6: RuntimeError: sensor timeout"
 
 
+class _Returns:
+    """A controller that returns ``forces`` from ``t_bad`` on (or raises ``exc``)."""
+
+    def __init__(self, forces, t_bad=0.1, exc=None):
+        self.forces, self.t_bad, self.exc = forces, t_bad, exc
+
+    def reset(self, pose, reference):
+        pass
+
+    def step(self, t, pose, reference):
+        if t > self.t_bad:
+            if self.exc:
+                raise self.exc
+            return self.forces
+        return [1.0] * 4
+
+
+@pytest.mark.parametrize("ctrl,message", [
+    # NaN forces were applied to the plant: "diverged (non-finite state)".
+    (_Returns([float("nan"), 1.0, 1.0, 1.0]),
+     "controller failed at step 6: ValueError: step() returned non-finite forces "
+     "[nan, 1.0, 1.0, 1.0]"),
+    # A multi-line exception made a multi-line status message.
+    (_Returns(None, exc=RuntimeError("sensor timeout\n  at camera 2")),
+     "controller failed at step 6: RuntimeError: sensor timeout at camera 2"),
+])
+def test_a_controller_fault_is_failed_on_one_line(ctrl, message):
+    res = simulate(load_scenario("paper-circle", ["simulation.duration=1"]), controller=ctrl)
+    assert (res.status, res.message) == ("failed", message)
+
+
+def test_check_controller_names_a_failure_at_the_first_step():
+    # It raised numpy's "zero-size array to reduction operation minimum".
+    from bsrtrack.checks import ControllerCheckError, check_controller
+    with pytest.raises(ControllerCheckError, match=r"^the controller raised an error: controller "
+                       r"failed at step 0: ValueError: step\(\) returned \(3,\) forces, not 4$"):
+        check_controller(_Returns([1.0] * 3, t_bad=-1.0), duration=1.0)
+
+
 def test_batch_rows_carry_status_and_message():
     from bsrtrack import simulate_batch
     sc = load_scenario("paper-straight", ["simulation.duration=20"])

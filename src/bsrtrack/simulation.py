@@ -357,6 +357,8 @@ def run_python_loop(v, controller, seed, rec, met, progress=None):
             forces = np.asarray(controller.step(t, p, r), dtype=np.float64)
             if forces.shape != (4,):
                 raise ValueError(f"step() returned {forces.shape} forces, not 4")
+            if not np.isfinite(forces).all():  # the controller's fault, not the plant's
+                raise ValueError(f"step() returned non-finite forces {forces.tolist()}")
             inner = getattr(controller, "output", None)  # read each step: it may be replaced
             if inner is not None and np.shape(inner) == (N_CTRL_OUT,):
                 out[:] = inner
@@ -366,7 +368,9 @@ def run_python_loop(v, controller, seed, rec, met, progress=None):
             if rec_every > 0 and k % rec_every == 0:
                 out[O_DIAG:] = diagnostics() if diagnostics is not None else np.nan
         except Exception as exc:  # a controller's failure ends the run with its message
-            outcome, error = L.OUTCOME_CONTROLLER_ERROR, f"{type(exc).__name__}: {exc}"
+            # One line: the status message is printed and written as one.
+            outcome, error = L.OUTCOME_CONTROLLER_ERROR, " ".join(
+                f"{type(exc).__name__}: {exc}".split())
             break
         code = L.finish_period(work, v.plant, v.thrusters, v.disturbance, v.propellers,
                                v.reference, sp, key_d, key_c, k, rec, met)
