@@ -25,7 +25,7 @@ def test_run_status_rules():
     assert run_status(L.OUTCOME_COMPLETED, _met(0.15), sim) == (
         "tracking", "tracking: e_d <= 0.15 m over the final 30 s (lost_distance 0.15 m)")
     assert run_status(L.OUTCOME_COMPLETED, _met(0.1500001), sim) == (
-        "lost", "lost: e_d up to 0.15 m over the final 30 s (lost_distance 0.15 m)")
+        "lost", "lost: e_d up to 0.1500001 m over the final 30 s (lost_distance 0.15 m)")
     assert run_status(L.OUTCOME_NONFINITE, _met(end_t=12.345), sim) == (
         "diverged", "diverged at t = 12.35 s (non-finite state)")
     assert run_status(L.OUTCOME_OUT_OF_BOUNDS, _met(end_t=3.0), sim) == (

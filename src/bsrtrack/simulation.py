@@ -46,7 +46,10 @@ def run_status(outcome, met, sim, error=None):
         if ed <= tol:
             return "tracking", (f"tracking: e_d <= {ed:.4g} m over the final {window:g} s "
                                 f"(lost_distance {tol:g} m)")
-        return "lost", (f"lost: e_d up to {ed:.4g} m over the final {window:g} s "
+        shown = f"{ed:.4g}"
+        if float(shown) <= tol:  # enough digits to show it is beyond lost_distance
+            shown = f"{ed:.17g}"
+        return "lost", (f"lost: e_d up to {shown} m over the final {window:g} s "
                         f"(lost_distance {tol:g} m)")
     if outcome == L.OUTCOME_NONFINITE:
         return "diverged", f"diverged at t = {t_end:.2f} s (non-finite state)"
