@@ -1,4 +1,5 @@
-"""Command line: ``bsrtrack list | run | reproduce | compare | adrc-plus | animate``.
+"""Command line: ``bsrtrack list | run | reproduce | compare | adrc-plus | animate | sweep |
+sweep-report | tune``.
 
 Exit status: 0 when the run tracks, 3 when it finished but lost the path, 1
 when it diverged or failed (`EXIT_STATUS`), 2 for a user error (unknown
@@ -183,6 +184,9 @@ def build_parser():
     s.add_argument("--speed", type=float, default=10.0, help="simulated seconds per GIF second")
     s.add_argument("--overwrite", action="store_true", help="replace an existing GIF")
     s.set_defaults(fn=cmd_animate)
+
+    from .experiments.sweep_cli import register
+    register(sub)  # sweep, sweep-report, tune
     return p
 
 
