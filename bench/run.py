@@ -229,7 +229,8 @@ def main():
 
 
 #: Sections of the report file written by other benchmark scripts (kept on rewrite).
-KEPT = ("## Closed-loop speed after the field tables", "## Sweeps on Dask")
+KEPT = ("## Closed-loop speed after the field tables", "## Sweeps on Dask",
+        "## Gymnasium environments")
 
 
 def _kept_sections(path):

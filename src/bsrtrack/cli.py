@@ -1,5 +1,5 @@
 """Command line: ``bsrtrack list | run | reproduce | compare | adrc-plus | animate | sweep |
-sweep-report | tune``.
+sweep-report | tune | analyze``.
 
 Exit status: 0 when the run tracks, 3 when it finished but lost the path, 1
 when it diverged or failed (`EXIT_STATUS`), 2 for a user error (unknown
@@ -131,6 +131,21 @@ def cmd_animate(args):
     return 0
 
 
+def cmd_analyze(args):
+    import importlib.util
+    if importlib.util.find_spec("control") is None:
+        raise BsrtrackError('analyze needs python-control: pip install "bsrtrack[control]"')
+    from .interop.analyze import analyze
+    from .scenario import load_scenario
+    scenario = load_scenario(args.scenario, args.set)
+    if args.delay is not None and args.delay < 0:
+        raise BsrtrackError(f"--delay must be >= 0 periods, got {args.delay}")
+    analyze(scenario, args.out, overwrite=args.overwrite, delay=args.delay,
+            figures=not args.no_figures, progress=_progress)
+    print(f"wrote {_written(args.out, 'analyze-' + scenario.name)}")
+    return 0
+
+
 def build_parser():
     p = _Parser(prog="bsrtrack", description="ADRC trajectory tracking for a biomimetic "
                                              "spherical underwater robot.")
@@ -187,6 +202,16 @@ def build_parser():
 
     from .experiments.sweep_cli import register
     register(sub)  # sweep, sweep-report, tune
+    s = sub.add_parser("analyze", help="gain, phase and delay margins of the ADRC loops")
+    s.add_argument("scenario", help="scenario name or TOML file (an adrc or adrc-plus controller)")
+    s.add_argument("--out", help="output folder (default bsrtrack-results/analyze-NAME/<time>)")
+    s.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scenario value (repeatable)")
+    s.add_argument("--delay", type=int, help="measurement delay [control periods] "
+                                             "(default: the camera latency)")
+    s.add_argument("--no-figures", action="store_true", help="skip the Bode and Nyquist PNGs")
+    s.add_argument("--overwrite", action="store_true", help="replace earlier results in --out")
+    s.set_defaults(fn=cmd_analyze)
     return p
 
 
