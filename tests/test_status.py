@@ -25,7 +25,7 @@ def test_run_status_rules():
     assert run_status(L.OUTCOME_COMPLETED, _met(0.15), sim) == (
         "tracking", "tracking: e_d <= 0.15 m over the final 30 s (lost_distance 0.15 m)")
     assert run_status(L.OUTCOME_COMPLETED, _met(0.1500001), sim) == (
-        "lost", "lost: e_d up to 0.15 m over the final 30 s (lost_distance 0.15 m)")
+        "lost", "lost: e_d up to 0.1500001 m over the final 30 s (lost_distance 0.15 m)")
     assert run_status(L.OUTCOME_NONFINITE, _met(end_t=12.345), sim) == (
         "diverged", "diverged at t = 12.35 s (non-finite state)")
     assert run_status(L.OUTCOME_OUT_OF_BOUNDS, _met(end_t=3.0), sim) == (
@@ -95,6 +95,45 @@ def test_controller_error_is_failed_with_its_message():
     assert res.message == "controller failed at step 6: RuntimeError: sensor timeout"
 
 
+class _Returns:
+    """A controller that returns ``forces`` from ``t_bad`` on (or raises ``exc``)."""
+
+    def __init__(self, forces, t_bad=0.1, exc=None):
+        self.forces, self.t_bad, self.exc = forces, t_bad, exc
+
+    def reset(self, pose, reference):
+        pass
+
+    def step(self, t, pose, reference):
+        if t > self.t_bad:
+            if self.exc:
+                raise self.exc
+            return self.forces
+        return [1.0] * 4
+
+
+@pytest.mark.parametrize("ctrl,message", [
+    # NaN forces were applied to the plant: "diverged (non-finite state)".
+    (_Returns([float("nan"), 1.0, 1.0, 1.0]),
+     "controller failed at step 6: ValueError: step() returned non-finite forces "
+     "[nan, 1.0, 1.0, 1.0]"),
+    # A multi-line exception made a multi-line status message.
+    (_Returns(None, exc=RuntimeError("sensor timeout\n  at camera 2")),
+     "controller failed at step 6: RuntimeError: sensor timeout at camera 2"),
+])
+def test_a_controller_fault_is_failed_on_one_line(ctrl, message):
+    res = simulate(load_scenario("paper-circle", ["simulation.duration=1"]), controller=ctrl)
+    assert (res.status, res.message) == ("failed", message)
+
+
+def test_check_controller_names_a_failure_at_the_first_step():
+    # It raised numpy's "zero-size array to reduction operation minimum".
+    from bsrtrack.checks import ControllerCheckError, check_controller
+    with pytest.raises(ControllerCheckError, match=r"^the controller raised an error: controller "
+                       r"failed at step 0: ValueError: step\(\) returned \(3,\) forces, not 4$"):
+        check_controller(_Returns([1.0] * 3, t_bad=-1.0), duration=1.0)
+
+
 def test_batch_rows_carry_status_and_message():
     from bsrtrack import simulate_batch
     sc = load_scenario("paper-straight", ["simulation.duration=20"])
@@ -136,3 +175,27 @@ def test_cli_exit_status_follows_the_run_status(capsys, tmp_path, preset, overri
     assert summary["scenarios"][preset]["status"] == status
     assert summary["success"] == (status == "tracking")
     assert f"{preset}: {status}" in out or f"{preset}: diverged" in out
+
+
+def test_status_at_the_boundaries_of_a_real_run():
+    sc = load_scenario("paper-circle-as-printed", ["simulation.duration=10"])
+    base = simulate(sc)
+    ed = base.metrics["ed_ss_max"]
+    # e_d exactly lost_distance is tracking ("at most"); one ulp below it, lost.
+    at = simulate(load_scenario("paper-circle-as-printed",
+                                ["simulation.duration=10", f"simulation.lost_distance={ed!r}"]))
+    below = simulate(load_scenario("paper-circle-as-printed", [
+        "simulation.duration=10", f"simulation.lost_distance={float(np.nextafter(ed, 0))!r}"]))
+    assert (at.status, below.status) == ("tracking", "lost")
+    # A run that leaves diverge_distance in its very last period is diverged,
+    # with every row kept.  The state after the last period (row 500 of a
+    # run one period longer) against the reference of that period (row 499).
+    longer = simulate(load_scenario("paper-circle-as-printed", ["simulation.duration=10.02"]))
+    d_end = float(np.hypot(longer["x"][500] - longer["xr"][499],
+                           longer["y"][500] - longer["yr"][499]))
+    for factor, status in ((1 - 1e-9, "diverged"), (1 + 1e-9, "lost")):
+        res = simulate(load_scenario("paper-circle-as-printed", [
+            "simulation.duration=10", f"simulation.diverge_distance={d_end * factor!r}"]))
+        assert res.status == status and res.trace.shape[0] == 500
+        assert res.metrics["steps_done"] == 500
+    assert res.message.startswith("lost: e_d up to")

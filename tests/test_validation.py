@@ -52,6 +52,9 @@ SAME = [
     ("thrusters.f_max", "0.5", np.array([0.5]),
      "thrusters.f_static must lie strictly between f_min and f_max, "
      "got 'f_min=0.0, f_static=1.0, f_max=0.5'"),
+    # A camera so slow its sample ratio overflows (it raised OverflowError).
+    ("camera.rate", "1e-320", np.array([1e-320]), "camera.rate must be at least 2.32831e-08 Hz "
+     "(one sample in 2147483647 control periods), got 1e-320"),
     ("plant.m12", "1.0", np.array([1.0]),
      "unknown key plant.m12; valid keys of plant: d11, d22, d33, m11, m22, m33"),
 ]
@@ -89,6 +92,9 @@ def test_batch_overrides_are_not_coerced_silently():
      "simulation.duration must be at most 2147483647 control periods (4.29497e+07 s), got 1e+300"),
     ("camera.rate=17.0", "camera.rate must divide the control rate 50 Hz (e.g. 25 or 50), got 17.0"),
     ("plant.m11=1e400", "plant.m11 must be a finite number > 0, got inf"),
+    # An empty steady window made a tracking run "lost: e_d up to nan m".
+    ("simulation.steady_window=0.001",
+     "simulation.steady_window must be at least one control period (0.02 s), got 0.001"),
 ])
 def test_bounds_and_cross_field_rules(override, message):
     with pytest.raises(ConfigError) as exc:
@@ -142,3 +148,35 @@ def test_batch_scenario_equals_the_file_path(key, value):
     node[key.split(".")[-1]] = value.tolist() if isinstance(value, np.ndarray) else (
         value.item() if isinstance(value, np.generic) else value)
     assert ScenarioEditor(sc, [key]).with_values({key: value}) == scenario_from_dict(data)
+
+
+def test_numpy_scalars_inside_a_list_are_numbers():
+    # A per-run row built from numpy scalars ([np.int64(1), ...]) was refused as
+    # "not a list of numbers"; a numpy bool in a list still is not a number.
+    sc = load_scenario("paper-circle", ["simulation.duration=1"])
+    b = bt.simulate_batch(sc, 2, {"initial.pose": [[np.int64(1), np.float32(0.5), 0.0],
+                                                   (np.float64(-1.0), 0, np.array(0.25))]},
+                          keep="full")
+    assert [b.run(i).scenario.initial.pose for i in range(2)] == [(1.0, 0.5, 0.0),
+                                                                  (-1.0, 0.0, 0.25)]
+    with pytest.raises(ConfigError, match=r"^initial.pose must be a list of numbers, got \[np.True_"):
+        bt.simulate_batch(sc, 1, {"initial.pose": [[np.bool_(True), 0.0, 0.0]]})
+
+
+@pytest.mark.parametrize("traj", [{"kind": "straight"}, {"kind": "sinusoid"}, {
+    "kind": "waypoints", "points": [[0, 0], [1, 0], [1, 1], [5, 5], [0, 3]]}])
+def test_memory_check_covers_the_reference_table_peak(traj):
+    # The check counted the 64-byte table rows only; building them peaks at
+    # 137-281 bytes per period, so a 4e6 s run with record_every=1000 passed
+    # and was killed for memory.  The constant must cover the measured peak.
+    import tracemalloc
+
+    from bsrtrack.simulation import REFERENCE_BYTES_PER_STEP, check_memory, reference_for
+    sc = scenario_from_dict({"simulation": {"duration": 4000.0}, "trajectory": traj})  # 2e5 periods
+    n = sc.simulation.n_steps
+    tracemalloc.start()
+    reference_for(sc)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert peak <= REFERENCE_BYTES_PER_STEP * n
+    assert check_memory(sc, record_every=0) == REFERENCE_BYTES_PER_STEP * n

@@ -46,7 +46,10 @@ def run_status(outcome, met, sim, error=None):
         if ed <= tol:
             return "tracking", (f"tracking: e_d <= {ed:.4g} m over the final {window:g} s "
                                 f"(lost_distance {tol:g} m)")
-        return "lost", (f"lost: e_d up to {ed:.4g} m over the final {window:g} s "
+        shown = f"{ed:.4g}"
+        if float(shown) <= tol:  # enough digits to show it is beyond lost_distance
+            shown = f"{ed:.17g}"
+        return "lost", (f"lost: e_d up to {shown} m over the final {window:g} s "
                         f"(lost_distance {tol:g} m)")
     if outcome == L.OUTCOME_NONFINITE:
         return "diverged", f"diverged at t = {t_end:.2f} s (non-finite state)"
@@ -58,6 +61,14 @@ def run_status(outcome, met, sim, error=None):
     return "failed", f"controller failed at step {step}: {error or 'unknown controller type code'}"
 
 
+#: Peak memory of building the reference table (`reference_for`), per control
+#: period [bytes]: the table is 64, its temporaries more; measured with
+#: tracemalloc over 10^6 periods, 137 (straight) to 281 (waypoints).  Counting
+#: the table alone let a 4e6 s run with record_every=1000 pass the check and
+#: be killed for memory at 23 GB.
+REFERENCE_BYTES_PER_STEP = 320
+
+
 def check_memory(scenario, record_every, runs=1, columns=None):
     """Refuse a run whose trace and reference table would not fit in memory.
 
@@ -67,7 +78,7 @@ def check_memory(scenario, record_every, runs=1, columns=None):
     columns = L.N_TRACE if columns is None else columns
     n = scenario.simulation.n_steps
     n_rec = -(-n // record_every) if record_every > 0 else 0
-    need = 8 * (runs * n_rec * columns + n * 8)  # trace rows + reference rows (N_REF = 8)
+    need = 8 * runs * n_rec * columns + REFERENCE_BYTES_PER_STEP * n  # trace + reference
     try:
         avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
     except (ValueError, OSError, AttributeError):
@@ -388,6 +399,8 @@ def run_python_loop(v, controller, seed, rec, met, progress=None):
             forces = np.asarray(controller.step(t, p, r), dtype=np.float64)
             if forces.shape != (4,):
                 raise ValueError(f"step() returned {forces.shape} forces, not 4")
+            if not np.isfinite(forces).all():  # the controller's fault, not the plant's
+                raise ValueError(f"step() returned non-finite forces {forces.tolist()}")
             inner = getattr(controller, "output", None)  # read each step: it may be replaced
             if inner is not None and np.shape(inner) == (N_CTRL_OUT,):
                 out[:] = inner
@@ -397,7 +410,9 @@ def run_python_loop(v, controller, seed, rec, met, progress=None):
             if rec_every > 0 and k % rec_every == 0:
                 out[O_DIAG:] = diagnostics() if diagnostics is not None else np.nan
         except Exception as exc:  # a controller's failure ends the run with its message
-            outcome, error = L.OUTCOME_CONTROLLER_ERROR, f"{type(exc).__name__}: {exc}"
+            # One line: the status message is printed and written as one.
+            outcome, error = L.OUTCOME_CONTROLLER_ERROR, " ".join(
+                f"{type(exc).__name__}: {exc}".split())
             break
         code = L.finish_period(work, v.plant, v.thrusters, v.disturbance, v.propellers,
                                v.reference, sp, key_d, key_c, k, rec, met)
