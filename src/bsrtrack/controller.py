@@ -145,6 +145,20 @@ class ADRCConfig:
     yaw_feedforward : bool
         Yaw tracks its reference directly (no TD lag) with the path heading's
         rate as the rate reference.
+    yaw_priority : bool
+        The yaw moment takes the allocator's margin first and surge gets what
+        is left, instead of eq. (8)'s proportional scaling of both.
+    surge_gate : float
+        Exponent ``n`` of the surge gate: forward surge times
+        ``max(cos(e_psi), 0)^n`` with ``e_psi`` the heading error (0: off).
+    speed_max : float
+        No forward surge while the ESO speed estimate along the heading
+        exceeds this [m/s] (0: off).
+    target_rate : float
+        With ``yaw_feedforward``: add the rate at which the yaw target turns
+        relative to the path heading (LOS correction, sideslip) to the rate
+        reference, as a finite difference filtered with this time constant
+        [s] (0: path heading rate only).
     """
 
     x: ChannelGains = field(default_factory=ChannelGains)
@@ -158,6 +172,10 @@ class ADRCConfig:
     feedforward: bool = False
     sideslip: bool = False
     yaw_feedforward: bool = False
+    yaw_priority: bool = False
+    surge_gate: float = 0.0
+    speed_max: float = 0.0
+    target_rate: float = 0.0
 
     compiled = True
 
@@ -166,7 +184,7 @@ class ADRCConfig:
         choice(self, "eso_input", tuple(_INPUTS))
         choice(self, "yaw_reference", tuple(YAW_MODES))
         choice(self, "td_init", tuple(_TD_INITS))
-        nonnegative(self, "los_gain")
+        nonnegative(self, "los_gain", "surge_gate", "speed_max", "target_rate")
 
     def as_array(self, period, model=None):
         """Kernel parameter vector for control period ``period`` [s].
@@ -187,6 +205,10 @@ class ADRCConfig:
         cp[K.G_FEEDFORWARD] = float(self.feedforward)
         cp[K.G_SIDESLIP] = float(self.sideslip)
         cp[K.G_YAW_FF] = float(self.yaw_feedforward)
+        cp[K.G_YAW_PRIORITY] = float(self.yaw_priority)
+        cp[K.G_SURGE_GATE] = self.surge_gate
+        cp[K.G_SPEED_MAX] = self.speed_max
+        cp[K.G_TARGET_RATE] = self.target_rate
         K.fill_eso_gains(cp)
         return cp
 

@@ -13,9 +13,9 @@ from numba import njit
 
 from .adrc import eso_correct, eso_gains, feedback, td_update
 from .common import wrap_angle
-from .guidance import unwrap, unwrap_reset, yaw_reference
-from .reference import AXR, AYR, RR, VXR, VYR, XR, YR
-from .thrust import A_ARM, allocate_kernel, wrench_kernel
+from .guidance import filtered_rate, unwrap, unwrap_reset, yaw_reference
+from .reference import AXR, AYR, PSIR, RR, VXR, VYR, XR, YR
+from .thrust import A_ARM, F_MAX, F_MIN, F_STATIC, allocate_kernel, wrench_kernel
 
 # Channel block fields; L1-L3 are the ESO gains, filled by `fill_eso_gains`.
 R0, H0, TD_H, VMAX, KP, KD, WO, B0, LAW, A1, A2, DELTA, L1, L2, L3 = range(15)
@@ -31,7 +31,11 @@ G_TD_INIT = G_H + 5  # TD_INIT_MEASURED or TD_INIT_REFERENCE
 G_FEEDFORWARD = G_H + 6  # 1: track the reference with its velocity and acceleration
 G_SIDESLIP = G_H + 7  # 1: steer the course, not the heading (ESO sideslip estimate)
 G_YAW_FF = G_H + 8  # 1: yaw tracks its reference directly, with the path heading rate
-N_ADRC_PARAMS = G_H + 9
+G_YAW_PRIORITY = G_H + 9  # 1: the allocator's margin goes to the yaw moment first
+G_SURGE_GATE = G_H + 10  # n >= 0: forward surge times max(cos(heading error), 0)^n (0: off)
+G_SPEED_MAX = G_H + 11  # [m/s] no forward surge above this estimated speed (0: off)
+G_TARGET_RATE = G_H + 12  # [s] > 0: yaw rate reference adds the target's own rate, so filtered
+N_ADRC_PARAMS = G_H + 13
 
 INPUT_APPLIED, INPUT_COMMANDED = 0, 1
 MAX_SLIP = 0.3  # [rad] largest sideslip the compensation believes
@@ -42,7 +46,8 @@ V1, V2, Z1, Z2, Z3 = range(5)
 SX, SY, SYAW = 0, 5, 10
 S_REF_LAST, S_REF_UNWRAP, S_PSI_LAST, S_PSI_UNWRAP = 15, 16, 17, 18
 S_UX, S_UY, S_UR = 19, 20, 21
-N_ADRC_STATE = 22
+S_DEV_LAST, S_DEV_RATE = 22, 23  # yaw target minus path heading [rad], its filtered rate
+N_ADRC_STATE = 24
 
 # Outputs of one step (shared by every controller type).  The first four
 # are the propeller forces [N], so the allocator writes into ``out`` directly.
@@ -90,6 +95,7 @@ def adrc_reset(st, cp, x, y, psi, ref, k):
     st[S_PSI_UNWRAP] = psi
     target = _yaw_target(st, cp, x, y, ref, k)
     unwrap_reset(st, S_REF_LAST, S_REF_UNWRAP, target, psi)
+    st[S_DEV_LAST] = wrap_angle(target - ref[k, PSIR])
     measured = (x, y, psi)
     if cp[G_TD_INIT] == TD_INIT_REFERENCE:
         start = (ref[k, XR], ref[k, YR], st[S_REF_UNWRAP])
@@ -144,6 +150,34 @@ def _feedforward_control(st, s, cp, c, pos, vel, acc, wrap_error):
 
 
 @njit(cache=True, error_model="numpy")
+def _shape_demand(st, cp, q, tau_u, tau_r, target, psi_c, c, s):
+    """ADRC+ demand shaping before the allocator; returns ``(tau_u, tau_r)``.
+
+    Surge gate: forward surge is multiplied by ``max(cos(e_psi), 0)^n`` with
+    ``e_psi`` the heading error, so the robot does not speed away while it
+    cannot yet point where it must go.  Speed limit: no forward surge while
+    the ESOs' speed estimate along the heading exceeds ``G_SPEED_MAX``.
+    Yaw priority: the yaw moment takes the allocator's margin first (eq. 8's
+    proportional scaling shrinks it together with surge) and surge gets what
+    is left.
+    """
+    if tau_u > 0.0 and cp[G_SURGE_GATE] > 0.0:
+        g = max(math.cos(wrap_angle(target - psi_c)), 0.0)
+        tau_u *= g ** cp[G_SURGE_GATE]
+    if tau_u > 0.0 and cp[G_SPEED_MAX] > 0.0:
+        u_est = st[SX + Z2] * c + st[SY + Z2] * s
+        if u_est > cp[G_SPEED_MAX]:
+            tau_u = 0.0
+    if cp[G_YAW_PRIORITY] == 1.0:
+        margin = 4.0 * min(q[F_MAX] - q[F_STATIC], q[F_STATIC] - q[F_MIN])  # eq. 8: |tu| + |tr|/a
+        r_lim = margin * q[A_ARM]
+        tau_r = min(max(tau_r, -r_lim), r_lim)
+        u_lim = margin - abs(tau_r) / q[A_ARM]
+        tau_u = min(max(tau_u, -u_lim), u_lim)
+    return tau_u, tau_r
+
+
+@njit(cache=True, error_model="numpy")
 def adrc_step(st, cp, q, x, y, psi, ref, k, out):
     """One 50 Hz step of the tracking framework (Fig. 3).
 
@@ -178,20 +212,35 @@ def adrc_step(st, cp, q, x, y, psi, ref, k, out):
         tau_x = _control(st, SX, cp, CH_X, ref[k, XR], 0.0, 0.0, False)  # eq. 11-13
         tau_y = _control(st, SY, cp, CH_Y, ref[k, YR], 0.0, 0.0, False)
     if cp[G_YAW_FF] == 1.0:
-        tau_r = _feedforward_control(st, SYAW, cp, CH_YAW, ref_c, ref[k, RR], 0.0, True)
+        rate = ref[k, RR]
+        if cp[G_TARGET_RATE] > 0.0:
+            # The target also turns relative to the path (LOS correction,
+            # sideslip): without its rate the PD lags it by kd/kp times it.
+            dev = wrap_angle(target - ref[k, PSIR])
+            step = wrap_angle(dev - st[S_DEV_LAST])
+            st[S_DEV_LAST] = dev
+            st[S_DEV_RATE] = filtered_rate(0.0, step, st[S_DEV_RATE], cp[G_H], cp[G_TARGET_RATE])
+            rate += st[S_DEV_RATE]
+        tau_r = _feedforward_control(st, SYAW, cp, CH_YAW, ref_c, rate, 0.0, True)
     else:
         tau_r = _control(st, SYAW, cp, CH_YAW, ref_c, 0.0, 0.0, True)  # eq. 17-18
     c, s = math.cos(psi), math.sin(psi)
     tau_u = tau_x * c + tau_y * s  # eq. 16
+    tau_u_dem, tau_r_dem = tau_u, tau_r
+    tau_u, tau_r = _shape_demand(st, cp, q, tau_u, tau_r, target, psi_c, c, s)
     scale = allocate_kernel(tau_u, tau_r, q, out)  # writes out[0:4]
+    if tau_u != tau_u_dem or tau_r != tau_r_dem:
+        # Report the shaping as saturation: the delivered share of the demand.
+        need = abs(tau_u_dem) + abs(tau_r_dem) / q[A_ARM]
+        scale = min(scale, (abs(tau_u) + abs(tau_r) / q[A_ARM]) / need) if need > 0.0 else scale
     tu_app, tr_app = wrench_kernel(out, q[A_ARM])
     if cp[G_ESO_INPUT] == INPUT_COMMANDED:
         st[S_UX], st[S_UY], st[S_UR] = tau_x, tau_y, tau_r
     else:
         # What the allocator actually delivers, projected on X and Y (eq. 10, 15).
         st[S_UX], st[S_UY], st[S_UR] = c * tu_app, s * tu_app, tr_app
-    out[O_TAU_U_DEM] = tau_u
-    out[O_TAU_R_DEM] = tau_r
+    out[O_TAU_U_DEM] = tau_u_dem
+    out[O_TAU_R_DEM] = tau_r_dem
     out[O_TAU_U] = tu_app
     out[O_TAU_R] = tr_app
     out[O_SCALE] = scale
