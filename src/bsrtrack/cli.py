@@ -99,6 +99,11 @@ def cmd_adrc_plus(args):
     return 0
 
 
+def cmd_protocol(args):
+    from .experiments.protocol import run_from_args
+    return run_from_args(args, _progress, _compile_notice)
+
+
 def cmd_animate(args):
     from .animate import animate
     from .scenario import load_scenario
@@ -147,6 +152,11 @@ def build_parser():
     s.add_argument("--no-nmpc", action="store_true", help="skip the NMPC runs (no CasADi)")
     s.add_argument("--overwrite", action="store_true", help="replace earlier results in --out")
     s.set_defaults(fn=cmd_adrc_plus)
+
+    s = sub.add_parser("protocol", help="distributions over random draws, design and held-out paths")
+    from .experiments.protocol import add_arguments
+    add_arguments(s)
+    s.set_defaults(fn=cmd_protocol)
 
     s = sub.add_parser("animate", help="GIF of the robot, its heading and its thrusts")
     s.add_argument("scenario", help="scenario name or TOML file")

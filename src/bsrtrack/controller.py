@@ -151,9 +151,9 @@ class ADRCConfig:
     surge_gate : float
         Exponent ``n`` of the surge gate: forward surge times
         ``max(cos(e_psi), 0)^n`` with ``e_psi`` the heading error (0: off).
-    speed_max : float
+    speed_margin : float
         No forward surge while the ESO speed estimate along the heading
-        exceeds this [m/s] (0: off).
+        exceeds the reference speed by more than this [m/s] (0: off).
     target_rate : float
         With ``yaw_feedforward``: add the rate at which the yaw target turns
         relative to the path heading (LOS correction, sideslip) to the rate
@@ -174,7 +174,7 @@ class ADRCConfig:
     yaw_feedforward: bool = False
     yaw_priority: bool = False
     surge_gate: float = 0.0
-    speed_max: float = 0.0
+    speed_margin: float = 0.0
     target_rate: float = 0.0
 
     compiled = True
@@ -184,7 +184,7 @@ class ADRCConfig:
         choice(self, "eso_input", tuple(_INPUTS))
         choice(self, "yaw_reference", tuple(YAW_MODES))
         choice(self, "td_init", tuple(_TD_INITS))
-        nonnegative(self, "los_gain", "surge_gate", "speed_max", "target_rate")
+        nonnegative(self, "los_gain", "surge_gate", "speed_margin", "target_rate")
 
     def as_array(self, period, model=None):
         """Kernel parameter vector for control period ``period`` [s].
@@ -207,7 +207,7 @@ class ADRCConfig:
         cp[K.G_YAW_FF] = float(self.yaw_feedforward)
         cp[K.G_YAW_PRIORITY] = float(self.yaw_priority)
         cp[K.G_SURGE_GATE] = self.surge_gate
-        cp[K.G_SPEED_MAX] = self.speed_max
+        cp[K.G_SPEED_MARGIN] = self.speed_margin
         cp[K.G_TARGET_RATE] = self.target_rate
         K.fill_eso_gains(cp)
         return cp
@@ -322,8 +322,10 @@ class ADRCPlusConfig(ADRCConfig):
     course with ESO sideslip compensation, yaw feed-forward of the path
     heading rate, yaw gains sized to the actuator limits, and ESOs fed the
     wrench the allocator actually delivers (anti-windup consistent with its
-    scaling).  Each is an option: ``bsrtrack adrc-plus`` measures what each
-    contributes.
+    scaling), and surge shaped to the yaw authority: no forward push while
+    the heading is far from its target (``surge_gate``) or the robot is
+    already faster than the reference (``speed_margin``).  Each is an
+    option: ``bsrtrack adrc-plus`` measures what each contributes.
     """
 
     x: ChannelGains = field(default_factory=_plus_xy)
@@ -334,3 +336,5 @@ class ADRCPlusConfig(ADRCConfig):
     feedforward: bool = True
     sideslip: bool = True
     yaw_feedforward: bool = True
+    surge_gate: float = 2.0
+    speed_margin: float = 0.1

@@ -195,6 +195,10 @@ def simulate(scenario, *, seed=None, record_every=1, controller=None, progress=N
     if getattr(controller, "solve_times", None):
         metrics["solve_time_mean"] = float(np.mean(controller.solve_times))
         metrics["solve_time_max"] = float(np.max(controller.solve_times))
+        metrics["solve_time_p50"], metrics["solve_time_p95"] = (
+            float(v) for v in np.percentile(controller.solve_times, [50, 95]))
+        metrics["solves"] = len(controller.solve_times)
+        metrics["solve_failures"] = int(getattr(controller, "failures", 0))
     if hasattr(controller, "compute_time"):
         metrics["controller_us_per_step"] = controller.compute_time / max(
             metrics["steps_done"], 1) * 1e6

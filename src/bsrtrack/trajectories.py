@@ -19,7 +19,8 @@ from .errors import ConfigError
 from .kernels.reference import AXR, AYR, N_REF, PSIR, RR, VXR, VYR, XR, YR
 
 __all__ = ["Straight", "Circle", "FigureEight", "Sinusoid", "Waypoints", "CsvTrajectory",
-           "TRAJECTORIES", "reference_table"]
+           "TRAJECTORIES", "reference_table", "TimeScaled", "yaw_limits", "check_feasible",
+           "feasible_or_scaled"]
 
 
 def reference_table(x, y, vx, vy, ax, ay):
@@ -295,3 +296,94 @@ class CsvTrajectory(_Trajectory):
 #: Trajectory kinds by their name in scenario files.
 TRAJECTORIES = {"straight": Straight, "circle": Circle, "figure-eight": FigureEight,
                 "sinusoid": Sinusoid, "waypoints": Waypoints, "csv": CsvTrajectory}
+
+
+def yaw_limits(plant, thrusters):
+    """Largest sustained yaw rate [rad/s] and yaw acceleration from rest [rad/s^2].
+
+    The allocator (eq. 5-8) delivers at most ``|tau_r| = 4 c a`` with
+    ``c = min(f_max - f_static, f_static - f_min)`` (0.11 N m for the paper's
+    values); eq. (4) then gives ``r <= tau_r / d33`` in steady state and
+    ``r' <= tau_r / m33`` from rest (0.46 rad/s and 0.0275 rad/s^2 for Table I).
+    """
+    tau = 4.0 * min(thrusters.f_max - thrusters.f_static,
+                    thrusters.f_static - thrusters.f_min) * thrusters.a
+    return tau / plant.d33, tau / plant.m33
+
+
+@dataclass(frozen=True)
+class TimeScaled(_Trajectory):
+    """``base`` travelled ``factor`` times slower: ``p(t) = base(t / factor)``."""
+
+    base: _Trajectory = None
+    factor: float = 1.0
+
+    def __post_init__(self):
+        positive(self, "factor")
+
+    def table(self, t):
+        k = 1.0 / self.factor
+        tab = self.base.table(np.asarray(t, dtype=float) * k)
+        tab[:, [VXR, VYR]] *= k
+        tab[:, [AXR, AYR]] *= k * k
+        tab[:, RR] *= k
+        return tab
+
+
+def _heading_profile(traj, duration, h):
+    t = np.arange(0.0, duration + h / 2, h)
+    r = traj.table(t)[:, RR]
+    return r, np.gradient(r, h)
+
+
+def check_feasible(traj, duration, plant, thrusters, margin=0.8, h=0.05):
+    """Whether the path heading's rate and acceleration stay within the yaw limits.
+
+    Parameters
+    ----------
+    traj : trajectory object
+    duration : float
+        Time span checked [s].
+    plant, thrusters : BSRParams, ThrusterParams
+        The robot (see `yaw_limits`).
+    margin : float
+        Fraction of each limit the path may use (the rest is left for
+        feedback and disturbances).
+
+    Returns
+    -------
+    (bool, str)
+        ``(True, "")``, or ``(False, message)`` naming the limit broken, the
+        value and the time.
+    """
+    r_lim, a_lim = yaw_limits(plant, thrusters)
+    r, rdot = _heading_profile(traj, duration, h)
+    i, j = int(np.argmax(np.abs(r))), int(np.argmax(np.abs(rdot)))
+    if abs(r[i]) > margin * r_lim:
+        return False, (f"the path turns at {abs(r[i]):.3f} rad/s at t = {i * h:.1f} s, above "
+                       f"{margin:g} x the yaw-rate limit {r_lim:.3f} rad/s (tau_r max / d33)")
+    if abs(rdot[j]) > margin * a_lim:
+        return False, (f"the path's turn rate changes at {abs(rdot[j]):.4f} rad/s^2 at t = "
+                       f"{j * h:.1f} s, above {margin:g} x the yaw-acceleration limit "
+                       f"{a_lim:.4f} rad/s^2 (tau_r max / m33)")
+    return True, ""
+
+
+def feasible_or_scaled(traj, duration, plant, thrusters, margin=0.8, scale=False):
+    """``traj`` if feasible; else a `TimeScaled` version (``scale=True``) or a ConfigError.
+
+    The time-scaling factor is the smallest ``k >= 1`` with rate ``/ k`` and
+    acceleration ``/ k^2`` within ``margin`` of the limits.  Returns
+    ``(trajectory, message)``; the message says what was done and why.
+    """
+    ok, msg = check_feasible(traj, duration, plant, thrusters, margin)
+    if ok:
+        return traj, ""
+    if not scale:
+        raise ConfigError(f"infeasible trajectory: {msg}; slow it down or time-scale it")
+    r_lim, a_lim = yaw_limits(plant, thrusters)
+    r, rdot = _heading_profile(traj, duration, 0.05)
+    k = max(1.0, np.abs(r).max() / (margin * r_lim),
+            math.sqrt(np.abs(rdot).max() / (margin * a_lim)))
+    k *= 1.0 + 1e-6
+    return TimeScaled(traj, float(k)), f"time-scaled {k:.2f}x: {msg}"

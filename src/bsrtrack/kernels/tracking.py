@@ -33,7 +33,7 @@ G_SIDESLIP = G_H + 7  # 1: steer the course, not the heading (ESO sideslip estim
 G_YAW_FF = G_H + 8  # 1: yaw tracks its reference directly, with the path heading rate
 G_YAW_PRIORITY = G_H + 9  # 1: the allocator's margin goes to the yaw moment first
 G_SURGE_GATE = G_H + 10  # n >= 0: forward surge times max(cos(heading error), 0)^n (0: off)
-G_SPEED_MAX = G_H + 11  # [m/s] no forward surge above this estimated speed (0: off)
+G_SPEED_MARGIN = G_H + 11  # [m/s] no forward surge above the reference speed plus this (0: off)
 G_TARGET_RATE = G_H + 12  # [s] > 0: yaw rate reference adds the target's own rate, so filtered
 N_ADRC_PARAMS = G_H + 13
 
@@ -150,13 +150,14 @@ def _feedforward_control(st, s, cp, c, pos, vel, acc, wrap_error):
 
 
 @njit(cache=True, error_model="numpy")
-def _shape_demand(st, cp, q, tau_u, tau_r, target, psi_c, c, s):
+def _shape_demand(st, cp, q, tau_u, tau_r, target, psi_c, c, s, v_ref):
     """ADRC+ demand shaping before the allocator; returns ``(tau_u, tau_r)``.
 
     Surge gate: forward surge is multiplied by ``max(cos(e_psi), 0)^n`` with
     ``e_psi`` the heading error, so the robot does not speed away while it
     cannot yet point where it must go.  Speed limit: no forward surge while
-    the ESOs' speed estimate along the heading exceeds ``G_SPEED_MAX``.
+    the ESOs' speed estimate along the heading exceeds the reference speed
+    ``v_ref`` [m/s] by more than ``G_SPEED_MARGIN``.
     Yaw priority: the yaw moment takes the allocator's margin first (eq. 8's
     proportional scaling shrinks it together with surge) and surge gets what
     is left.
@@ -164,9 +165,9 @@ def _shape_demand(st, cp, q, tau_u, tau_r, target, psi_c, c, s):
     if tau_u > 0.0 and cp[G_SURGE_GATE] > 0.0:
         g = max(math.cos(wrap_angle(target - psi_c)), 0.0)
         tau_u *= g ** cp[G_SURGE_GATE]
-    if tau_u > 0.0 and cp[G_SPEED_MAX] > 0.0:
+    if tau_u > 0.0 and cp[G_SPEED_MARGIN] > 0.0:
         u_est = st[SX + Z2] * c + st[SY + Z2] * s
-        if u_est > cp[G_SPEED_MAX]:
+        if u_est > v_ref + cp[G_SPEED_MARGIN]:
             tau_u = 0.0
     if cp[G_YAW_PRIORITY] == 1.0:
         margin = 4.0 * min(q[F_MAX] - q[F_STATIC], q[F_STATIC] - q[F_MIN])  # eq. 8: |tu| + |tr|/a
@@ -227,7 +228,8 @@ def adrc_step(st, cp, q, x, y, psi, ref, k, out):
     c, s = math.cos(psi), math.sin(psi)
     tau_u = tau_x * c + tau_y * s  # eq. 16
     tau_u_dem, tau_r_dem = tau_u, tau_r
-    tau_u, tau_r = _shape_demand(st, cp, q, tau_u, tau_r, target, psi_c, c, s)
+    v_ref = math.sqrt(ref[k, VXR] ** 2 + ref[k, VYR] ** 2)
+    tau_u, tau_r = _shape_demand(st, cp, q, tau_u, tau_r, target, psi_c, c, s, v_ref)
     scale = allocate_kernel(tau_u, tau_r, q, out)  # writes out[0:4]
     if tau_u != tau_u_dem or tau_r != tau_r_dem:
         # Report the shaping as saturation: the delivered share of the demand.

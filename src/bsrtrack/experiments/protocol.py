@@ -1,0 +1,414 @@
+"""The evaluation protocol: distributions over random draws, design and held-out paths.
+
+Every controller runs on the as-printed robot (Table I, eq. 5-8, the paper's
+disturbances, 50 Hz) over
+
+- paths in two sets: ``DESIGN`` (what anything was designed or tuned on:
+  the paper's straight line and circle, a tighter circle, and the figure-eight
+  and sinusoid of the first comparison) and ``HELD_OUT`` (figure-eights of
+  other sizes, sinusoids of other amplitudes and wavelengths, splines through
+  random waypoints), each checked against the yaw-rate and yaw-acceleration
+  limits (`bsrtrack.trajectories.check_feasible`) and refused if infeasible;
+- conditions: ``nominal`` (Table I's random forces only), ``mismatch``
+  (every plant parameter times its own U[lo, hi] factor per draw, both
+  directions; the controllers keep Table I), ``current`` (a 3 cm/s current
+  in a drawn direction) and ``camera`` (3 mm / 5 mrad noise, two samples
+  late);
+- initial poses drawn per draw (offset up to 1 m from the reference's start
+  in any direction, any heading), and the paper's start poses as their own
+  condition (``mismatch-paper-pose``) on the paper's two paths.
+
+Draw ``i`` of a cell uses seed ``i`` and the same plant factors, pose and
+current direction for every controller.  A run *loses the path* when its
+mean e_d over the final window is above ``LOST`` (0.15 m) or it diverges.
+Reported per cell: median, p95, p99, max, fraction lost, fraction diverged.
+Compiled controllers run as batches; the NMPC runs draw by draw in worker
+processes, on fewer draws (``nmpc_draws``) and only on ``NMPC_CELLS``.
+"""
+
+import dataclasses
+import json
+import math
+import multiprocessing
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+from ..batch import simulate_batch
+from ..controller import ADRCConfig, ADRCPlusConfig, ChannelGains
+from ..errors import ConfigError
+from ..io import atomic_savefig, atomic_write_text, prepare_out_dir
+from ..model import BSRParams
+from ..scenario import load_scenario
+from ..trajectories import Circle, FigureEight, Sinusoid, Straight, Waypoints, check_feasible
+
+LOST = 0.15  # [m] final-window mean e_d above which a run has lost the path
+PLANT_FIELDS = ("m11", "m22", "m33", "d11", "d22", "d33")
+DURATION, WINDOW = 150.0, 30.0
+
+
+def _random_waypoints(seed, n=5, step=1.5):
+    """Waypoints of a random walk with turns of at most 60 degrees (a smooth spline)."""
+    rng = np.random.default_rng(seed)
+    pts, heading = [np.zeros(2)], rng.uniform(-math.pi, math.pi)
+    for _ in range(n - 1):
+        heading += rng.uniform(-math.pi / 3, math.pi / 3)
+        pts.append(pts[-1] + step * np.array([math.cos(heading), math.sin(heading)]))
+    return tuple(map(tuple, np.round(pts, 3).tolist()))
+
+
+#: The paper's paths and what the controllers were designed and tuned on.
+DESIGN = {
+    "straight": Straight(),
+    "circle": Circle(radius=1.0, omega=0.1),
+    "circle-0.5": Circle(radius=0.5, omega=0.2),
+    "figure-eight-1.5": FigureEight(size=1.5, omega=0.05),
+    "sinusoid-0.3": Sinusoid(amplitude=0.3, wavelength=4.0, speed=0.1),
+}
+#: Smooth paths nobody tuned on: the headline set.
+HELD_OUT = {
+    "figure-eight-1.0": FigureEight(size=1.0, omega=0.05),
+    "figure-eight-2.5": FigureEight(size=2.5, omega=0.04),
+    "sinusoid-0.5": Sinusoid(amplitude=0.5, wavelength=6.0, speed=0.1),
+    "sinusoid-0.2-fast": Sinusoid(amplitude=0.2, wavelength=5.0, speed=0.12),
+    "spline-a": Waypoints(points=_random_waypoints(101), speed=0.1, accel=0.01),
+    "spline-b": Waypoints(points=_random_waypoints(202), speed=0.08, accel=0.01),
+}
+CONDITIONS = ("nominal", "mismatch", "current", "camera", "mismatch-paper-pose")
+PAPER_POSE_PATHS = ("straight", "circle")  # where the paper gives start poses
+
+#: Cells the NMPC runs (path, condition, share of ``nmpc_draws``): the targets'
+#: cells get all of them, the held-out headline cells a fifth (time budget).
+NMPC_CELLS = tuple((p, "mismatch", 1.0) for p in ("straight", "circle")) + tuple(
+    (p, c, 0.2) for p in ("figure-eight-1.0", "sinusoid-0.5", "spline-a")
+    for c in ("nominal", "mismatch"))
+
+
+def controllers():
+    """The compared controllers (name -> config), on the shipped presets' values."""
+    from ..baselines import PIDConfig, SMCConfig
+    yaw = ChannelGains(r0=3.490658503988659, h0=0.5, kp=0.09, kd=0.6, wo=1.2, b0=0.25)
+    xy = ChannelGains(b0=0.24)
+    return {
+        "adrc": ADRCConfig(x=xy, y=xy, yaw=yaw, yaw_reference="los", los_gain=0.15),
+        "adrc-plus": ADRCPlusConfig(),
+        "pid": PIDConfig(),
+        "smc": SMCConfig(),
+    }
+
+
+def check_paths(paths, duration=DURATION):
+    """Refuse (ConfigError naming the path and the limit) any infeasible path."""
+    sc = load_scenario("adrc-plus-straight")
+    for name, traj in paths.items():
+        ok, msg = check_feasible(traj, duration, sc.plant, sc.thrusters)
+        if not ok:
+            raise ConfigError(f"path {name!r}: {msg}")
+
+
+def draws(n, seed=12345, lo=0.5, hi=1.5):
+    """Per-draw plant factors, pose offsets and current directions (independent streams)."""
+    rng = np.random.default_rng(seed)
+    return {
+        "factors": rng.uniform(lo, hi, (n, len(PLANT_FIELDS))),
+        "offset": rng.uniform(0.0, 1.0, n),  # [m]
+        "bearing": rng.uniform(-math.pi, math.pi, n),
+        "heading": rng.uniform(-math.pi, math.pi, n),  # relative to the path heading
+        "current_dir": rng.uniform(-math.pi, math.pi, n),
+    }
+
+
+def base_scenario(path, traj, condition, controller):
+    """The scenario of one cell (before per-draw overrides)."""
+    name = "adrc-plus-circle" if path.startswith("circle") else "adrc-plus-straight"
+    sets = [f"simulation.duration={DURATION}", f"simulation.steady_window={WINDOW}"]
+    if condition == "camera":
+        sets += ["camera.noise=[0.003, 0.003, 0.005]", "camera.latency=2"]
+    sc = load_scenario(name, sets)
+    return dataclasses.replace(sc, trajectory=traj, controller=controller, model=BSRParams(),
+                               name=f"{path}/{condition}")
+
+
+def cell_overrides(sc, path, condition, d, idx):
+    """Per-draw overrides of a cell for draws ``idx``."""
+    nominal = BSRParams()
+    over = {}
+    if condition.startswith("mismatch"):
+        for j, f in enumerate(PLANT_FIELDS):
+            over[f"plant.{f}"] = getattr(nominal, f) * d["factors"][idx, j]
+    if condition == "current":
+        over["disturbance.current.velocity"] = 0.03 * np.c_[np.cos(d["current_dir"][idx]),
+                                                            np.sin(d["current_dir"][idx])]
+    if condition != "mismatch-paper-pose":
+        row = sc.trajectory.table(np.array([0.0]))[0]
+        off, b = d["offset"][idx], d["bearing"][idx]
+        over["initial.pose"] = np.c_[row[0] + off * np.cos(b), row[1] + off * np.sin(b),
+                                     row[6] + d["heading"][idx]]
+    return over
+
+
+def distribution(ed, ok):
+    """Median, p95, p99, max [m] of final-window e_d, fraction lost and diverged."""
+    ed = np.asarray(ed, dtype=float)
+    ok = np.asarray(ok, dtype=bool)
+    lost = ~ok | ~(ed <= LOST)
+    fin = ed[ok & np.isfinite(ed)]
+    q = np.percentile(fin, [50, 95, 99]) if fin.size else [np.nan] * 3
+    return {"n": int(len(ed)), "median": float(q[0]), "p95": float(q[1]), "p99": float(q[2]),
+            "max": float(fin.max()) if fin.size else float("nan"),
+            "lost": float(lost.mean()), "diverged": float((~ok).mean())}
+
+
+def cells(paths):
+    for p in paths:
+        for c in CONDITIONS:
+            if c == "mismatch-paper-pose" and p not in PAPER_POSE_PATHS:
+                continue
+            yield p, c
+
+
+def run_compiled(paths, n, d, progress=None):
+    """Every compiled controller on every cell; returns {(ctrl, path, cond): (ed, ok)}."""
+    out = {}
+    idx = np.arange(n)
+    for cname, cfg in controllers().items():
+        t0 = time.perf_counter()
+        for p, c in cells(paths):
+            sc = base_scenario(p, paths[p], c, cfg)
+            b = simulate_batch(sc, idx, cell_overrides(sc, p, c, d, idx))
+            out[(cname, p, c)] = (b.metrics["ed_ss"], b.success)
+        if progress:
+            progress(f"  {cname}: {n} draws x {len(list(cells(paths)))} cells "
+                     f"({time.perf_counter() - t0:.0f} s)")
+    return out
+
+
+def _nmpc_job(args):
+    from ..simulation import simulate
+    sc, seed = args
+    res = simulate(sc, seed=seed, record_every=0)
+    m = res.metrics
+    return (m["ed_ss"] if m["ed_ss"] is not None else float("nan"), res.success,
+            m.get("solve_time_p50", np.nan), m.get("solve_time_p95", np.nan),
+            m.get("solve_time_max", np.nan), m.get("solve_failures", 0), m.get("solves", 0))
+
+
+def run_nmpc(paths, n, d, config=None, workers=2, progress=None, cells=None):
+    """The NMPC on ``cells`` (default ``NMPC_CELLS``; those whose path is in ``paths``)."""
+    from ..batch import _replace_path
+    from ..nmpc import NMPCConfig, require_casadi
+    require_casadi()
+    cfg = config or NMPCConfig()
+    jobs, keys = [], []
+    for p, c, share in cells or NMPC_CELLS:
+        if p not in paths:
+            continue
+        m = max(int(round(share * n)), 1)
+        sc = base_scenario(p, paths[p], c, cfg)
+        over = cell_overrides(sc, p, c, d, np.arange(m))
+        for i in range(m):
+            s = sc
+            for k, v in over.items():
+                s = _replace_path(s, k.split("."), v[i], k)
+            jobs.append((s, i))
+        keys.append((p, c, len(jobs) - m, len(jobs)))
+    t0 = time.perf_counter()
+    ctx = multiprocessing.get_context("fork") if hasattr(os, "fork") else None
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        res = []
+        for j, r in enumerate(pool.map(_nmpc_job, jobs, chunksize=1), 1):
+            res.append(r)
+            if progress and j % max(len(jobs) // 10, 1) == 0:
+                progress(f"  nmpc: {j}/{len(jobs)} runs ({time.perf_counter() - t0:.0f} s)")
+    out = {}
+    for p, c, lo, hi in keys:
+        chunk = np.array(res[lo:hi], dtype=float)
+        out[("nmpc", p, c)] = (chunk[:, 0], chunk[:, 1].astype(bool), chunk[:, 2:])
+    return out
+
+
+def evaluate(out, draws_n=1000, nmpc_draws=100, nmpc=True, held_out_only=False, overwrite=False,
+             progress=print, workers=2):
+    """Run the protocol; writes protocol.json, PROTOCOL.md, draws.npz and ECDF figures."""
+    out = prepare_out_dir(out, overwrite, "protocol.json")
+    t_start = time.perf_counter()
+    paths = dict(HELD_OUT) if held_out_only else {**DESIGN, **HELD_OUT}
+    check_paths(paths)
+    d = draws(draws_n)
+    results = run_compiled(paths, draws_n, d, progress)
+    t_compiled = time.perf_counter() - t_start
+    solve = {}
+    if nmpc and nmpc_draws:
+        nres = run_nmpc(paths, min(nmpc_draws, draws_n), d, workers=workers, progress=progress)
+        for key, (ed, ok, st) in nres.items():
+            results[key] = (ed, ok)
+            solve[key] = {"p50_ms": float(np.nanmedian(st[:, 0]) * 1e3),
+                          "p95_ms": float(np.nanmedian(st[:, 1]) * 1e3),
+                          "max_ms": float(np.nanmax(st[:, 2]) * 1e3),
+                          "failures": int(st[:, 3].sum()), "solves": int(st[:, 4].sum())}
+    elapsed = time.perf_counter() - t_start
+    table = {"|".join(k): distribution(*v) for k, v in results.items()}
+    summary = {"draws": draws_n, "nmpc_draws": nmpc_draws if nmpc else 0, "lost_threshold_m": LOST,
+               "duration_s": DURATION, "window_s": WINDOW, "elapsed_s": elapsed,
+               "compiled_s": t_compiled, "design": list(DESIGN), "held_out": list(HELD_OUT),
+               "cells": table, "nmpc_solve": {"|".join(k): v for k, v in solve.items()}}
+    atomic_write_text(out / "protocol.json", json.dumps(summary, indent=1) + "\n")
+    np.savez_compressed(out / "draws.npz", **{"|".join(k): np.asarray(v[0], dtype=float)
+                                              for k, v in results.items()})
+    atomic_write_text(out / "PROTOCOL.md", render(summary))
+    _ecdf(out, results, paths)
+    if progress:
+        progress(f"wrote {out / 'PROTOCOL.md'} in {elapsed:.0f} s")
+    return summary
+
+
+def _fmt(v):
+    return "n/a" if v != v else (f"{1e3 * v:.1f}" if v < 10 else f"{v:.0f} m")
+
+
+def render(s):
+    """PROTOCOL.md: one table per set, e_d distribution per controller and condition."""
+    lines = ["# Evaluation protocol", "",
+             f"{s['draws']} draws per cell for the compiled controllers, {s['nmpc_draws']} for "
+             f"the NMPC (only on its cells); {s['duration_s']:g} s runs, e_d is the mean over the "
+             f"final {s['window_s']:g} s; lost: e_d > {s['lost_threshold_m']} m or diverged. "
+             f"Generated in {s['elapsed_s']:.0f} s ({s['compiled_s']:.0f} s compiled).", ""]
+    for set_name, names in (("Held-out paths", s["held_out"]), ("Design paths", s["design"])):
+        lines += [f"## {set_name}", "",
+                  "| path | condition | controller | n | median [mm] | p95 [mm] | p99 [mm] | "
+                  "max [mm] | lost | diverged |", "|---|---|---|---|---|---|---|---|---|---|"]
+        for key, v in s["cells"].items():
+            c, p, k = key.split("|")
+            if p not in names:
+                continue
+            lines.append(f"| {p} | {k} | {c} | {v['n']} | {_fmt(v['median'])} | {_fmt(v['p95'])} "
+                         f"| {_fmt(v['p99'])} | {_fmt(v['max'])} | {100 * v['lost']:.1f}% | "
+                         f"{100 * v['diverged']:.1f}% |")
+        lines.append("")
+    if s["nmpc_solve"]:
+        lines += ["## NMPC solves", "", "| cell | p50 [ms] | p95 [ms] | max [ms] | failed solves |",
+                  "|---|---|---|---|---|"]
+        for key, v in s["nmpc_solve"].items():
+            lines.append(f"| {key} | {v['p50_ms']:.1f} | {v['p95_ms']:.1f} | {v['max_ms']:.1f} | "
+                         f"{v['failures']} of {v['solves']} |")
+    return "\n".join(lines) + "\n"
+
+
+def _ecdf(out, results, paths):
+    """ECDF of final-window e_d per controller, one panel per condition, per path set."""
+    from ..plots import _plt
+    plt = _plt()
+    for set_name, names in (("held-out", HELD_OUT), ("design", DESIGN)):
+        names = [p for p in names if p in paths]
+        if not names:
+            continue
+        fig, axs = plt.subplots(1, len(CONDITIONS) - 1, figsize=(16, 3.8), sharey=True)
+        fig.subplots_adjust(left=0.05, right=0.99, top=0.86, bottom=0.14, wspace=0.08)
+        ctrls = sorted({k[0] for k in results})
+        for ax, cond in zip(axs, CONDITIONS[:-1], strict=True):
+            for c in ctrls:
+                eds = [np.asarray(results[(c, p, cond)][0], dtype=float) for p in names
+                       if (c, p, cond) in results]
+                if not eds:
+                    continue
+                ed = np.sort(np.concatenate(eds))
+                ed = np.where(np.isfinite(ed), ed, 1e3)
+                ax.step(np.maximum(ed, 1e-5), np.arange(1, len(ed) + 1) / len(ed), where="post",
+                        label=f"{c} ({len(ed)})", lw=1.0)
+            ax.axvline(LOST, color="k", lw=0.6, ls="--")
+            ax.set_xscale("log")
+            ax.set_xlim(1e-4, 10)
+            ax.set_title(cond)
+            ax.set_xlabel("final-window e_d [m]")
+            ax.grid(True, lw=0.3)
+        axs[0].set_ylabel("fraction of draws")
+        axs[0].legend(fontsize=7, loc="upper left")
+        fig.suptitle(f"{set_name} paths: ECDF over draws (all paths of the set pooled)")
+        atomic_savefig(fig, out / f"ecdf-{set_name}.png", dpi=80)
+        plt.close(fig)
+
+
+#: NMPC ingredients, one changed at a time from the default (label, options).
+NMPC_ABLATION = (
+    ("default: 24 s / 0.8 s, EKF with disturbance states, IPOPT, every 0.2 s", {}),
+    ("8 s horizon in 0.4 s intervals (the first version's)", {"horizon": 8.0, "dt": 0.4}),
+    ("finite-difference velocities, no disturbance states", {"estimator": "difference"}),
+    ("real-time iteration: one SQP step with OSQP", {"solver": "sqp-rti", "max_iter": 1}),
+    ("re-solved every 0.4 s", {"resolve_every": 20}),
+    ("force-change weight 0.1 instead of 1", {"r_rate": 0.1}),
+    ("terminal cost x10", {"terminal_weight": 10.0}),
+)
+
+
+def nmpc_ablation(out, n=10, workers=2, progress=print, overwrite=False):
+    """Each NMPC ingredient's effect under random mismatch on the design straight and
+    circle (``n`` draws each, drawn poses); writes NMPC_ABLATION.md and .json."""
+    from ..nmpc import NMPCConfig
+    out = prepare_out_dir(out, overwrite, "nmpc_ablation.json")
+    paths = {p: DESIGN[p] for p in ("straight", "circle")}
+    d = draws(n)
+    rows = []
+    for label, opts in NMPC_ABLATION:
+        t0 = time.perf_counter()
+        res = run_nmpc(paths, n, d, NMPCConfig(**opts), workers,
+                       cells=[(p, "mismatch", 1.0) for p in paths])
+        row = {"variant": label, "options": opts}
+        for p in paths:
+            ed, ok, st = res[("nmpc", p, "mismatch")]
+            row[p] = {**distribution(ed, ok), "solve_p50_ms": float(np.nanmedian(st[:, 0]) * 1e3),
+                      "solve_p95_ms": float(np.nanmedian(st[:, 1]) * 1e3),
+                      "solve_max_ms": float(np.nanmax(st[:, 2]) * 1e3),
+                      "failures": int(st[:, 3].sum()), "solves": int(st[:, 4].sum())}
+        rows.append(row)
+        if progress:
+            progress(f"  {label}: {time.perf_counter() - t0:.0f} s")
+    atomic_write_text(out / "nmpc_ablation.json", json.dumps(rows, indent=1) + "\n")
+    lines = ["# NMPC ablation", "",
+             f"Random mismatch (every plant parameter x U[0.5, 1.5]), drawn initial poses, {n} "
+             "draws per path (design paths); e_d final-window mean; solve times per solve, the "
+             "median over runs of each run's p50 / p95, and the largest.", "",
+             "| variant | path | median [mm] | p95 [mm] | max [mm] | lost | solve p50 / p95 / max [ms] "
+             "| failed solves |", "|---|---|---|---|---|---|---|---|"]
+    for row in rows:
+        for p in paths:
+            v = row[p]
+            lines.append(f"| {row['variant']} | {p} | {_fmt(v['median'])} | {_fmt(v['p95'])} | "
+                         f"{_fmt(v['max'])} | {100 * v['lost']:.0f}% | {v['solve_p50_ms']:.1f} / "
+                         f"{v['solve_p95_ms']:.1f} / {v['solve_max_ms']:.0f} | "
+                         f"{v['failures']} of {v['solves']} |")
+    atomic_write_text(out / "NMPC_ABLATION.md", "\n".join(lines) + "\n")
+    return rows
+
+
+def add_arguments(parser):
+    """Options of ``bsrtrack protocol``."""
+    parser.add_argument("--out", default="bsrtrack-results/protocol", help="output folder")
+    parser.add_argument("--draws", type=int, default=1000,
+                        help="draws per cell for the compiled controllers (default 1000)")
+    parser.add_argument("--nmpc-draws", type=int, default=100,
+                        help="NMPC draws on its target cells (a fifth on held-out cells)")
+    parser.add_argument("--no-nmpc", action="store_true", help="skip the NMPC (no CasADi)")
+    parser.add_argument("--held-out-only", action="store_true", help="only the held-out paths")
+    parser.add_argument("--nmpc-ablation", action="store_true",
+                        help="instead: the NMPC ingredients' ablation (--nmpc-draws per path)")
+    parser.add_argument("--workers", type=int, default=2, help="NMPC worker processes")
+    parser.add_argument("--overwrite", action="store_true", help="replace earlier results in --out")
+
+
+def run_from_args(args, progress=print, notice=None):
+    """``bsrtrack protocol``: validate the options, run, return the exit status."""
+    for name in ("draws", "workers"):
+        if getattr(args, name) < 1:
+            raise ConfigError(f"--{name} must be >= 1, got {getattr(args, name)}")
+    if args.nmpc_draws < 0:
+        raise ConfigError(f"--nmpc-draws must be >= 0, got {args.nmpc_draws}")
+    if notice:
+        notice()
+    if args.nmpc_ablation:
+        nmpc_ablation(args.out, max(args.nmpc_draws, 1), args.workers, progress, args.overwrite)
+        return 0
+    evaluate(args.out, args.draws, args.nmpc_draws, not args.no_nmpc, args.held_out_only,
+             args.overwrite, progress, args.workers)
+    return 0

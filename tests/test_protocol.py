@@ -1,0 +1,91 @@
+"""The evaluation protocol: draws, cells, distributions, a short run, and ADRC+'s targets
+on a small draw set (the full 1,000-draw version: bench or `bsrtrack protocol`)."""
+
+import json
+
+import numpy as np
+import pytest
+
+from bsrtrack import simulate_batch
+from bsrtrack.errors import ConfigError
+from bsrtrack.experiments import protocol as P
+from bsrtrack.trajectories import Circle
+
+
+def test_distribution_by_hand():
+    ed = np.array([0.001, 0.002, 0.003, 0.2, np.nan])
+    ok = np.array([True, True, True, True, False])
+    d = P.distribution(ed, ok)
+    assert d["n"] == 5 and d["median"] == pytest.approx(0.0025) and d["max"] == 0.2
+    assert d["lost"] == pytest.approx(2 / 5) and d["diverged"] == pytest.approx(1 / 5)
+
+
+def test_draws_are_independent_of_their_number():
+    a, b = P.draws(10), P.draws(1000)
+    np.testing.assert_array_equal(a["factors"], b["factors"][:10])
+    f = b["factors"]
+    assert f.min() >= 0.5 and f.max() <= 1.5
+    assert ((f[:, 0] > f[:, 1]).mean() > 0.4)  # m11 > m22 in about half the draws
+
+
+def test_design_and_held_out_are_disjoint_and_feasible():
+    assert not set(P.DESIGN) & set(P.HELD_OUT)
+    P.check_paths({**P.DESIGN, **P.HELD_OUT})
+    with pytest.raises(ConfigError, match="'spin'.*yaw-rate"):
+        P.check_paths({"spin": Circle(radius=0.3, omega=0.5)})
+
+
+def test_cell_overrides():
+    d = P.draws(4)
+    sc = P.base_scenario("circle", P.DESIGN["circle"], "mismatch", P.controllers()["adrc-plus"])
+    over = P.cell_overrides(sc, "circle", "mismatch", d, np.arange(4))
+    np.testing.assert_allclose(over["plant.m11"], 4.0 * d["factors"][:, 0])
+    pose = over["initial.pose"]
+    np.testing.assert_allclose(np.hypot(pose[:, 0] - 1.0, pose[:, 1]), d["offset"][:4])
+    paper = P.cell_overrides(sc, "circle", "mismatch-paper-pose", d, np.arange(4))
+    assert "initial.pose" not in paper and "plant.d22" in paper
+    cur = P.cell_overrides(sc, "circle", "current", d, np.arange(4))
+    np.testing.assert_allclose(np.hypot(*cur["disturbance.current.velocity"].T), 0.03)
+
+
+def test_short_protocol_run(tmp_path, monkeypatch):
+    monkeypatch.setattr(P, "DESIGN", {"straight": P.DESIGN["straight"]})
+    monkeypatch.setattr(P, "HELD_OUT", {"figure-eight-1.0": P.HELD_OUT["figure-eight-1.0"]})
+    monkeypatch.setattr(P, "DURATION", 40.0)
+    monkeypatch.setattr(P, "WINDOW", 10.0)
+    s = P.evaluate(tmp_path / "p", draws_n=8, nmpc=False, progress=None)
+    saved = json.loads((tmp_path / "p" / "protocol.json").read_text())
+    assert saved["cells"] == s["cells"]
+    assert "adrc-plus|figure-eight-1.0|camera" in s["cells"]
+    assert "adrc-plus|straight|mismatch-paper-pose" in s["cells"]
+    assert "figure-eight-1.0|mismatch-paper-pose" not in " ".join(s["cells"])
+    text = (tmp_path / "p" / "PROTOCOL.md").read_text()
+    assert text.index("## Held-out") < text.index("## Design")
+    assert (tmp_path / "p" / "ecdf-held-out.png").stat().st_size > 0
+
+
+@pytest.mark.parametrize("path", ["straight", "circle"])
+def test_adrc_plus_keeps_the_path_under_random_mismatch(path):
+    """60 draws (the first ones of the protocol's draw set), drawn poses: none lost."""
+    d = P.draws(60)
+    idx = np.arange(60)
+    sc = P.base_scenario(path, P.DESIGN[path], "mismatch", P.controllers()["adrc-plus"])
+    b = simulate_batch(sc, idx, P.cell_overrides(sc, path, "mismatch", d, idx))
+    dist = P.distribution(b.metrics["ed_ss"], b.success)
+    assert dist["lost"] == 0.0 and dist["max"] < 0.01
+
+
+def test_without_surge_shaping_adrc_plus_loses_the_tight_circle():
+    """The mechanism: without the surge gate and speed margin the robot outruns its
+    yaw authority on a tight circle under random mismatch (m11 > m22, low d22)."""
+    import dataclasses
+    d = P.draws(200)
+    idx = np.arange(200)
+    cfg = P.controllers()["adrc-plus"]
+    lost = {}
+    for name, c in (("shaped", cfg), ("plain", dataclasses.replace(cfg, surge_gate=0.0,
+                                                                    speed_margin=0.0))):
+        sc = P.base_scenario("circle-0.5", P.DESIGN["circle-0.5"], "mismatch", c)
+        b = simulate_batch(sc, idx, P.cell_overrides(sc, "circle-0.5", "mismatch", d, idx))
+        lost[name] = P.distribution(b.metrics["ed_ss"], b.success)["lost"]
+    assert lost["plain"] >= 0.02 and lost["shaped"] <= 0.005
