@@ -67,3 +67,36 @@ def test_compute_and_report():
                 "circle": dict.fromkeys(("ed_ss", "etheta_ss_max", "settling_time"), 0.001)}],
             "adrc_plus_mismatch": {"straight": {"ed_ss": 0.001}, "circle": {"ed_ss": 0.001}}}
     assert "| x |" in render(fake)
+
+
+def _one_step(cfg, psi, thrusters):
+    from bsrtrack.controller import ADRCController
+    ctrl = ADRCController(cfg, thrusters, period=0.02)
+    ref = (0.01, 0.0, 0.1, 0.0)  # 1 cm ahead along +x, moving at 0.1 m/s
+    ctrl.reset((0.0, 0.0, psi), ref)
+    ctrl.step(0.0, (0.0, 0.0, psi), ref)
+    return ctrl
+
+
+def test_surge_gate_scales_forward_surge_by_cos_squared():
+    """With room in the allocator, applied surge = demanded x cos(e_psi)^2 (gate n = 2);
+    the yaw target here is the LOS course atan2(0 + kb*0, 0.1 + kb*0.01) ~ 0."""
+    import math
+
+    from bsrtrack.thrusters import ThrusterParams
+    roomy = ThrusterParams(a=1.0, f_static=10.0, f_min=0.0, f_max=20.0)
+    psi = 1.2
+    on = _one_step(ADRCPlusConfig(surge_gate=2.0, speed_margin=0.0, sideslip=False), psi, roomy)
+    off = _one_step(ADRCPlusConfig(surge_gate=0.0, speed_margin=0.0, sideslip=False), psi, roomy)
+    tu_dem, _ = on.demanded_wrench
+    assert tu_dem > 0 and off.applied_wrench[0] == pytest.approx(tu_dem)
+    target = math.atan2(0.0, 0.1 + 0.1 * 0.01)
+    assert on.applied_wrench[0] == pytest.approx(tu_dem * math.cos(target - psi) ** 2, rel=1e-9)
+    assert on.scale < 1.0  # shaping is reported as saturation
+
+
+def test_yaw_priority_gives_yaw_the_whole_margin():
+    from bsrtrack.thrusters import ThrusterParams
+    ctrl = _one_step(ADRCPlusConfig(yaw_priority=True, surge_gate=0.0), 1.2, ThrusterParams())
+    tu, tr = ctrl.applied_wrench
+    assert abs(tr) == pytest.approx(0.11) and tu == pytest.approx(0.0, abs=1e-12)

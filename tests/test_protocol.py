@@ -89,3 +89,20 @@ def test_without_surge_shaping_adrc_plus_loses_the_tight_circle():
         b = simulate_batch(sc, idx, P.cell_overrides(sc, "circle-0.5", "mismatch", d, idx))
         lost[name] = P.distribution(b.metrics["ed_ss"], b.success)["lost"]
     assert lost["plain"] >= 0.02 and lost["shaped"] <= 0.005
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path,condition,max_lost,max_p99", [
+    ("straight", "mismatch", 0.0, 0.005), ("circle", "mismatch", 0.0, 0.005),
+    ("straight", "mismatch-paper-pose", 0.0, 0.005),
+    ("circle", "mismatch-paper-pose", 0.0, 0.005), ("circle-0.5", "mismatch", 0.005, None)])
+def test_adrc_plus_targets_over_1000_draws(path, condition, max_lost, max_p99):
+    """The issue's targets on the protocol's own 1,000 draws (never tuned on)."""
+    d = P.draws(1000)
+    idx = np.arange(1000)
+    sc = P.base_scenario(path, P.DESIGN[path], condition, P.controllers()["adrc-plus"])
+    b = simulate_batch(sc, idx, P.cell_overrides(sc, path, condition, d, idx))
+    dist = P.distribution(b.metrics["ed_ss"], b.success)
+    assert dist["lost"] <= max_lost
+    if max_p99 is not None:
+        assert dist["p99"] <= max_p99

@@ -20,6 +20,7 @@ from ..model import BSRParams
 from ..scenario import load_scenario
 
 PATHS = ("straight", "circle")
+LOST = 0.15  # [m] final-window e_d above which a run has lost the path
 PLANT_FIELDS = ("m11", "m22", "m33", "d11", "d22", "d33")
 
 #: (label, base preset stem, overrides): one option off at a time.
@@ -33,6 +34,14 @@ ABLATION = (
     ("ESOs fed commanded inputs (no anti-windup)", "adrc-plus-{p}",
      ["controller.eso_input=commanded"]),
     ("Euler ESO instead of ZOH", "adrc-plus-{p}", ["controller.eso=euler"]),
+    ("without the surge gate (forward surge despite heading error)", "adrc-plus-{p}",
+     ["controller.surge_gate=0"]),
+    ("without the speed margin (no cap above the reference speed)", "adrc-plus-{p}",
+     ["controller.speed_margin=0"]),
+    ("with yaw priority in the allocator instead of eq. 8's scaling", "adrc-plus-{p}",
+     ["controller.yaw_priority=true"]),
+    ("with the target-rate feed-forward (0.5 s filter)", "adrc-plus-{p}",
+     ["controller.target_rate=0.5"]),
     ("yaw gains of Table II (per degree)", "adrc-plus-{p}",
      ["controller.yaw.r0=200", "controller.yaw.kp=25", "controller.yaw.kd=10",
       "controller.yaw.wo=20", "controller.yaw.b0=16.55", "controller.yaw.units=deg"]),
@@ -56,12 +65,18 @@ def _summary(metrics):
 
 
 def run_ablation(seeds, progress=None):
+    """Each variant on the nominal plant, and its losses under random mismatch."""
     rows = []
+    over = mismatch_overrides(seeds)
     for label, base, overrides in ABLATION:
         row = {"reading": label.replace("{p}", "*")}
         for p in PATHS:
-            b = simulate_batch(load_scenario(base.format(p=p), overrides), seeds)
-            row[p] = _summary(b.metrics)
+            sc = load_scenario(base.format(p=p), overrides)
+            row[p] = _summary(simulate_batch(sc, seeds).metrics)
+            mis = simulate_batch(sc, seeds, over)
+            lost = ~mis.success | ~(mis.metrics["ed_ss"] <= LOST)
+            row[p]["mismatch_lost"] = float(lost.mean())
+            row[p]["mismatch_ed_max"] = float(np.nanmax(mis.metrics["ed_ss"]))
         rows.append(row)
         if progress:
             progress(f"  ablation: {row['reading']}")
@@ -136,6 +151,12 @@ def evaluate(out, seeds=20, nmpc=True, overwrite=False, progress=print):
     return result
 
 
+def _lost(cell):
+    if "mismatch_lost" not in cell:
+        return "n/a"
+    return f"{100 * cell['mismatch_lost']:.0f}% / {_mm(cell['mismatch_ed_max'])} mm"
+
+
 def _mm(x):
     return f"{1e3 * x:.2f}"
 
@@ -179,15 +200,19 @@ def render(r):
            f"{1e6 * r['nmpc_nominal']['circle']['solve_time_mean'] / 20:.0f} us per period."
            if "nmpc_nominal" in r else ""),
         "",
-        "## Ablation (one option off at a time; nominal plant)",
+        "## Ablation (one option changed at a time)",
+        "",
+        "Nominal plant: mean over the seeds; random mismatch (same draws as above): fraction "
+        f"of runs that lose the path (e_d > {LOST} m) and the worst e_d.",
         "",
         "| variant | straight e_d [mm] | straight max e_theta [rad] | straight settling [s] | "
-        "circle e_d [mm] | circle max e_theta [rad] | circle settling [s] |",
-        "|---|---|---|---|---|---|---|",
+        "straight lost / worst, mismatch | circle e_d [mm] | circle max e_theta [rad] | "
+        "circle settling [s] | circle lost / worst, mismatch |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for row in r["ablation"]:
         s, c = row["straight"], row["circle"]
         lines.append(f"| {row['reading']} | {_mm(s['ed_ss'])} | {s['etheta_ss_max']:.4f} | "
-                     f"{s['settling_time']:.1f} | {_mm(c['ed_ss'])} | {c['etheta_ss_max']:.4f} | "
-                     f"{c['settling_time']:.1f} |")
+                     f"{s['settling_time']:.1f} | {_lost(s)} | {_mm(c['ed_ss'])} | "
+                     f"{c['etheta_ss_max']:.4f} | {c['settling_time']:.1f} | {_lost(c)} |")
     return "\n".join(lines) + "\n"

@@ -86,17 +86,30 @@ NMPC_CELLS = tuple((p, "mismatch", 1.0) for p in ("straight", "circle")) + tuple
     for c in ("nominal", "mismatch"))
 
 
-def controllers():
-    """The compared controllers (name -> config), on the shipped presets' values."""
+def controllers(tuned=True):
+    """The compared controllers (name -> config).
+
+    ``tuned``: the ``tuned-<name>`` presets of the equal-budget search
+    (`bsrtrack.experiments.tuning`) where they ship; else the hand-set values
+    (the paper's framework in its LOS reading, ADRC+ and the baselines'
+    defaults).
+    """
     from ..baselines import PIDConfig, SMCConfig
     yaw = ChannelGains(r0=3.490658503988659, h0=0.5, kp=0.09, kd=0.6, wo=1.2, b0=0.25)
     xy = ChannelGains(b0=0.24)
-    return {
+    out = {
         "adrc": ADRCConfig(x=xy, y=xy, yaw=yaw, yaw_reference="los", los_gain=0.15),
         "adrc-plus": ADRCPlusConfig(),
         "pid": PIDConfig(),
         "smc": SMCConfig(),
     }
+    if tuned:
+        from ..scenario import list_scenarios, load_scenario
+        names = set(list_scenarios())
+        for name in out:
+            if f"tuned-{name}" in names:
+                out[name] = load_scenario(f"tuned-{name}").controller
+    return out
 
 
 def check_paths(paths, duration=DURATION):
