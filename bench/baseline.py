@@ -59,6 +59,11 @@ class Params:
         self.feedforward = sc.controller.feedforward
         self.sideslip = sc.controller.sideslip
         self.yaw_ff = sc.controller.yaw_feedforward
+        self.gate = sc.controller.surge_gate
+        self.speed_margin = sc.controller.speed_margin
+        self.yaw_priority = sc.controller.yaw_priority
+        if sc.controller.target_rate > 0:
+            raise NotImplementedError("the baseline does not implement target_rate")
         self.channels = []
         for g in (sc.controller.x, sc.controller.y, sc.controller.yaw):
             k = deg if g.units == "deg" else 1.0
@@ -162,8 +167,17 @@ def controller_step(P, s, pose, ref):
         tr = _channel(P, s, 2, s[16], True)
     c, sn = math.cos(psi), math.sin(psi)
     tu = tx * c + ty * sn
-    p, q = 0.25 * tu, 0.25 * tr / P.a
     margin = min(P.fmax - P.fs, P.fs - P.fmin)
+    # ADRC+ surge shaping: gate on the heading error, cap above the reference speed.
+    if tu > 0 and P.gate > 0:
+        tu *= max(math.cos(wrap(r - s[18])), 0.0) ** P.gate
+    if tu > 0 and P.speed_margin > 0 and s[3] * c + s[8] * sn > math.hypot(ref[2], ref[3]) + P.speed_margin:
+        tu = 0.0
+    if P.yaw_priority:
+        tr = min(max(tr, -4 * margin * P.a), 4 * margin * P.a)
+        room = 4 * margin - abs(tr) / P.a
+        tu = min(max(tu, -room), room)
+    p, q = 0.25 * tu, 0.25 * tr / P.a
     need = abs(p) + abs(q)
     if need > margin:
         p *= margin / need

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from bsrtrack import list_scenarios, load_scenario, simulate
+from bsrtrack.controller import ADRCConfig
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 import baseline  # noqa: E402
@@ -15,6 +16,8 @@ import baseline  # noqa: E402
 @pytest.mark.parametrize("name", list_scenarios())
 def test_kernels_match_plain_python_closed_loop(name):
     sc = load_scenario(name, ["simulation.duration=40"])
+    if not isinstance(sc.controller, ADRCConfig):
+        pytest.skip("the plain-Python loop implements the ADRC family only")
     states = np.array(baseline.simulate(sc, seed=4))
     res = simulate(sc, seed=4)
     assert states.shape == res.trace[:, 1:7].shape

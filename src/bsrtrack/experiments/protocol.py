@@ -80,9 +80,9 @@ CONDITIONS = ("nominal", "mismatch", "current", "camera", "mismatch-paper-pose")
 PAPER_POSE_PATHS = ("straight", "circle")  # where the paper gives start poses
 
 #: Cells the NMPC runs (path, condition, share of ``nmpc_draws``): the targets'
-#: cells get all of them, the held-out headline cells a fifth (time budget).
+#: cells get all of them, the held-out headline cells 30% (time budget).
 NMPC_CELLS = tuple((p, "mismatch", 1.0) for p in ("straight", "circle")) + tuple(
-    (p, c, 0.2) for p in ("figure-eight-1.0", "sinusoid-0.5", "spline-a")
+    (p, c, 0.3) for p in ("figure-eight-1.0", "sinusoid-0.5", "spline-a")
     for c in ("nominal", "mismatch"))
 
 
@@ -355,7 +355,7 @@ NMPC_ABLATION = (
 )
 
 
-def nmpc_ablation(out, n=10, workers=2, progress=print, overwrite=False):
+def nmpc_ablation(out, n=10, workers=2, progress=print, overwrite=False, variants=None):
     """Each NMPC ingredient's effect under random mismatch on the design straight and
     circle (``n`` draws each, drawn poses); writes NMPC_ABLATION.md and .json."""
     from ..nmpc import NMPCConfig
@@ -363,7 +363,7 @@ def nmpc_ablation(out, n=10, workers=2, progress=print, overwrite=False):
     paths = {p: DESIGN[p] for p in ("straight", "circle")}
     d = draws(n)
     rows = []
-    for label, opts in NMPC_ABLATION:
+    for label, opts in NMPC_ABLATION if variants is None else [NMPC_ABLATION[i] for i in variants]:
         t0 = time.perf_counter()
         res = run_nmpc(paths, n, d, NMPCConfig(**opts), workers,
                        cells=[(p, "mismatch", 1.0) for p in paths])
@@ -401,7 +401,7 @@ def add_arguments(parser):
     parser.add_argument("--draws", type=int, default=1000,
                         help="draws per cell for the compiled controllers (default 1000)")
     parser.add_argument("--nmpc-draws", type=int, default=100,
-                        help="NMPC draws on its target cells (a fifth on held-out cells)")
+                        help="NMPC draws on its target cells (30%% of them on held-out cells)")
     parser.add_argument("--no-nmpc", action="store_true", help="skip the NMPC (no CasADi)")
     parser.add_argument("--held-out-only", action="store_true", help="only the held-out paths")
     parser.add_argument("--nmpc-ablation", action="store_true",
