@@ -263,18 +263,42 @@ def evaluate(out, draws_n=1000, nmpc_draws=100, nmpc=True, held_out_only=False, 
                           "failures": int(st[:, 3].sum()), "solves": int(st[:, 4].sum())}
     elapsed = time.perf_counter() - t_start
     table = {"|".join(k): distribution(*v) for k, v in results.items()}
+    pooled = pool(results, paths)
     summary = {"draws": draws_n, "nmpc_draws": nmpc_draws if nmpc else 0, "lost_threshold_m": LOST,
                "duration_s": DURATION, "window_s": WINDOW, "elapsed_s": elapsed,
                "compiled_s": t_compiled, "design": list(DESIGN), "held_out": list(HELD_OUT),
-               "cells": table, "nmpc_solve": {"|".join(k): v for k, v in solve.items()}}
+               "cells": table, "pooled": pooled,
+               "nmpc_solve": {"|".join(k): v for k, v in solve.items()}}
     atomic_write_text(out / "protocol.json", json.dumps(summary, indent=1) + "\n")
     np.savez_compressed(out / "draws.npz", **{"|".join(k): np.asarray(v[0], dtype=float)
-                                              for k, v in results.items()})
+                                              for k, v in results.items()},
+                        **{"ok|" + "|".join(k): np.asarray(v[1], dtype=bool)
+                           for k, v in results.items()})
     atomic_write_text(out / "PROTOCOL.md", render(summary))
     _ecdf(out, results, paths)
     if progress:
         progress(f"wrote {out / 'PROTOCOL.md'} in {elapsed:.0f} s")
     return summary
+
+
+def pool(results, paths):
+    """Distributions over all draws of all paths of each set, per controller and condition.
+
+    Only the paths a controller ran count (the NMPC runs a subset), and the
+    number of runs pooled is part of each entry.
+    """
+    out = {}
+    for set_name, names in (("held-out", HELD_OUT), ("design", DESIGN)):
+        for c in sorted({k[0] for k in results}):
+            for cond in CONDITIONS:
+                keys = [(c, p, cond) for p in names if p in paths and (c, p, cond) in results]
+                if not keys:
+                    continue
+                ed = np.concatenate([np.asarray(results[k][0], dtype=float) for k in keys])
+                ok = np.concatenate([np.asarray(results[k][1], dtype=bool) for k in keys])
+                out[f"{set_name}|{c}|{cond}"] = {**distribution(ed, ok),
+                                                 "paths": [k[1] for k in keys]}
+    return out
 
 
 def _fmt(v):
@@ -288,6 +312,19 @@ def render(s):
              f"the NMPC (only on its cells); {s['duration_s']:g} s runs, e_d is the mean over the "
              f"final {s['window_s']:g} s; lost: e_d > {s['lost_threshold_m']} m or diverged. "
              f"Generated in {s['elapsed_s']:.0f} s ({s['compiled_s']:.0f} s compiled).", ""]
+    pooled = s.get("pooled", {})
+    for set_name in ("held-out", "design"):
+        lines += [f"## {set_name.capitalize()} paths pooled: median / p99 / max [mm], lost", "",
+                  "| controller | " + " | ".join(CONDITIONS) + " |",
+                  "|---|" + "---|" * len(CONDITIONS)]
+        for c in sorted({k.split("|")[1] for k in pooled if k.startswith(set_name + "|")}):
+            row = []
+            for cond in CONDITIONS:
+                v = pooled.get(f"{set_name}|{c}|{cond}")
+                row.append("" if v is None else f"{_fmt(v['median'])} / {_fmt(v['p99'])} / "
+                           f"{_fmt(v['max'])}, {100 * v['lost']:.1f}% (n={v['n']})")
+            lines.append(f"| {c} | " + " | ".join(row) + " |")
+        lines.append("")
     for set_name, names in (("Held-out paths", s["held_out"]), ("Design paths", s["design"])):
         lines += [f"## {set_name}", "",
                   "| path | condition | controller | n | median [mm] | p95 [mm] | p99 [mm] | "
