@@ -138,6 +138,21 @@ def _run_python_seed(args):
     return met, res.trace[:, cols], res.success
 
 
+def run_in_processes(fn, jobs, workers=2, progress=None, label=""):
+    """``[fn(job) for job in jobs]`` on ``workers`` forked processes, in order,
+    with a progress line every tenth of the jobs."""
+    import multiprocessing
+    t0 = time.perf_counter()
+    ctx = multiprocessing.get_context("fork") if hasattr(os, "fork") else None
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        outs = []
+        for j, o in enumerate(pool.map(fn, jobs, chunksize=1), 1):
+            outs.append(o)
+            if progress and (j % max(len(jobs) // 10, 1) == 0 or j == len(jobs)):
+                progress(f"  {label}{j}/{len(jobs)} ({time.perf_counter() - t0:.0f} s)")
+    return outs
+
+
 def run_cell_compiled(sc, seeds, decimate):
     from ..batch import simulate_batch
     batch = simulate_batch(sc, np.arange(seeds), keep="decimated", decimate=decimate)
@@ -172,15 +187,7 @@ def run_compare(cfg, out, overwrite=False, progress=print, workers=None):
         args = [(sc, seed, cfg.decimate) for _, sc in python_jobs for seed in range(cfg.seeds)]
         if progress:
             progress(f"{len(args)} runs of uncompiled controllers on {workers} processes...")
-        t0 = time.perf_counter()
-        import multiprocessing
-        ctx = multiprocessing.get_context("fork") if hasattr(os, "fork") else None
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-            outs = []
-            for j, o in enumerate(pool.map(_run_python_seed, args, chunksize=1), 1):
-                outs.append(o)
-                if progress and (j % max(len(args) // 10, 1) == 0 or j == len(args)):
-                    progress(f"  {j}/{len(args)} ({time.perf_counter() - t0:.0f} s)")
+        outs = run_in_processes(_run_python_seed, args, workers, progress)
         for n, (key, _) in enumerate(python_jobs):
             chunk = outs[n * cfg.seeds:(n + 1) * cfg.seeds]
             met = {k: np.array([c[0][k] if c[0][k] is not None else np.nan for c in chunk],

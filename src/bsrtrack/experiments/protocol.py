@@ -29,10 +29,7 @@ processes, on fewer draws (``nmpc_draws``) and only on ``NMPC_CELLS``.
 import dataclasses
 import json
 import math
-import multiprocessing
-import os
 import time
-from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
@@ -43,6 +40,7 @@ from ..io import atomic_savefig, atomic_write_text, prepare_out_dir
 from ..model import BSRParams
 from ..scenario import load_scenario
 from ..trajectories import Circle, FigureEight, Sinusoid, Straight, Waypoints, check_feasible
+from .compare import run_in_processes
 
 LOST = 0.15  # [m] final-window mean e_d above which a run has lost the path
 PLANT_FIELDS = ("m11", "m22", "m33", "d11", "d22", "d33")
@@ -227,14 +225,7 @@ def run_nmpc(paths, n, d, config=None, workers=2, progress=None, cells=None):
                 s = _replace_path(s, k.split("."), v[i], k)
             jobs.append((s, i))
         keys.append((p, c, len(jobs) - m, len(jobs)))
-    t0 = time.perf_counter()
-    ctx = multiprocessing.get_context("fork") if hasattr(os, "fork") else None
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        res = []
-        for j, r in enumerate(pool.map(_nmpc_job, jobs, chunksize=1), 1):
-            res.append(r)
-            if progress and j % max(len(jobs) // 10, 1) == 0:
-                progress(f"  nmpc: {j}/{len(jobs)} runs ({time.perf_counter() - t0:.0f} s)")
+    res = run_in_processes(_nmpc_job, jobs, workers, progress, "nmpc: ")
     out = {}
     for p, c, lo, hi in keys:
         chunk = np.array(res[lo:hi], dtype=float)
