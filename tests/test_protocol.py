@@ -20,9 +20,10 @@ def test_distribution_by_hand():
     assert d["lost"] == pytest.approx(2 / 5) and d["diverged"] == pytest.approx(1 / 5)
 
 
-def test_draws_are_independent_of_their_number():
-    a, b = P.draws(10), P.draws(1000)
-    np.testing.assert_array_equal(a["factors"], b["factors"][:10])
+def test_draws_are_deterministic_and_span_both_directions():
+    a, b = P.draws(1000), P.draws(1000)
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k])
     f = b["factors"]
     assert f.min() >= 0.5 and f.max() <= 1.5
     assert ((f[:, 0] > f[:, 1]).mean() > 0.4)  # m11 > m22 in about half the draws
@@ -48,20 +49,26 @@ def test_cell_overrides():
     np.testing.assert_allclose(np.hypot(*cur["disturbance.current.velocity"].T), 0.03)
 
 
-def test_short_protocol_run(tmp_path, monkeypatch):
+def test_short_protocol_run_in_two_parts(tmp_path, monkeypatch):
     monkeypatch.setattr(P, "DESIGN", {"straight": P.DESIGN["straight"]})
     monkeypatch.setattr(P, "HELD_OUT", {"figure-eight-1.0": P.HELD_OUT["figure-eight-1.0"]})
     monkeypatch.setattr(P, "DURATION", 40.0)
     monkeypatch.setattr(P, "WINDOW", 10.0)
-    s = P.evaluate(tmp_path / "p", draws_n=8, nmpc=False, progress=None)
-    saved = json.loads((tmp_path / "p" / "protocol.json").read_text())
-    assert saved["cells"] == s["cells"]
+    a = P.evaluate(tmp_path / "a", draws_n=8, nmpc=False, paths="design", progress=None)
+    b = P.evaluate(tmp_path / "b", draws_n=8, nmpc=False, paths="held-out", progress=None)
+    s = P.merge(tmp_path / "a", tmp_path / "b", progress=None)
+    assert s["cells"] == {**a["cells"], **b["cells"]}
+    saved = json.loads((tmp_path / "a" / "protocol.json").read_text())
+    assert saved["cells"] == s["cells"] and "held-out|adrc-plus|camera" in saved["pooled"]
     assert "adrc-plus|figure-eight-1.0|camera" in s["cells"]
     assert "adrc-plus|straight|mismatch-paper-pose" in s["cells"]
     assert "figure-eight-1.0|mismatch-paper-pose" not in " ".join(s["cells"])
-    text = (tmp_path / "p" / "PROTOCOL.md").read_text()
-    assert text.index("## Held-out") < text.index("## Design")
-    assert (tmp_path / "p" / "ecdf-held-out.png").stat().st_size > 0
+    text = (tmp_path / "a" / "PROTOCOL.md").read_text()
+    assert text.index("## Held-out paths pooled") < text.index("## Design paths pooled")
+    assert (tmp_path / "a" / "ecdf-held-out.png").stat().st_size > 0
+    with pytest.raises(ConfigError, match="different draw sets"):
+        P.evaluate(tmp_path / "c", draws_n=4, nmpc=False, paths="held-out", progress=None)
+        P.merge(tmp_path / "a", tmp_path / "c", progress=None)
 
 
 @pytest.mark.parametrize("path", ["straight", "circle"])

@@ -233,15 +233,53 @@ def run_nmpc(paths, n, d, config=None, workers=2, progress=None, cells=None):
     return out
 
 
-def evaluate(out, draws_n=1000, nmpc_draws=100, nmpc=True, held_out_only=False, overwrite=False,
-             progress=print, workers=2):
-    """Run the protocol; writes protocol.json, PROTOCOL.md, draws.npz and ECDF figures."""
+def merge(out, other, progress=print):
+    """Add the cells of the protocol run in folder ``other`` (for instance the NMPC,
+    run separately on the same draws) to the run in ``out``; rewrites its files."""
+    from pathlib import Path
+    out, other = Path(out), Path(other)
+    summary = json.loads((out / "protocol.json").read_text())
+    extra = json.loads((other / "protocol.json").read_text())
+    if extra["draws"] != summary["draws"]:
+        raise ConfigError(f"{other} used {extra['draws']} draws, {out} {summary['draws']}: "
+                          "cells of different draw sets cannot be merged")
+    results = {}
+    for folder in (out, other):
+        with np.load(folder / "draws.npz") as z:
+            for k in z.files:
+                if not k.startswith("ok|"):
+                    results[tuple(k.split("|"))] = (z[k], z["ok|" + k])
+    paths = {p: t for p, t in {**DESIGN, **HELD_OUT}.items()
+             if p in summary["design"] + summary["held_out"]}
+    summary["cells"] = {"|".join(k): distribution(*v) for k, v in results.items()}
+    summary["pooled"] = pool(results, paths)
+    summary["nmpc_solve"].update(extra["nmpc_solve"])
+    summary["nmpc_draws"] = max(summary["nmpc_draws"], extra["nmpc_draws"])
+    summary["elapsed_s"] += extra["elapsed_s"]
+    summary["merged_from"] = str(other)
+    atomic_write_text(out / "protocol.json", json.dumps(summary, indent=1) + "\n")
+    np.savez_compressed(out / "draws.npz", **{"|".join(k): v[0] for k, v in results.items()},
+                        **{"ok|" + "|".join(k): v[1] for k, v in results.items()})
+    atomic_write_text(out / "PROTOCOL.md", render(summary))
+    _ecdf(out, results, paths)
+    if progress:
+        progress(f"merged {other} into {out}")
+    return summary
+
+
+def evaluate(out, draws_n=1000, nmpc_draws=100, nmpc=True, paths="all", overwrite=False,
+             progress=print, workers=2, compiled=True):
+    """Run the protocol; writes protocol.json, PROTOCOL.md, draws.npz and ECDF figures.
+
+    ``paths``: "all", "design" or "held-out".  ``compiled=False`` runs the
+    NMPC only (to `merge` into a run of the compiled controllers).
+    """
     out = prepare_out_dir(out, overwrite, "protocol.json")
     t_start = time.perf_counter()
-    paths = dict(HELD_OUT) if held_out_only else {**DESIGN, **HELD_OUT}
+    paths = {"all": {**DESIGN, **HELD_OUT}, "design": dict(DESIGN), "held-out": dict(HELD_OUT)}[paths]
     check_paths(paths)
     d = draws(draws_n)
-    results = run_compiled(paths, draws_n, d, progress)
+    results = run_compiled(paths, draws_n, d, progress) if compiled else {}
     t_compiled = time.perf_counter() - t_start
     solve = {}
     if nmpc and nmpc_draws:
@@ -431,9 +469,15 @@ def add_arguments(parser):
     parser.add_argument("--nmpc-draws", type=int, default=100,
                         help="NMPC draws on its target cells (30%% of them on held-out cells)")
     parser.add_argument("--no-nmpc", action="store_true", help="skip the NMPC (no CasADi)")
-    parser.add_argument("--held-out-only", action="store_true", help="only the held-out paths")
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument("--held-out-only", action="store_true", help="only the held-out paths")
+    group.add_argument("--design-only", action="store_true", help="only the design paths")
     parser.add_argument("--nmpc-ablation", action="store_true",
                         help="instead: the NMPC ingredients' ablation (--nmpc-draws per path)")
+    parser.add_argument("--nmpc-only", action="store_true",
+                        help="only the NMPC cells (to --merge into a run of the others)")
+    parser.add_argument("--merge", metavar="DIR",
+                        help="instead: add the cells of the run in DIR to the run in --out")
     parser.add_argument("--workers", type=int, default=2, help="NMPC worker processes")
     parser.add_argument("--overwrite", action="store_true", help="replace earlier results in --out")
 
@@ -447,9 +491,13 @@ def run_from_args(args, progress=print, notice=None):
         raise ConfigError(f"--nmpc-draws must be >= 0, got {args.nmpc_draws}")
     if notice:
         notice()
+    if args.merge:
+        merge(args.out, args.merge, progress)
+        return 0
     if args.nmpc_ablation:
         nmpc_ablation(args.out, max(args.nmpc_draws, 1), args.workers, progress, args.overwrite)
         return 0
-    evaluate(args.out, args.draws, args.nmpc_draws, not args.no_nmpc, args.held_out_only,
-             args.overwrite, progress, args.workers)
+    paths = "held-out" if args.held_out_only else ("design" if args.design_only else "all")
+    evaluate(args.out, args.draws, args.nmpc_draws, not args.no_nmpc, paths, args.overwrite,
+             progress, args.workers, compiled=not args.nmpc_only)
     return 0
