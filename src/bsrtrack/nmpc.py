@@ -235,6 +235,8 @@ def _build_solver(cfg, thr, m):
         if cfg.qpsol == "qrqp":
             opts["qpsol_options"].update({"print_iter": False, "print_header": False,
                                           "print_info": False})
+        elif cfg.qpsol == "osqp":
+            opts["qpsol_options"]["osqp"] = {"verbose": False}
         solver = ca.nlpsol("nmpc", "sqpmethod", nlp, opts)
     stage = np.concatenate([np.full(NX, -np.inf), np.full(NU, thr.f_min)])
     lbw = np.concatenate([np.tile(stage, N), np.full(NX, -np.inf)])
