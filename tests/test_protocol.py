@@ -36,6 +36,12 @@ def test_design_and_held_out_are_disjoint_and_feasible():
         P.check_paths({"spin": Circle(radius=0.3, omega=0.5)})
 
 
+def test_cli_mistakes_exit_2(tmp_path):
+    from bsrtrack.cli import main
+    assert main(["protocol", "--draws", "0", "--out", str(tmp_path / "x")]) == 2
+    assert main(["protocol", "--merge", str(tmp_path / "none"), "--out", str(tmp_path)]) == 2
+
+
 def test_cell_overrides():
     d = P.draws(4)
     sc = P.base_scenario("circle", P.DESIGN["circle"], "mismatch", P.controllers()["adrc-plus"])

@@ -238,6 +238,9 @@ def merge(out, other, progress=print):
     run separately on the same draws) to the run in ``out``; rewrites its files."""
     from pathlib import Path
     out, other = Path(out), Path(other)
+    for folder in (out, other):
+        if not (folder / "protocol.json").is_file():
+            raise ConfigError(f"{folder} holds no protocol run (no protocol.json)")
     summary = json.loads((out / "protocol.json").read_text())
     extra = json.loads((other / "protocol.json").read_text())
     if extra["draws"] != summary["draws"]:
