@@ -26,7 +26,7 @@ def main(n=1000):
     for label, sets in (("without surge shaping", PLAIN), ("with surge shaping (default)", [])):
         b = bt.simulate_batch(bt.load_scenario("adrc-plus-circle", SETS + sets), n, over)
         ed = b.metrics["ed_ss"]
-        lost = ~b.success | ~(ed <= 0.15)
+        lost = (b.status != "tracking") & (b.status != "lost") | ~(ed <= 0.15)
         m11, m22, d22 = (over[f"plant.{k}"] for k in ("m11", "m22", "d22"))
         line = f"{label}: lost {lost.sum()} of {n} ({100 * lost.mean():.1f}%)"
         if lost.any():

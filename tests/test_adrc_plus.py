@@ -72,7 +72,7 @@ def test_compute_and_report():
 def _one_step(cfg, psi, thrusters):
     from bsrtrack.controller import ADRCController
     ctrl = ADRCController(cfg, thrusters, period=0.02)
-    ref = (0.01, 0.0, 0.1, 0.0)  # 1 cm ahead along +x, moving at 0.1 m/s
+    ref = (0.01, 0.0, 0.1, 0.0, 0.0, 0.0)  # 1 cm ahead along +x, moving at 0.1 m/s
     ctrl.reset((0.0, 0.0, psi), ref)
     ctrl.step(0.0, (0.0, 0.0, psi), ref)
     return ctrl

@@ -49,12 +49,13 @@ def test_failed_solves_fall_back_and_are_counted():
     ctrl = NMPCConfig(horizon=4.0, dt=0.8).make(sc.thrusters, 0.02, sc.plant, sc.trajectory)
     ctrl.reset((-1.0, -2.0, 0.785), None)
     f_good = ctrl.step(0.0, (-1.0, -2.0, 0.785), None)  # a real solve: a plan exists
-    assert ctrl.failures == 0 and ctrl._plan is not None
+    assert ctrl.failed_solves == 0 and ctrl._plan is not None
     ctrl.solver = _FailingSolver(len(ctrl.lbw))
     for k in range(1, 21):
         f = ctrl.step(0.02 * k, (-1.0, -2.0, 0.785), None)
-    assert ctrl.failures == 2  # solves at k = 10 and 20
+    assert ctrl.failed_solves == 2  # solves at k = 10 and 20
     assert ctrl.solve_status["Infeasible_Problem_Detected"] == 2
+    assert ctrl.failed_statuses == ["Infeasible_Problem_Detected"] * 2
     assert np.isfinite(f).all()
     # Still inside the first 0.8 s interval: the last good plan's first forces.
     np.testing.assert_allclose(f, f_good)
@@ -87,5 +88,5 @@ def test_short_closed_loop_tracks_and_reports_solves():
     res = simulate(sc, record_every=0)
     m = res.metrics
     assert res.success and m["ed_ss"] < 0.02
-    assert m["solves"] == 150 and m["solve_failures"] == 0
+    assert m["solves"] == 150 and m["nmpc_failed_solves"] == 0
     assert 0 < m["solve_time_p50"] <= m["solve_time_p95"] <= m["solve_time_max"]

@@ -84,7 +84,7 @@ def test_adrc_plus_keeps_the_path_under_random_mismatch(path):
     idx = np.arange(60)
     sc = P.base_scenario(path, P.DESIGN[path], "mismatch", P.controllers()["adrc-plus"])
     b = simulate_batch(sc, idx, P.cell_overrides(sc, path, "mismatch", d, idx))
-    dist = P.distribution(b.metrics["ed_ss"], b.success)
+    dist = P.distribution(b.metrics["ed_ss"], P.completed(b.status))
     assert dist["lost"] == 0.0 and dist["max"] < 0.01
 
 
@@ -100,7 +100,7 @@ def test_without_surge_shaping_adrc_plus_loses_the_tight_circle():
                                                                     speed_margin=0.0))):
         sc = P.base_scenario("circle-0.5", P.DESIGN["circle-0.5"], "mismatch", c)
         b = simulate_batch(sc, idx, P.cell_overrides(sc, "circle-0.5", "mismatch", d, idx))
-        lost[name] = P.distribution(b.metrics["ed_ss"], b.success)["lost"]
+        lost[name] = P.distribution(b.metrics["ed_ss"], P.completed(b.status))["lost"]
     assert lost["plain"] >= 0.02 and lost["shaped"] <= 0.005
 
 
@@ -115,7 +115,7 @@ def test_adrc_plus_targets_over_1000_draws(path, condition, max_lost, max_p99):
     idx = np.arange(1000)
     sc = P.base_scenario(path, P.DESIGN[path], condition, P.controllers()["adrc-plus"])
     b = simulate_batch(sc, idx, P.cell_overrides(sc, path, condition, d, idx))
-    dist = P.distribution(b.metrics["ed_ss"], b.success)
+    dist = P.distribution(b.metrics["ed_ss"], P.completed(b.status))
     assert dist["lost"] <= max_lost
     if max_p99 is not None:
         assert dist["p99"] <= max_p99

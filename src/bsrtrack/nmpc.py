@@ -30,7 +30,8 @@ contribution can be measured (``bsrtrack.experiments.protocol`` ablates them):
 Every solve's return status is checked and counted (``solve_status``).  A
 failed solve is not applied: the controller falls back to the last
 successful plan, advanced to the current time (``f_static`` if there is
-none), and counts it in ``failures``.  Wall time of every solve is kept in
+none), counts it in ``failed_solves`` (the metric ``nmpc_failed_solves``)
+and keeps its status in ``failed_statuses``.  Wall time of every solve is kept in
 ``solve_times``.
 """
 
@@ -40,11 +41,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._validate import choice, nonnegative, positive
+from ._validate import choice, fail, integer, nonnegative, positive
 from .errors import BsrtrackError, ConfigError
 from .kernels.guidance import filtered_rate
-from .kernels.reference import VXR, VYR, XR, YR
-from .kernels.tracking import (
+from .kernels.outputs import (
     N_CTRL_OUT,
     O_PSI_D,
     O_SCALE,
@@ -53,6 +53,7 @@ from .kernels.tracking import (
     O_TAU_U,
     O_TAU_U_DEM,
 )
+from .kernels.reference import VXR, VYR, XR, YR
 from .model import BSRParams
 from .thrusters import ThrusterParams
 
@@ -131,16 +132,14 @@ class NMPCConfig:
         choice(self, "estimator", ESTIMATORS)
         choice(self, "solver", SOLVERS)
         for name in ("substeps", "resolve_every", "max_iter"):
-            v = getattr(self, name)
-            if not isinstance(v, int) or v < 1:
-                raise ConfigError(f"controller.{name} must be an integer >= 1, got {v!r}")
+            integer(self, name, 1, 10_000)
         for name in ("ekf_pose_std", "ekf_force_std", "ekf_dist_rate"):
             v = getattr(self, name)
             if len(v) != 3 or not all(isinstance(x, (int, float)) and x > 0 for x in v):
-                raise ConfigError(f"controller.{name} must be 3 numbers > 0, got {v!r}")
+                fail(self, name, "must be 3 numbers > 0", v)
             object.__setattr__(self, name, tuple(float(x) for x in v))
         if self.horizon < self.dt:
-            raise ConfigError(f"controller.horizon ({self.horizon} s) must be >= dt ({self.dt} s)")
+            fail(self, "horizon", f"must be >= dt ({self.dt} s)", self.horizon)
 
     @property
     def intervals(self):
@@ -307,7 +306,8 @@ class NMPCController:
     """The NMPC baseline with the common controller interface (see `NMPCConfig`).
 
     Attributes after a run: ``solve_times`` [s] per solve, ``solve_status``
-    (a count per return status), ``failures`` (solves not applied),
+    (a count per return status), ``failed_solves`` and ``failed_statuses``
+    (solves not applied),
     ``compute_time`` [s] spent in ``step``.
     """
 
@@ -339,7 +339,8 @@ class NMPCController:
         self._plan = None  # (time of node 0, forces per interval) of the last good solve
         self.solve_times = []
         self.solve_status = {}
-        self.failures = 0
+        self.failed_solves = 0
+        self.failed_statuses = []
         self.compute_time = 0.0
 
     def _estimate(self, pose):
@@ -400,7 +401,8 @@ class NMPCController:
             U = np.vstack([w[j * (NX + NU) + NX:(j + 1) * (NX + NU)] for j in range(self.N)])
             self._plan = (t, U)
         else:
-            self.failures += 1
+            self.failed_solves += 1
+            self.failed_statuses.append(status)
             self._lam_x = self._lam_g = None
         self._forces = self._planned_forces(t)
 

@@ -160,8 +160,18 @@ def cell_overrides(sc, path, condition, d, idx):
     return over
 
 
+def completed(status):
+    """Runs that ended normally (status "tracking" or "lost"), not diverged or failed."""
+    status = np.asarray(status)
+    return (status == "tracking") | (status == "lost")
+
+
 def distribution(ed, ok):
-    """Median, p95, p99, max [m] of final-window e_d, fraction lost and diverged."""
+    """Median, p95, p99, max [m] of final-window e_d, fraction lost and diverged.
+
+    ``ok``: the runs that completed (`completed`); the others count as lost
+    and as diverged (which includes failed).
+    """
     ed = np.asarray(ed, dtype=float)
     ok = np.asarray(ok, dtype=bool)
     lost = ~ok | ~(ed <= LOST)
@@ -189,7 +199,7 @@ def run_compiled(paths, n, d, progress=None):
         for p, c in cells(paths):
             sc = base_scenario(p, paths[p], c, cfg)
             b = simulate_batch(sc, idx, cell_overrides(sc, p, c, d, idx))
-            out[(cname, p, c)] = (b.metrics["ed_ss"], b.success)
+            out[(cname, p, c)] = (b.metrics["ed_ss"], completed(b.status))
         if progress:
             progress(f"  {cname}: {n} draws x {len(list(cells(paths)))} cells "
                      f"({time.perf_counter() - t0:.0f} s)")
@@ -201,9 +211,9 @@ def _nmpc_job(args):
     sc, seed = args
     res = simulate(sc, seed=seed, record_every=0)
     m = res.metrics
-    return (m["ed_ss"] if m["ed_ss"] is not None else float("nan"), res.success,
+    return (m["ed_ss"] if m["ed_ss"] is not None else float("nan"), bool(completed(res.status)),
             m.get("solve_time_p50", np.nan), m.get("solve_time_p95", np.nan),
-            m.get("solve_time_max", np.nan), m.get("solve_failures", 0), m.get("solves", 0))
+            m.get("solve_time_max", np.nan), m.get("nmpc_failed_solves", 0), m.get("solves", 0))
 
 
 def run_nmpc(paths, n, d, config=None, workers=2, progress=None, cells=None):

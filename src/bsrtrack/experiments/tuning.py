@@ -65,7 +65,7 @@ def score(cfg, draws_n, d):
         sc = P.base_scenario(p, P.DESIGN[p], "mismatch", cfg)
         b = simulate_batch(sc, idx, P.cell_overrides(sc, p, "mismatch", d, idx))
         ed = np.asarray(b.metrics["ed_ss"], dtype=float)
-        bad = ~b.success | ~(ed <= P.LOST)
+        bad = ~P.completed(b.status) | ~(ed <= P.LOST)
         costs.append(np.where(bad, 2 * P.LOST, np.minimum(ed, P.LOST)))
         lost.append(bad)
     return float(np.mean(costs)), float(np.mean(lost))

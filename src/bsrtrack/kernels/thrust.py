@@ -5,10 +5,15 @@ Allocator parameter vector ``q`` (see ``bsrtrack.thrusters.ThrusterParams``)::
     q = [a, f_static, f_min, f_max]   [m, N, N, N]
 """
 
+import math
+
 from numba import njit
 
-A_ARM, F_STATIC, F_MIN, F_MAX = range(4)
-N_THRUST = 4
+from .layout import Layout
+
+THRUSTERS = Layout("thrusters", "a f_static f_min f_max")
+A_ARM, F_STATIC, F_MIN, F_MAX = THRUSTERS.at("a f_static f_min f_max")
+N_THRUST = THRUSTERS.size
 
 
 @njit(cache=True, error_model="numpy")
@@ -44,8 +49,24 @@ def allocate_kernel(tau_u, tau_r, q, forces):
     scale = 1.0
     if need > margin:
         scale = margin / need
-        p *= scale
-        s *= scale
+        if math.isinf(need):
+            # An infinite or overflowing demand: saturate along its direction
+            # (found at a scale where it is finite; an infinite component
+            # takes the whole margin).
+            if not (math.isinf(tau_u) or math.isinf(tau_r)):
+                p = 0.25 * (tau_u * 2.0**-600)
+                s = 0.25 * (tau_r * 2.0**-600) / a
+            if math.isinf(p) or math.isinf(s):
+                p = math.copysign(1.0, p) if math.isinf(p) else 0.0
+                s = math.copysign(1.0, s) if math.isinf(s) else 0.0
+            big = max(abs(p), abs(s))
+            p, s = p / big, s / big
+            shrink = margin / (abs(p) + abs(s))
+            p *= shrink
+            s *= shrink
+        else:
+            p *= scale
+            s *= scale
     forces[0] = fs - p - s
     forces[1] = fs + p + s
     forces[2] = fs + p - s
