@@ -51,6 +51,8 @@ __all__ = ["Scenario", "SimulationConfig", "InitialState", "load_scenario",
 MAX_SUBSTEPS = 10_000
 MAX_STEPS = 2**31 - 1
 MAX_SEED = 2**63 - 1
+#: Longest scenario name (a label in titles and default folder names).
+MAX_NAME = 100
 
 
 @dataclass(frozen=True)
@@ -160,6 +162,11 @@ class Scenario:
     controller: typing.Any = field(default_factory=ADRCConfig)
 
     def __post_init__(self):
+        # The name is a label (report titles, default folder name), never a path.
+        name = self.name
+        if not isinstance(name, str) or not 1 <= len(name) <= MAX_NAME or not name.isprintable():
+            raise ConfigError(f"name must be 1 to {MAX_NAME} printable characters, got "
+                              f"{show(name, 40)}")
         # Rules that tie sections together (the sections check themselves).
         # Messages name full key paths: they are not rewritten.
         check_camera_rate(self.camera.rate, self.simulation.control_rate)
@@ -179,6 +186,12 @@ class Scenario:
         if out["model"] is None:
             del out["model"]
         return out
+
+    def to_toml(self):
+        """The fully resolved scenario as TOML text that `load_scenario` reads back
+        to an equal scenario (floats written to the last bit)."""
+        from ._toml import dumps
+        return dumps(self.to_dict())
 
 
 def _plain(obj):
@@ -447,8 +460,8 @@ def load_scenario(name_or_path, overrides=None):
     Parameters
     ----------
     name_or_path : str or Path
-        A name from `list_scenarios` (e.g. ``"paper-circle"``) or a path to
-        a ``.toml`` file.
+        A name from `list_scenarios` (e.g. ``"paper-circle"``), a path to
+        a ``.toml`` file, or a results folder (its ``scenario.toml``).
     overrides : list of str, optional
         ``KEY=VALUE`` strings, e.g. ``["controller.yaw.kp=0.09"]``.
 
@@ -458,10 +471,23 @@ def load_scenario(name_or_path, overrides=None):
     """
     name = str(name_or_path)
     path = Path(name)
+    if path.is_dir() and (path / "scenario.toml").is_file():  # a results folder
+        path = path / "scenario.toml"
+        name = str(path)
+    if path.suffix == ".json":
+        raise ConfigError(f"scenario files are TOML, got {name!r}; a results folder's "
+                          "scenario.toml re-runs it")
     if path.suffix == ".toml" or path.exists():
         if not path.is_file():
             raise ConfigError(f"scenario file {show(name)} does not exist")
-        text = path.read_text(encoding="utf-8")
+        try:
+            text = path.read_text(encoding="utf-8")
+        except UnicodeDecodeError as exc:
+            raise ConfigError(f"scenario file {show(name)} is not UTF-8 text (byte "
+                              f"{exc.start}); save it as UTF-8 TOML") from None
+        except OSError as exc:
+            raise ConfigError(f"cannot read scenario file {show(name)}: {exc.strerror}") \
+                from None
         default_name = path.stem
     else:
         builtin = _builtin_dir() / f"{name}.toml"

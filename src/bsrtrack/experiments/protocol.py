@@ -36,11 +36,10 @@ import numpy as np
 from ..batch import simulate_batch
 from ..controller import ADRCConfig, ADRCPlusConfig, ChannelGains
 from ..errors import ConfigError
-from ..io import atomic_savefig, atomic_write_text, prepare_out_dir
+from ..io import atomic_savefig, atomic_write_json, atomic_write_text, provenance, results_dir
 from ..model import BSRParams
 from ..scenario import load_scenario
 from ..trajectories import Circle, FigureEight, Sinusoid, Straight, Waypoints, check_feasible
-from .compare import run_in_processes
 
 LOST = 0.15  # [m] final-window mean e_d above which a run has lost the path
 PLANT_FIELDS = ("m11", "m22", "m33", "d11", "d22", "d33")
@@ -206,6 +205,20 @@ def run_compiled(paths, n, d, progress=None):
     return out
 
 
+def run_in_processes(fn, jobs, workers=2, progress=None, label=""):
+    """``[fn(job) for job in jobs]`` on ``workers`` forked processes tied to this
+    one, in order, with a progress line every tenth of the jobs."""
+    from .._procs import process_pool
+    t0 = time.perf_counter()
+    with process_pool(workers) as pool:
+        outs = []
+        for j, o in enumerate(pool.map(fn, jobs, chunksize=1), 1):
+            outs.append(o)
+            if progress and (j % max(len(jobs) // 10, 1) == 0 or j == len(jobs)):
+                progress(f"  {label}{j}/{len(jobs)} ({time.perf_counter() - t0:.0f} s)")
+    return outs
+
+
 def _nmpc_job(args):
     from ..simulation import simulate
     sc, seed = args
@@ -218,8 +231,8 @@ def _nmpc_job(args):
 
 def run_nmpc(paths, n, d, config=None, workers=2, progress=None, cells=None):
     """The NMPC on ``cells`` (default ``NMPC_CELLS``; those whose path is in ``paths``)."""
-    from ..batch import _replace_path
     from ..nmpc import NMPCConfig, require_casadi
+    from ..scenario import ScenarioEditor
     require_casadi()
     cfg = config or NMPCConfig()
     jobs, keys = [], []
@@ -229,11 +242,9 @@ def run_nmpc(paths, n, d, config=None, workers=2, progress=None, cells=None):
         m = max(int(round(share * n)), 1)
         sc = base_scenario(p, paths[p], c, cfg)
         over = cell_overrides(sc, p, c, d, np.arange(m))
+        editor = ScenarioEditor(sc, over)
         for i in range(m):
-            s = sc
-            for k, v in over.items():
-                s = _replace_path(s, k.split("."), v[i], k)
-            jobs.append((s, i))
+            jobs.append((editor.with_values({k: v[i] for k, v in over.items()}), i))
         keys.append((p, c, len(jobs) - m, len(jobs)))
     res = run_in_processes(_nmpc_job, jobs, workers, progress, "nmpc: ")
     out = {}
@@ -241,6 +252,27 @@ def run_nmpc(paths, n, d, config=None, workers=2, progress=None, cells=None):
         chunk = np.array(res[lo:hi], dtype=float)
         out[("nmpc", p, c)] = (chunk[:, 0], chunk[:, 1].astype(bool), chunk[:, 2:])
     return out
+
+
+def write_run(out, summary, results, paths, overwrite=False, folder=None):
+    """protocol.json, provenance.json, draws.npz, PROTOCOL.md and the ECDF figures,
+    staged and moved into ``out`` (or written into ``folder`` as they are)."""
+    def write(dest):
+        atomic_write_text(dest / "protocol.json", json.dumps(summary, indent=1) + "\n")
+        atomic_write_json(dest / "provenance.json",
+                          provenance("protocol", "completed", draws=summary["draws"],
+                                     nmpc_draws=summary["nmpc_draws"]))
+        np.savez_compressed(dest / "draws.npz",
+                            **{"|".join(k): np.asarray(v[0], dtype=float) for k, v in results.items()},
+                            **{"ok|" + "|".join(k): np.asarray(v[1], dtype=bool)
+                               for k, v in results.items()})
+        atomic_write_text(dest / "PROTOCOL.md", render(summary))
+        _ecdf(dest, results, paths)
+    if folder is not None:
+        write(folder)
+        return
+    with results_dir(out, label="protocol", overwrite=overwrite) as staging:
+        write(staging)
 
 
 def merge(out, other, progress=print):
@@ -270,11 +302,7 @@ def merge(out, other, progress=print):
     summary["nmpc_draws"] = max(summary["nmpc_draws"], extra["nmpc_draws"])
     summary["elapsed_s"] += extra["elapsed_s"]
     summary["merged_from"] = str(other)
-    atomic_write_text(out / "protocol.json", json.dumps(summary, indent=1) + "\n")
-    np.savez_compressed(out / "draws.npz", **{"|".join(k): v[0] for k, v in results.items()},
-                        **{"ok|" + "|".join(k): v[1] for k, v in results.items()})
-    atomic_write_text(out / "PROTOCOL.md", render(summary))
-    _ecdf(out, results, paths)
+    write_run(out, summary, results, paths, folder=out)
     if progress:
         progress(f"merged {other} into {out}")
     return summary
@@ -287,7 +315,6 @@ def evaluate(out, draws_n=1000, nmpc_draws=100, nmpc=True, paths="all", overwrit
     ``paths``: "all", "design" or "held-out".  ``compiled=False`` runs the
     NMPC only (to `merge` into a run of the compiled controllers).
     """
-    out = prepare_out_dir(out, overwrite, "protocol.json")
     t_start = time.perf_counter()
     paths = {"all": {**DESIGN, **HELD_OUT}, "design": dict(DESIGN), "held-out": dict(HELD_OUT)}[paths]
     check_paths(paths)
@@ -311,15 +338,9 @@ def evaluate(out, draws_n=1000, nmpc_draws=100, nmpc=True, paths="all", overwrit
                "compiled_s": t_compiled, "design": list(DESIGN), "held_out": list(HELD_OUT),
                "cells": table, "pooled": pooled,
                "nmpc_solve": {"|".join(k): v for k, v in solve.items()}}
-    atomic_write_text(out / "protocol.json", json.dumps(summary, indent=1) + "\n")
-    np.savez_compressed(out / "draws.npz", **{"|".join(k): np.asarray(v[0], dtype=float)
-                                              for k, v in results.items()},
-                        **{"ok|" + "|".join(k): np.asarray(v[1], dtype=bool)
-                           for k, v in results.items()})
-    atomic_write_text(out / "PROTOCOL.md", render(summary))
-    _ecdf(out, results, paths)
+    write_run(out, summary, results, paths, overwrite)
     if progress:
-        progress(f"wrote {out / 'PROTOCOL.md'} in {elapsed:.0f} s")
+        progress(f"wrote {out}/PROTOCOL.md in {elapsed:.0f} s")
     return summary
 
 
@@ -438,7 +459,6 @@ def nmpc_ablation(out, n=10, workers=2, progress=print, overwrite=False, variant
     """Each NMPC ingredient's effect under random mismatch on the design straight and
     circle (``n`` draws each, drawn poses); writes NMPC_ABLATION.md and .json."""
     from ..nmpc import NMPCConfig
-    out = prepare_out_dir(out, overwrite, "nmpc_ablation.json")
     paths = {p: DESIGN[p] for p in ("straight", "circle")}
     d = draws(n)
     rows = []
@@ -456,6 +476,13 @@ def nmpc_ablation(out, n=10, workers=2, progress=print, overwrite=False, variant
         rows.append(row)
         if progress:
             progress(f"  {label}: {time.perf_counter() - t0:.0f} s")
+    with results_dir(out, label="nmpc-ablation", overwrite=overwrite) as staging:
+        _write_ablation(staging, rows, paths, n)
+    return rows
+
+
+def _write_ablation(out, rows, paths, n):
+    atomic_write_json(out / "provenance.json", provenance("nmpc-ablation", "completed", draws=n))
     atomic_write_text(out / "nmpc_ablation.json", json.dumps(rows, indent=1) + "\n")
     lines = ["# NMPC ablation", "",
              f"Random mismatch (every plant parameter x U[0.5, 1.5]), drawn initial poses, {n} "
@@ -471,7 +498,6 @@ def nmpc_ablation(out, n=10, workers=2, progress=print, overwrite=False, variant
                          f"{v['solve_p95_ms']:.1f} / {v['solve_max_ms']:.0f} | "
                          f"{v['failures']} of {v['solves']} |")
     atomic_write_text(out / "NMPC_ABLATION.md", "\n".join(lines) + "\n")
-    return rows
 
 
 def add_arguments(parser):

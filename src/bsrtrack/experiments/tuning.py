@@ -15,6 +15,7 @@ robot of ``adrc-plus-circle`` with the tuned ``[controller]``), which the
 protocol compares.  This is a small stand-in for a general ``tune`` command.
 """
 
+import dataclasses
 import json
 import math
 import time
@@ -22,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..batch import _replace_path, simulate_batch
+from ..batch import simulate_batch
 from ..io import atomic_write_text
 from . import protocol as P
 
@@ -53,8 +54,15 @@ def apply(cfg, values):
         targets = [key.replace("xy.", "x."), key.replace("xy.", "y.")] if key.startswith("xy.") \
             else [key]
         for k in targets:
-            cfg = _replace_path(cfg, k.split("."), float(v), k)
+            cfg = _set(cfg, k.split("."), float(v))
     return cfg
+
+
+def _set(obj, parts, value):
+    """``dataclasses.replace`` along a dotted path (the dataclasses validate)."""
+    if len(parts) == 1:
+        return dataclasses.replace(obj, **{parts[0]: value})
+    return dataclasses.replace(obj, **{parts[0]: _set(getattr(obj, parts[0]), parts[1:], value)})
 
 
 def score(cfg, draws_n, d):
