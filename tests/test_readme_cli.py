@@ -18,7 +18,7 @@ from bsrtrack.experiments.reproduce import PRESETS
 README = Path(__file__).resolve().parents[1] / "README.md"
 #: Commands of the block that take more than a few seconds: parsed in the default
 #: suite, run as written under ``-m slow``.
-LONG = ("reproduce", "compare", "adrc-plus", "animate", "sweep", "tune")
+LONG = ("reproduce", "compare", "adrc-plus", "animate", "sweep", "tune", "protocol")
 
 
 def _cli_block():

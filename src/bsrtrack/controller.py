@@ -241,6 +241,20 @@ class ADRCConfig:
     yaw_feedforward : bool
         Yaw tracks its reference directly (no TD lag) with the path heading's
         rate as the rate reference.
+    yaw_priority : bool
+        The yaw moment takes the allocator's margin first and surge gets what
+        is left, instead of eq. (8)'s proportional scaling of both.
+    surge_gate : float
+        Exponent ``n`` of the surge gate: forward surge times
+        ``max(cos(e_psi), 0)^n`` with ``e_psi`` the heading error (0: off).
+    speed_margin : float
+        No forward surge while the ESO speed estimate along the heading
+        exceeds the reference speed by more than this [m/s] (0: off).
+    target_rate : float
+        With ``yaw_feedforward``: add the rate at which the yaw target turns
+        relative to the path heading (LOS correction, sideslip) to the rate
+        reference, as a finite difference filtered with this time constant
+        [s] (0: path heading rate only).
     """
 
     x: ChannelGains = field(default_factory=ChannelGains)
@@ -254,6 +268,10 @@ class ADRCConfig:
     feedforward: bool = False
     sideslip: bool = False
     yaw_feedforward: bool = False
+    yaw_priority: bool = False
+    surge_gate: float = 0.0
+    speed_margin: float = 0.0
+    target_rate: float = 0.0
 
     compiled = True
 
@@ -274,7 +292,7 @@ class ADRCConfig:
         choice(self, "eso_input", tuple(_INPUTS))
         choice(self, "yaw_reference", tuple(YAW_MODES))
         choice(self, "td_init", tuple(_TD_INITS))
-        nonnegative(self, "los_gain")
+        nonnegative(self, "los_gain", "surge_gate", "speed_margin", "target_rate")
 
     def as_array(self, period, model=None):
         """Kernel parameter vector for control period ``period`` [s].
@@ -285,7 +303,9 @@ class ADRCConfig:
                   "eso_input": _INPUTS[self.eso_input],
                   "yaw_mode": YAW_MODES[self.yaw_reference], "los_gain": self.los_gain,
                   "td_init": _TD_INITS[self.td_init], "feedforward": float(self.feedforward),
-                  "sideslip": float(self.sideslip), "yaw_ff": float(self.yaw_feedforward)}
+                  "sideslip": float(self.sideslip), "yaw_ff": float(self.yaw_feedforward),
+                  "yaw_priority": float(self.yaw_priority), "surge_gate": self.surge_gate,
+                  "speed_margin": self.speed_margin, "target_rate": self.target_rate}
         for name in ("x", "y", "yaw"):
             for f, v in getattr(self, name).as_fields(period).items():
                 values[f"{name}_{f}"] = v
@@ -440,8 +460,10 @@ class ADRCPlusConfig(ADRCConfig):
     course with ESO sideslip compensation, yaw feed-forward of the path
     heading rate, yaw gains sized to the actuator limits, and ESOs fed the
     wrench the allocator actually delivers (anti-windup consistent with its
-    scaling).  Each is an option: ``bsrtrack adrc-plus`` measures what each
-    contributes.
+    scaling), and surge shaped to the yaw authority: no forward push while
+    the heading is far from its target (``surge_gate``) or the robot is
+    already faster than the reference (``speed_margin``).  Each is an
+    option: ``bsrtrack adrc-plus`` measures what each contributes.
     """
 
     x: ChannelGains = field(default_factory=_plus_xy)
@@ -452,3 +474,5 @@ class ADRCPlusConfig(ADRCConfig):
     feedforward: bool = True
     sideslip: bool = True
     yaw_feedforward: bool = True
+    surge_gate: float = 2.0
+    speed_margin: float = 0.1

@@ -344,6 +344,9 @@ def simulate(scenario, *, seed=None, record_every=1, controller=None, progress=T
     if getattr(controller, "solve_times", None):
         metrics["solve_time_mean"] = float(np.mean(controller.solve_times))
         metrics["solve_time_max"] = float(np.max(controller.solve_times))
+        metrics["solve_time_p50"], metrics["solve_time_p95"] = (
+            float(v) for v in np.percentile(controller.solve_times, [50, 95]))
+        metrics["solves"] = len(controller.solve_times)
     if hasattr(controller, "failed_solves"):  # solves whose result was not used (NMPC)
         metrics["nmpc_failed_solves"] = int(controller.failed_solves)
     if hasattr(controller, "compute_time"):

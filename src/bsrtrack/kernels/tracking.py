@@ -14,10 +14,11 @@ from numba import njit
 
 from .adrc import ESO_TEXTBOOK, eso_correct, eso_gains, feedback, td_update
 from .common import wrap_angle
-from .guidance import allocate_outputs, unwrap, unwrap_reset, yaw_reference
+from .guidance import allocate_outputs, filtered_rate, unwrap, unwrap_reset, yaw_reference
 from .layout import Layout
-from .outputs import DIAGNOSTICS, O_DIAG
-from .reference import AXR, AYR, RR, VXR, VYR, XR, YR
+from .outputs import DIAGNOSTICS, O_DIAG, O_SCALE, O_TAU_R_DEM, O_TAU_U_DEM
+from .reference import AXR, AYR, PSIR, RR, VXR, VYR, XR, YR
+from .thrust import A_ARM, F_MAX, F_MIN, F_STATIC
 
 # One channel's block (Table II); L1-L3 are the ESO gains, filled by `fill_eso_gains`.
 ADRC_CHANNEL = Layout("ADRC channel",
@@ -36,11 +37,17 @@ ADRC_PARAMS = Layout("ADRC parameters", [
     "feedforward",  # 1: track the reference with its velocity and acceleration
     "sideslip",     # 1: steer the course, not the heading (ESO sideslip estimate)
     "yaw_ff",       # 1: yaw tracks its reference directly, with the path heading rate
+    "yaw_priority",  # 1: the allocator's margin goes to the yaw moment first
+    "surge_gate",   # n >= 0: forward surge times max(cos(heading error), 0)^n (0: off)
+    "speed_margin",  # [m/s] no forward surge above the reference speed plus this (0: off)
+    "target_rate",  # [s] > 0: yaw rate reference adds the target's own rate, so filtered
 ])
 CH_X, CH_Y, CH_YAW = ADRC_PARAMS.at("x y yaw")
 (G_H, G_ESO_METHOD, G_ESO_INPUT, G_YAW_MODE, G_LOS_GAIN, G_TD_INIT, G_FEEDFORWARD, G_SIDESLIP,
  G_YAW_FF) = ADRC_PARAMS.at("h eso_method eso_input yaw_mode los_gain td_init feedforward "
                             "sideslip yaw_ff")
+G_YAW_PRIORITY, G_SURGE_GATE, G_SPEED_MARGIN, G_TARGET_RATE = ADRC_PARAMS.at(
+    "yaw_priority surge_gate speed_margin target_rate")
 N_ADRC_PARAMS = ADRC_PARAMS.size
 
 INPUT_APPLIED, INPUT_COMMANDED = 0, 1
@@ -54,11 +61,13 @@ V1, V2, Z1, Z2, Z3 = ADRC_CHANNEL_STATE.at("v1 v2 z1 z2 z3")
 ADRC_STATE = Layout("ADRC state", [
     ("x", ADRC_CHANNEL_STATE), ("y", ADRC_CHANNEL_STATE), ("yaw", ADRC_CHANNEL_STATE),
     "ref_last", "ref_unwrap", "psi_last", "psi_unwrap", "ux", "uy", "ur",
+    "dev_last", "dev_rate",  # yaw target minus path heading [rad], its filtered rate
 ])
 SX, SY, SYAW = ADRC_STATE.at("x y yaw")
 S_REF_LAST, S_REF_UNWRAP, S_PSI_LAST, S_PSI_UNWRAP = ADRC_STATE.at(
     "ref_last ref_unwrap psi_last psi_unwrap")
 S_UX, S_UY, S_UR = ADRC_STATE.at("ux uy ur")
+S_DEV_LAST, S_DEV_RATE = ADRC_STATE.at("dev_last dev_rate")
 N_ADRC_STATE = ADRC_STATE.size
 
 # Where `adrc_diag` puts each channel's TD and ESO states among the internals.
@@ -105,6 +114,7 @@ def adrc_reset(st, cp, x, y, psi, ref, k):
     st[S_PSI_UNWRAP] = psi
     target = _yaw_target(st, cp, x, y, ref, k)
     unwrap_reset(st, S_REF_LAST, S_REF_UNWRAP, target, psi)
+    st[S_DEV_LAST] = wrap_angle(target - ref[k, PSIR])
     measured = (x, y, psi)
     if cp[G_TD_INIT] == TD_INIT_REFERENCE:
         start = (ref[k, XR], ref[k, YR], st[S_REF_UNWRAP])
@@ -158,6 +168,52 @@ def _feedforward_control(st, s, cp, c, pos, vel, acc, wrap_error):
 
 
 @njit(cache=True, error_model="numpy")
+def _shape_demand(st, cp, q, tau_u, tau_r, target, psi_c, c, s, v_ref):
+    """ADRC+ demand shaping before the allocator; returns ``(tau_u, tau_r)``.
+
+    Surge gate: forward surge is multiplied by ``max(cos(e_psi), 0)^n`` with
+    ``e_psi`` the heading error, so the robot does not speed away while it
+    cannot yet point where it must go.  Speed margin: no forward surge while
+    the ESOs' speed estimate along the heading exceeds the reference speed
+    ``v_ref`` [m/s] by more than ``G_SPEED_MARGIN``.  Yaw priority: the yaw
+    moment takes the allocator's margin first (eq. 8's proportional scaling
+    shrinks it together with surge) and surge gets what is left.
+    """
+    if tau_u > 0.0 and cp[G_SURGE_GATE] > 0.0:
+        g = max(math.cos(wrap_angle(target - psi_c)), 0.0)
+        tau_u *= g ** cp[G_SURGE_GATE]
+    if tau_u > 0.0 and cp[G_SPEED_MARGIN] > 0.0:
+        u_est = st[SX + Z2] * c + st[SY + Z2] * s
+        if u_est > v_ref + cp[G_SPEED_MARGIN]:
+            tau_u = 0.0
+    if cp[G_YAW_PRIORITY] == 1.0:
+        margin = 4.0 * min(q[F_MAX] - q[F_STATIC], q[F_STATIC] - q[F_MIN])  # eq. 8: |tu| + |tr|/a
+        r_lim = margin * q[A_ARM]
+        tau_r = min(max(tau_r, -r_lim), r_lim)
+        u_lim = margin - abs(tau_r) / q[A_ARM]
+        tau_u = min(max(tau_u, -u_lim), u_lim)
+    return tau_u, tau_r
+
+
+@njit(cache=True, error_model="numpy")
+def _target_rate(st, cp, target, ref, k):
+    """Rate reference of the yaw feed-forward [rad/s].
+
+    The path heading rate, plus (``G_TARGET_RATE > 0``) the filtered rate at
+    which the target turns relative to the path (LOS correction, sideslip):
+    without it the PD lags that part by kd/kp times its rate.
+    """
+    rate = ref[k, RR]
+    if cp[G_TARGET_RATE] > 0.0:
+        dev = wrap_angle(target - ref[k, PSIR])
+        step = wrap_angle(dev - st[S_DEV_LAST])
+        st[S_DEV_LAST] = dev
+        st[S_DEV_RATE] = filtered_rate(0.0, step, st[S_DEV_RATE], cp[G_H], cp[G_TARGET_RATE])
+        rate += st[S_DEV_RATE]
+    return rate
+
+
+@njit(cache=True, error_model="numpy")
 def adrc_step(st, cp, q, x, y, psi, ref, k, out):
     """One 50 Hz step of the tracking framework (Fig. 3).
 
@@ -208,10 +264,24 @@ def adrc_step(st, cp, q, x, y, psi, ref, k, out):
         tau_x = _control(st, SX, cp, CH_X, ref[k, XR], 0.0, 0.0, False)  # eq. 11-13
         tau_y = _control(st, SY, cp, CH_Y, ref[k, YR], 0.0, 0.0, False)
     if cp[G_YAW_FF] == 1.0:
-        tau_r = _feedforward_control(st, SYAW, cp, CH_YAW, ref_c, ref[k, RR], 0.0, True)
+        tau_r = _feedforward_control(st, SYAW, cp, CH_YAW, ref_c, _target_rate(st, cp, target, ref, k),
+                                     0.0, True)
     else:
         tau_r = _control(st, SYAW, cp, CH_YAW, ref_c, 0.0, 0.0, True)  # eq. 17-18
-    tu_app, tr_app = allocate_outputs(tau_x, tau_y, tau_r, psi, target, q, out)
+    c, s = math.cos(psi), math.sin(psi)
+    tau_u = tau_x * c + tau_y * s  # eq. 16
+    v_ref = math.sqrt(ref[k, VXR] ** 2 + ref[k, VYR] ** 2)
+    tu_s, tr_s = _shape_demand(st, cp, q, tau_u, tau_r, target, psi_c, c, s, v_ref)
+    if tu_s == tau_u and tr_s == tau_r:
+        tu_app, tr_app = allocate_outputs(tau_x, tau_y, tau_r, psi, target, q, out)
+    else:
+        g = tu_s / tau_u if tau_u != 0.0 else 0.0  # shaping scales surge: scale X and Y alike
+        tu_app, tr_app = allocate_outputs(g * tau_x, g * tau_y, tr_s, psi, target, q, out)
+        # Report the shaping as saturation: the delivered share of the demand.
+        need = abs(tau_u) + abs(tau_r) / q[A_ARM]
+        if need > 0.0:
+            out[O_SCALE] = min(out[O_SCALE], (abs(tu_s) + abs(tr_s) / q[A_ARM]) / need)
+        out[O_TAU_U_DEM], out[O_TAU_R_DEM] = tau_u, tau_r
     if cp[G_ESO_INPUT] == INPUT_COMMANDED:
         st[S_UX], st[S_UY], st[S_UR] = tau_x, tau_y, tau_r
     else:
