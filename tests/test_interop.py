@@ -230,7 +230,10 @@ def test_analyze_command_writes_report_and_figures(tmp_path):
     data = json.loads((out / "analysis.json").read_text())
     assert data["channels"]["yaw"]["stable"] is False
     assert "lies below the lower gain margin" in data["explanations"]["yaw"]
-    assert set(data["presets"]) == set(bt.list_scenarios())
+    from bsrtrack.controller import ADRCConfig
+    adrc_presets = {p for p in bt.list_scenarios()
+                    if isinstance(bt.load_scenario(p).controller, ADRCConfig)}
+    assert set(data["presets"]) == adrc_presets and "tuned-pid" not in adrc_presets
     assert data["presets"]["paper-straight-los"]["yaw"]["stable"] is True
     assert (out / "paper-straight-as-printed-bode.png").stat().st_size > 10_000
     assert (out / "paper-straight-as-printed-nyquist.png").stat().st_size > 10_000
@@ -264,7 +267,11 @@ def test_closed_loop_linearises_stable_at_the_end_of_a_converged_run():
     resp = ct.input_output_response(cl, np.arange(n) * 0.02, 0.0, X0=closed_loop_x0(sc))
     lin = ct.linearize(cl, resp.states[:, -1], np.zeros(3), t=(n - 1) * 0.02, copy_names=True)
     assert lin.dt == 0.02 and lin.state_labels[:3] == ["x", "y", "psi"]
-    mags = np.sort(np.abs(np.linalg.eigvals(lin.A)))
+    # The ADRC+ target-rate states (adrc_dev_*) are off in this preset: nothing writes
+    # them, so each is a mode at 1 of its own; leave them out.
+    keep = [i for i, name in enumerate(lin.state_labels) if not name.startswith("adrc_dev_")]
+    assert len(keep) == len(lin.state_labels) - 2
+    mags = np.sort(np.abs(np.linalg.eigvals(lin.A[np.ix_(keep, keep)])))
     # Two modes at exactly 1: each angle unwrapper (heading, yaw reference) carries its
     # branch offset (unwrapped - last), which nothing feeds back on.  The rest decay.
     np.testing.assert_allclose(mags[-2:], 1.0, atol=1e-9)

@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 
+from ..controller import ADRCConfig
 from ..io import atomic_savefig, atomic_write_json, atomic_write_text, provenance, results_dir
 from .ladrc import channel_margins, ladrc_channel, loop_response, scenario_channels
 
@@ -176,7 +177,10 @@ def analyze(scenario, out=None, *, overwrite=False, delay=None, figures=True, pr
     lines += ["", "## Every shipped preset", "", _HEADER]
     table = {}
     for preset in list_scenarios():
-        res = analyze_scenario(load_scenario(preset), delay)
+        sc = load_scenario(preset)
+        if not isinstance(sc.controller, ADRCConfig):
+            continue  # the table covers the ADRC-family presets (tuned PID/SMC ship too)
+        res = analyze_scenario(sc, delay)
         table[preset] = {c: _json(m) for c, (_, m) in res.items()}
         lines += [_row(preset, c, m) for c, (_, m) in res.items()]
     stable = all(m["stable"] for _, m in result.values())
