@@ -84,7 +84,7 @@ Command: `{command}`
 delay U(0, 20 ms) each way, camera blackouts {', '.join(blackouts)} s of the
 SITL's clock; default failsafe settings).
 
-Machine: {info['cpus']} cores, shared with other engineers' test runs while it ran:
+Machine: {info['cpus']} cores;
 1-minute load average {info['loadavg_start'][0]:.1f} at the start and
 {info['loadavg_end'][0]:.1f} at the end.  Wall time {info['wall_s']:.0f} s; exit
 codes serve {info['rc'][0]}, sitl {info['rc'][1]}; `bsrtrack replay` of the log:
