@@ -198,6 +198,8 @@ def test_reproduce_workers_die_with_their_parent(tmp_path, sig):
     while any(_alive(k) for k in kids) and time.monotonic() < deadline:
         time.sleep(0.05)
     assert not any(_alive(k) for k in kids)
+    # Interrupted, even when Python swallowed the signal's exception in a finalizer.
+    assert proc.returncode != 0
     assert not (tmp_path / "rep").exists()  # interrupted: nothing published
     if sig != signal.SIGKILL:  # unwound: its staging folder is gone too
         assert sorted(p.name for p in tmp_path.iterdir()) == []

@@ -229,13 +229,23 @@ def build_parser():
 
 def _terminate(signum, frame):
     # SIGTERM unwinds like Ctrl-C: staging folders are removed, workers stopped.
+    from . import io
+    io.signal_received = signum
     raise SystemExit(128 + signum)
+
+
+def _interrupt(signum, frame):
+    from . import io
+    io.signal_received = signum
+    raise KeyboardInterrupt
 
 
 def main(argv=None):
     """Entry point; returns the exit status."""
     if argv is None and signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
         signal.signal(signal.SIGTERM, _terminate)
+    if argv is None and signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+        signal.signal(signal.SIGINT, _interrupt)
     from . import io
     io.command_line = ["bsrtrack", *(sys.argv[1:] if argv is None else argv)]
     try:

@@ -310,6 +310,10 @@ def results_dir(out=None, *, label, overwrite=False):
         try:
             with _user_os_errors(target):
                 yield staging
+                if signal_received is not None:
+                    # The signal's exception was swallowed (Python drops one raised
+                    # inside a finalizer): an interrupted run still publishes nothing.
+                    raise SystemExit(128 + signal_received)
                 _commit(staging, target)
         except BaseException:
             shutil.rmtree(staging, ignore_errors=True)
@@ -319,6 +323,9 @@ def results_dir(out=None, *, label, overwrite=False):
     finally:
         lock.release()
 
+
+#: SIGINT or SIGTERM received by the CLI (None: none); checked before a folder is published.
+signal_received = None
 
 #: The command line `provenance` records; set by the CLI (None: ``sys.argv``).
 command_line = None
