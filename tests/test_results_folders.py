@@ -23,9 +23,17 @@ from bsrtrack.io import results_dir
 SHORT = ["--set", "simulation.duration=40", "--set", "simulation.steady_window=10"]
 
 
+def _default_sigint():
+    # A job started in the background by a non-interactive shell (as CI may be)
+    # inherits SIGINT ignored, and Python then keeps ignoring it: give the child
+    # the default disposition a terminal user's process has.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _cli(*argv, cwd, **kw):
     return subprocess.Popen([sys.executable, "-m", "bsrtrack", *argv], cwd=cwd,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=_default_sigint, **kw)
 
 
 def _consistent(folder):
