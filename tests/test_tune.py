@@ -181,9 +181,19 @@ def _complete(db):
         return con.execute("select count(*) from trials where state = 'COMPLETE'").fetchone()[0]
 
 
+def _partly_asked(db, n_params):
+    """True when a running trial lacks some of its parameters (killed inside an ask)."""
+    with sqlite3.connect(db) as con:
+        counts = con.execute(
+            "select count(p.param_id) from trials t left join trial_params p "
+            "on p.trial_id = t.trial_id where t.state = 'RUNNING' group by t.trial_id").fetchall()
+    return any(c != n_params for (c,) in counts)
+
+
 @pytest.mark.timeout(120)
 def test_killed_tune_resumes_to_the_uninterrupted_study(tmp_path, client):
     s = spec(tmp_path, trials=12)
+    n_params = len(load_tune_config(s).params)
     out = tmp_path / "killed"
     cmd = [sys.executable, "-m", "bsrtrack", "tune", str(s), "--out", str(out), "--workers", "2",
            "--no-progress"]
@@ -203,7 +213,16 @@ def test_killed_tune_resumes_to_the_uninterrupted_study(tmp_path, client):
     n = _complete(db)
     assert 3 <= n < 12
     assert main(["tune", str(s), "--out", str(out)]) == 2  # needs --resume
+    inside_an_ask = _partly_asked(db, n_params)
     res = tune(s, out, client=client, resume=True, progress=False, plots=False)
+    if inside_an_ask:
+        # The kill landed in the milliseconds of an ask: that trial fails and a new one
+        # takes its place, so the study differs from an uninterrupted one from there on
+        # (test_a_trial_killed_inside_its_ask_is_failed_on_resume); it still completes.
+        with open(out / "trials.csv") as fh:
+            rows = list(csv.DictReader(fh))
+        assert rows and all(all(v != "" for v in r.values()) for r in rows)
+        return
     full = tune(s, tmp_path / "full", client=client, progress=False, plots=False)
     assert _trials(out) == _trials(tmp_path / "full") and res.trials == 12
     assert res.heldout_cost == full.heldout_cost
@@ -231,3 +250,22 @@ def test_python_driven_controller_runs_one_simulate_per_run():
                     not (r.success and r.metrics["converged"]))
     assert per[0]["median"] == pytest.approx(np.median(ed), rel=1e-12)
     assert cost == pytest.approx(cost_of(cfg.cost, ed, lost), rel=1e-12)
+
+
+def test_a_trial_killed_inside_its_ask_is_failed_on_resume(tmp_path):
+    import optuna
+
+    from bsrtrack.experiments.tune import _distributions, _fill_generation
+    cfg = load_tune_config(spec(tmp_path))
+    dists = _distributions(cfg)
+    storage = optuna.storages.RDBStorage(f"sqlite:///{tmp_path / 'study.db'}")
+    study = optuna.create_study(study_name="bsrtrack-tune", storage=storage)
+    # As a kill between two parameter writes of an ask leaves it: one parameter of several.
+    name, dist = next(iter(dists.items()))
+    partial = study.ask({name: dist})
+    assert len(dists) > 1
+    study, numbers, params = _fill_generation(cfg, study, storage, dists)
+    states = {t.number: t.state for t in study.get_trials(deepcopy=False)}
+    assert states[partial.number] == optuna.trial.TrialState.FAIL
+    assert partial.number not in numbers and len(numbers) == cfg.batch - 1
+    assert all(set(p) == set(dists) for p in params)

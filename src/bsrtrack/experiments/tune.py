@@ -572,6 +572,13 @@ def _fill_generation(cfg, study, storage, dists):
     uninterrupted run, so a resumed study proposes the same points.
     """
     import optuna
+    for t in study.get_trials(deepcopy=False):
+        if t.state == optuna.trial.TrialState.RUNNING and set(t.params) != set(dists):
+            # Killed inside an ask, with its parameters only partly written: it cannot be
+            # evaluated, so it fails and a new trial takes its place.  (A resumed study
+            # then differs from an uninterrupted one from this trial on; a kill during
+            # an evaluation, the usual case, leaves it equal.)
+            storage.set_trial_state_values(t._trial_id, optuna.trial.TrialState.FAIL)
     trials = study.get_trials(deepcopy=False)
     n = len(trials)
     running = [t for t in trials if t.state == optuna.trial.TrialState.RUNNING]
