@@ -255,6 +255,23 @@ class ADRCConfig:
         relative to the path heading (LOS correction, sideslip) to the rate
         reference, as a finite difference filtered with this time constant
         [s] (0: path heading rate only).
+    current_gain : float
+        With the LOS yaw reference: gain [1/s] of the current observer
+        (0: off).  It estimates the current ``v_c`` [m/s] from the X/Y ESOs'
+        ground velocity, as the part of the sway through the water that the
+        quasi-steady sway ``-sway_time u r`` does not explain, and steers the
+        LOS course through the water, ``atan2(v_r + kb e - v_c)``, with its
+        analytic rate as the yaw rate reference and the sideslip taken
+        through the water (``bsrtrack.kernels.guidance.current_observe``).
+    current_max : float
+        Bound on the magnitude of the current estimate [m/s].
+    sway_time : float
+        ``m11 / d22`` [s] of the quasi-steady sway ``v = -(m11/d22) u r``
+        (eq. 4, sway row) the current observer expects (Table I: 0.5 s).
+    current_filter : float
+        Time constant [s] of the first-order low-pass on the observer's
+        innovation (the unexplained sway), which keeps the noise of the
+        velocity estimate out of the estimate's rate.
     """
 
     x: ChannelGains = field(default_factory=ChannelGains)
@@ -272,6 +289,10 @@ class ADRCConfig:
     surge_gate: float = 0.0
     speed_margin: float = 0.0
     target_rate: float = 0.0
+    current_gain: float = 0.0
+    current_max: float = 0.1
+    sway_time: float = 0.5
+    current_filter: float = 1.0
 
     compiled = True
 
@@ -292,7 +313,9 @@ class ADRCConfig:
         choice(self, "eso_input", tuple(_INPUTS))
         choice(self, "yaw_reference", tuple(YAW_MODES))
         choice(self, "td_init", tuple(_TD_INITS))
-        nonnegative(self, "los_gain", "surge_gate", "speed_margin", "target_rate")
+        nonnegative(self, "los_gain", "surge_gate", "speed_margin", "target_rate",
+                    "current_gain", "sway_time", "current_filter")
+        positive(self, "current_max")
 
     def as_array(self, period, model=None):
         """Kernel parameter vector for control period ``period`` [s].
@@ -305,7 +328,9 @@ class ADRCConfig:
                   "td_init": _TD_INITS[self.td_init], "feedforward": float(self.feedforward),
                   "sideslip": float(self.sideslip), "yaw_ff": float(self.yaw_feedforward),
                   "yaw_priority": float(self.yaw_priority), "surge_gate": self.surge_gate,
-                  "speed_margin": self.speed_margin, "target_rate": self.target_rate}
+                  "speed_margin": self.speed_margin, "target_rate": self.target_rate,
+                  "current_gain": self.current_gain, "current_max": self.current_max,
+                  "sway_time": self.sway_time, "current_filter": self.current_filter}
         for name in ("x", "y", "yaw"):
             for f, v in getattr(self, name).as_fields(period).items():
                 values[f"{name}_{f}"] = v
@@ -476,3 +501,4 @@ class ADRCPlusConfig(ADRCConfig):
     yaw_feedforward: bool = True
     surge_gate: float = 2.0
     speed_margin: float = 0.1
+    current_gain: float = 0.1

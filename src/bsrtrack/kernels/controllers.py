@@ -29,7 +29,7 @@ from .tracking import (
 TYPE_ADRC, TYPE_PID, TYPE_SMC = 0, 1, 2
 #: Parameter table of each type code.
 PARAMS = {TYPE_ADRC: ADRC_PARAMS, TYPE_PID: PID_PARAMS, TYPE_SMC: SMC_PARAMS}
-N_CTRL_PARAMS = 64
+N_CTRL_PARAMS = 80
 N_CTRL_STATE = 32
 CP_TYPE = 0
 for _layout in PARAMS.values():

@@ -14,7 +14,16 @@ from numba import njit
 
 from .adrc import ESO_TEXTBOOK, eso_correct, eso_gains, feedback, td_update
 from .common import wrap_angle
-from .guidance import allocate_outputs, filtered_rate, unwrap, unwrap_reset, yaw_reference
+from .guidance import (
+    YAW_LOS,
+    allocate_outputs,
+    current_observe,
+    filtered_rate,
+    unwrap,
+    unwrap_reset,
+    water_course_rate,
+    yaw_reference,
+)
 from .layout import Layout
 from .outputs import DIAGNOSTICS, O_DIAG, O_SCALE, O_TAU_R_DEM, O_TAU_U_DEM
 from .reference import AXR, AYR, PSIR, RR, VXR, VYR, XR, YR
@@ -41,6 +50,10 @@ ADRC_PARAMS = Layout("ADRC parameters", [
     "surge_gate",   # n >= 0: forward surge times max(cos(heading error), 0)^n (0: off)
     "speed_margin",  # [m/s] no forward surge above the reference speed plus this (0: off)
     "target_rate",  # [s] > 0: yaw rate reference adds the target's own rate, so filtered
+    "current_gain",  # [1/s] > 0: estimate the current, steer the LOS through the water
+    "current_max",  # [m/s] bound on the current estimate
+    "sway_time",    # [s] m11/d22 of the quasi-steady sway the current observer expects
+    "current_filter",  # [s] time constant of the low-pass on the observer's innovation
 ])
 CH_X, CH_Y, CH_YAW = ADRC_PARAMS.at("x y yaw")
 (G_H, G_ESO_METHOD, G_ESO_INPUT, G_YAW_MODE, G_LOS_GAIN, G_TD_INIT, G_FEEDFORWARD, G_SIDESLIP,
@@ -48,6 +61,8 @@ CH_X, CH_Y, CH_YAW = ADRC_PARAMS.at("x y yaw")
                             "sideslip yaw_ff")
 G_YAW_PRIORITY, G_SURGE_GATE, G_SPEED_MARGIN, G_TARGET_RATE = ADRC_PARAMS.at(
     "yaw_priority surge_gate speed_margin target_rate")
+G_CURRENT_GAIN, G_CURRENT_MAX, G_SWAY_TIME = ADRC_PARAMS.at("current_gain current_max sway_time")
+G_CURRENT_FILTER = ADRC_PARAMS["current_filter"]
 N_ADRC_PARAMS = ADRC_PARAMS.size
 
 INPUT_APPLIED, INPUT_COMMANDED = 0, 1
@@ -62,12 +77,17 @@ ADRC_STATE = Layout("ADRC state", [
     ("x", ADRC_CHANNEL_STATE), ("y", ADRC_CHANNEL_STATE), ("yaw", ADRC_CHANNEL_STATE),
     "ref_last", "ref_unwrap", "psi_last", "psi_unwrap", "ux", "uy", "ur",
     "dev_last", "dev_rate",  # yaw target minus path heading [rad], its filtered rate
+    "cur_x", "cur_y",  # current estimate [m/s], world frame
+    "cur_dx", "cur_dy",  # its rate over the last step [m/s^2]
+    "cur_e",  # the observer's filtered innovation [m/s]
 ])
 SX, SY, SYAW = ADRC_STATE.at("x y yaw")
 S_REF_LAST, S_REF_UNWRAP, S_PSI_LAST, S_PSI_UNWRAP = ADRC_STATE.at(
     "ref_last ref_unwrap psi_last psi_unwrap")
 S_UX, S_UY, S_UR = ADRC_STATE.at("ux uy ur")
 S_DEV_LAST, S_DEV_RATE = ADRC_STATE.at("dev_last dev_rate")
+S_CUR_X, S_CUR_Y, S_CUR_DX, S_CUR_DY, S_CUR_E = ADRC_STATE.at(
+    "cur_x cur_y cur_dx cur_dy cur_e")
 N_ADRC_STATE = ADRC_STATE.size
 
 # Where `adrc_diag` puts each channel's TD and ESO states among the internals.
@@ -85,13 +105,31 @@ def fill_eso_gains(cp):
 
 
 @njit(cache=True, error_model="numpy")
+def _current_on(cp):
+    """Whether the current observer steers the target (it needs the LOS course)."""
+    return cp[G_CURRENT_GAIN] > 0.0 and cp[G_YAW_MODE] == YAW_LOS
+
+
+@njit(cache=True, error_model="numpy")
+def _course(st, cp, x, y, ref, k):
+    """Course to steer [rad, wrapped]: azimuth or LOS, through the water with the current."""
+    if _current_on(cp):
+        return yaw_reference(cp[G_YAW_MODE], cp[G_LOS_GAIN], x, y, ref, k, st[S_CUR_X],
+                             st[S_CUR_Y])
+    return yaw_reference(cp[G_YAW_MODE], cp[G_LOS_GAIN], x, y, ref, k)
+
+
+@njit(cache=True, error_model="numpy")
 def _yaw_target(st, cp, x, y, ref, k):
-    """Yaw reference [rad, wrapped]: azimuth or LOS, as a course or a heading."""
-    target = yaw_reference(cp[G_YAW_MODE], cp[G_LOS_GAIN], x, y, ref, k)
+    """Yaw reference [rad, wrapped]: the course (`_course`), as a course or a heading."""
+    target = _course(st, cp, x, y, ref, k)
     if cp[G_SIDESLIP] == 1.0:
         # Steer the course: heading = desired course - sideslip, with the
-        # sideslip from the ESO velocity estimates (course minus heading).
+        # sideslip from the ESO velocity estimates (course minus heading),
+        # taken through the water when the current is estimated.
         vx, vy = st[SX + Z2], st[SY + Z2]
+        if _current_on(cp):
+            vx, vy = vx - st[S_CUR_X], vy - st[S_CUR_Y]
         if vx * vx + vy * vy > 1e-6:
             # Only a physical sideslip: moving backwards is not a slip of pi.
             slip = wrap_angle(math.atan2(vy, vx) - st[S_PSI_UNWRAP])
@@ -114,7 +152,7 @@ def adrc_reset(st, cp, x, y, psi, ref, k):
     st[S_PSI_UNWRAP] = psi
     target = _yaw_target(st, cp, x, y, ref, k)
     unwrap_reset(st, S_REF_LAST, S_REF_UNWRAP, target, psi)
-    st[S_DEV_LAST] = wrap_angle(target - ref[k, PSIR])
+    st[S_DEV_LAST] = wrap_angle(target - _course_base(st, cp, x, y, ref, k))
     measured = (x, y, psi)
     if cp[G_TD_INIT] == TD_INIT_REFERENCE:
         start = (ref[k, XR], ref[k, YR], st[S_REF_UNWRAP])
@@ -196,16 +234,32 @@ def _shape_demand(st, cp, q, tau_u, tau_r, target, psi_c, c, s, v_ref):
 
 
 @njit(cache=True, error_model="numpy")
-def _target_rate(st, cp, target, ref, k):
+def _course_base(st, cp, x, y, ref, k):
+    """What `_target_rate` differentiates analytically [rad]: with the current
+    observer the course through the water on the path, ``atan2(v_r - v_c)``
+    (`guidance.water_course_rate`), else the path heading."""
+    if _current_on(cp):
+        return math.atan2(ref[k, VYR] - st[S_CUR_Y], ref[k, VXR] - st[S_CUR_X])
+    return ref[k, PSIR]
+
+
+@njit(cache=True, error_model="numpy")
+def _target_rate(st, cp, target, x, y, ref, k):
     """Rate reference of the yaw feed-forward [rad/s].
 
-    The path heading rate, plus (``G_TARGET_RATE > 0``) the filtered rate at
-    which the target turns relative to the path (LOS correction, sideslip):
-    without it the PD lags that part by kd/kp times its rate.
+    The path heading rate, or with the current observer the rate of the
+    course through the water on the path (`guidance.water_course_rate`: the
+    path's curvature and the changing crab angle the current asks for);
+    plus (``G_TARGET_RATE > 0``) the filtered rate at which the target turns
+    relative to that (`_course_base`; LOS correction, sideslip): without it
+    the PD lags that part by kd/kp times its rate.
     """
-    rate = ref[k, RR]
+    if _current_on(cp):
+        rate = water_course_rate(ref, k, st[S_CUR_X], st[S_CUR_Y], st[S_CUR_DX], st[S_CUR_DY])
+    else:
+        rate = ref[k, RR]
     if cp[G_TARGET_RATE] > 0.0:
-        dev = wrap_angle(target - ref[k, PSIR])
+        dev = wrap_angle(target - _course_base(st, cp, x, y, ref, k))
         step = wrap_angle(dev - st[S_DEV_LAST])
         st[S_DEV_LAST] = dev
         st[S_DEV_RATE] = filtered_rate(0.0, step, st[S_DEV_RATE], cp[G_H], cp[G_TARGET_RATE])
@@ -255,6 +309,13 @@ def adrc_step(st, cp, q, x, y, psi, ref, k, out):
         _observe(st, SX, cp, CH_X, x, st[S_UX])  # eq. 9-10
         _observe(st, SY, cp, CH_Y, y, st[S_UY])  # eq. 14-15
         _observe(st, SYAW, cp, CH_YAW, psi_c, st[S_UR])  # eq. 17-18
+    if _current_on(cp):
+        cx, cy, st[S_CUR_E] = current_observe(
+            st[S_CUR_X], st[S_CUR_Y], st[S_CUR_E], st[SX + Z2], st[SY + Z2], psi_c,
+            st[SYAW + Z2], cp[G_CURRENT_GAIN], cp[G_CURRENT_MAX], cp[G_SWAY_TIME],
+            cp[G_CURRENT_FILTER], cp[G_H])
+        st[S_CUR_DX], st[S_CUR_DY] = (cx - st[S_CUR_X]) / cp[G_H], (cy - st[S_CUR_Y]) / cp[G_H]
+        st[S_CUR_X], st[S_CUR_Y] = cx, cy
     target = _yaw_target(st, cp, x, y, ref, k)
     ref_c = unwrap(st, S_REF_LAST, S_REF_UNWRAP, target)
     if cp[G_FEEDFORWARD] == 1.0:
@@ -264,8 +325,8 @@ def adrc_step(st, cp, q, x, y, psi, ref, k, out):
         tau_x = _control(st, SX, cp, CH_X, ref[k, XR], 0.0, 0.0, False)  # eq. 11-13
         tau_y = _control(st, SY, cp, CH_Y, ref[k, YR], 0.0, 0.0, False)
     if cp[G_YAW_FF] == 1.0:
-        tau_r = _feedforward_control(st, SYAW, cp, CH_YAW, ref_c, _target_rate(st, cp, target, ref, k),
-                                     0.0, True)
+        rate = _target_rate(st, cp, target, x, y, ref, k)
+        tau_r = _feedforward_control(st, SYAW, cp, CH_YAW, ref_c, rate, 0.0, True)
     else:
         tau_r = _control(st, SYAW, cp, CH_YAW, ref_c, 0.0, 0.0, True)  # eq. 17-18
     c, s = math.cos(psi), math.sin(psi)
