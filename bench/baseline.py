@@ -64,6 +64,10 @@ class Params:
         self.yaw_priority = sc.controller.yaw_priority
         if sc.controller.target_rate > 0:
             raise NotImplementedError("the baseline does not implement target_rate")
+        # ADRC+ current observer (only with the LOS reference).
+        self.current = self.los and sc.controller.current_gain > 0
+        self.c_gain, self.c_max = sc.controller.current_gain, sc.controller.current_max
+        self.sway_time, self.c_filter = sc.controller.sway_time, sc.controller.current_filter
         self.channels = []
         for g in (sc.controller.x, sc.controller.y, sc.controller.yaw):
             k = deg if g.units == "deg" else 1.0
@@ -77,15 +81,16 @@ class Params:
         self.a, self.fs, self.fmin, self.fmax = t.a, t.f_static, t.f_min, t.f_max
 
 
-def yaw_ref(P, x, y, xr, yr, vxr, vyr, *_):
+def yaw_ref(P, x, y, xr, yr, vxr, vyr, *_, cur=(0.0, 0.0)):
     if P.los:
-        return math.atan2(vyr + P.kb * (yr - y), vxr + P.kb * (xr - x))
+        return math.atan2(vyr + P.kb * (yr - y) - cur[1], vxr + P.kb * (xr - x) - cur[0])
     return math.atan2(yr - y, xr - x)
 
 
 def yaw_target(P, s, x, y, ref):
-    r = yaw_ref(P, x, y, *ref)
-    vx, vy = s[3], s[8]  # the X and Y ESOs' velocity estimates
+    cur = (s[22], s[23]) if P.current else (0.0, 0.0)
+    r = yaw_ref(P, x, y, *ref, cur=cur)
+    vx, vy = s[3] - cur[0], s[8] - cur[1]  # the X and Y ESOs' velocity, through the water
     if P.sideslip and vx * vx + vy * vy > 1e-6:
         slip = wrap(math.atan2(vy, vx) - s[18])
         r = wrap(r - min(max(slip, -0.3), 0.3))
@@ -93,7 +98,8 @@ def yaw_target(P, s, x, y, ref):
 
 
 def controller_reset(P, pose, ref):
-    """Flat state: 3 x [v1, v2, z1, z2, z3], ref_last, ref_acc, psi_last, psi_acc, ux, uy, ur.
+    """Flat state: 3 x [v1, v2, z1, z2, z3], ref_last, ref_acc, psi_last, psi_acc, ux, uy, ur,
+    cx, cy, cx', cy', e_f (the current observer).
 
     ``ref`` is ``(xr, yr, vxr, vyr, axr, ayr, psir, rr)``.
     """
@@ -102,7 +108,31 @@ def controller_reset(P, pose, ref):
     s = []
     for m in (x, y, psi):
         s += [m, 0.0, m, 0.0, 0.0]
-    return s + [r, psi + wrap(r - psi), psi, psi, 0.0, 0.0, 0.0]
+    # ... then the current estimate, its last change per second, the filtered innovation.
+    return s + [r, psi + wrap(r - psi), psi, psi, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+
+
+def _current(P, s, psi):
+    """Current estimate: the body-frame sway through the water that -(m11/d22) u r misses."""
+    c, sn = math.cos(psi), math.sin(psi)
+    wx, wy = s[3] - s[22], s[8] - s[23]
+    surge, sway = c * wx + sn * wy, -sn * wx + c * wy
+    s[26] += P.h / (P.c_filter + P.h) * (sway + P.sway_time * surge * s[13] - s[26])
+    nx, ny = s[22] - P.h * P.c_gain * s[26] * sn, s[23] + P.h * P.c_gain * s[26] * c
+    size = math.hypot(nx, ny)
+    if size > P.c_max:
+        nx, ny = nx * P.c_max / size, ny * P.c_max / size
+    s[24], s[25] = (nx - s[22]) / P.h, (ny - s[23]) / P.h
+    s[22], s[23] = nx, ny
+
+
+def _yaw_rate_ref(P, s, ref):
+    """Path heading rate, or the rate of the on-path water course atan2(v_r - v_c)."""
+    if not P.current:
+        return ref[7]
+    wx, wy = ref[2] - s[22], ref[3] - s[23]
+    ax, ay = ref[4] - s[24], ref[5] - s[25]
+    return (wx * ay - wy * ax) / max(wx * wx + wy * wy, 0.003 ** 2)
 
 
 def _observe(P, s, i, meas, u_prev):
@@ -152,6 +182,8 @@ def controller_step(P, s, pose, ref):
     _observe(P, s, 0, x, s[19])
     _observe(P, s, 1, y, s[20])
     _observe(P, s, 2, s[18], s[21])
+    if P.current:
+        _current(P, s, s[18])
     r = yaw_target(P, s, x, y, ref)
     s[16] += wrap(r - s[15])
     s[15] = r
@@ -162,7 +194,7 @@ def controller_step(P, s, pose, ref):
         tx = _channel(P, s, 0, ref[0], False)
         ty = _channel(P, s, 1, ref[1], False)
     if P.yaw_ff:
-        tr = _feedforward(P, s, 2, s[16], ref[7], 0.0, True)
+        tr = _feedforward(P, s, 2, s[16], _yaw_rate_ref(P, s, ref), 0.0, True)
     else:
         tr = _channel(P, s, 2, s[16], True)
     c, sn = math.cos(psi), math.sin(psi)

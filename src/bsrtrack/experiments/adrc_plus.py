@@ -40,6 +40,8 @@ ABLATION = (
      ["controller.surge_gate=0"]),
     ("without the speed margin (no cap above the reference speed)", "adrc-plus-{p}",
      ["controller.speed_margin=0"]),
+    ("without the current observer (LOS over ground)", "adrc-plus-{p}",
+     ["controller.current_gain=0"]),
     ("with yaw priority in the allocator instead of eq. 8's scaling", "adrc-plus-{p}",
      ["controller.yaw_priority=true"]),
     ("with the target-rate feed-forward (0.5 s filter)", "adrc-plus-{p}",
