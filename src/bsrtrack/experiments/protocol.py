@@ -30,6 +30,7 @@ import dataclasses
 import json
 import math
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -83,13 +84,14 @@ NMPC_CELLS = tuple((p, "mismatch", 1.0) for p in ("straight", "circle")) + tuple
     for c in ("nominal", "mismatch"))
 
 
-def controllers(tuned=True):
+def controllers(tuned=True, nmpc=False, presets=None):
     """The compared controllers (name -> config).
 
     ``tuned``: the ``tuned-<name>`` presets of the equal-budget search
-    (`bsrtrack.experiments.tuning`) where they ship; else the hand-set values
-    (the paper's framework in its LOS reading, ADRC+ and the baselines'
-    defaults).
+    (`bsrtrack.experiments.tuning`) where they ship, or where ``presets``
+    (a folder of ``tuned-<name>.toml``) has them; else the hand-set values
+    (the paper's framework in its LOS reading, ADRC+, the baselines' and the
+    NMPC's defaults).  ``nmpc``: include the NMPC.
     """
     from ..baselines import PIDConfig, SMCConfig
     yaw = ChannelGains(r0=3.490658503988659, h0=0.5, kp=0.09, kd=0.6, wo=1.2, b0=0.25)
@@ -100,11 +102,17 @@ def controllers(tuned=True):
         "pid": PIDConfig(),
         "smc": SMCConfig(),
     }
+    if nmpc:
+        from ..nmpc import NMPCConfig
+        out["nmpc"] = NMPCConfig()
     if tuned:
         from ..scenario import list_scenarios, load_scenario
         names = set(list_scenarios())
         for name in out:
-            if f"tuned-{name}" in names:
+            local = Path(presets) / f"tuned-{name}.toml" if presets else None
+            if local is not None and local.is_file():
+                out[name] = load_scenario(str(local)).controller
+            elif f"tuned-{name}" in names:
                 out[name] = load_scenario(f"tuned-{name}").controller
     return out
 
@@ -189,11 +197,11 @@ def cells(paths):
             yield p, c
 
 
-def run_compiled(paths, n, d, progress=None):
+def run_compiled(paths, n, d, progress=None, presets=None):
     """Every compiled controller on every cell; returns {(ctrl, path, cond): (ed, ok)}."""
     out = {}
     idx = np.arange(n)
-    for cname, cfg in controllers().items():
+    for cname, cfg in controllers(presets=presets).items():
         t0 = time.perf_counter()
         for p, c in cells(paths):
             sc = base_scenario(p, paths[p], c, cfg)
@@ -309,17 +317,18 @@ def merge(out, other, progress=print):
 
 
 def evaluate(out, draws_n=1000, nmpc_draws=100, nmpc=True, paths="all", overwrite=False,
-             progress=print, workers=2, compiled=True):
+             progress=print, workers=2, compiled=True, presets=None):
     """Run the protocol; writes protocol.json, PROTOCOL.md, draws.npz and ECDF figures.
 
     ``paths``: "all", "design" or "held-out".  ``compiled=False`` runs the
-    NMPC only (to `merge` into a run of the compiled controllers).
+    NMPC only (to `merge` into a run of the compiled controllers).  ``presets``:
+    a folder of ``tuned-<name>.toml`` to compare instead of the shipped presets.
     """
     t_start = time.perf_counter()
     paths = {"all": {**DESIGN, **HELD_OUT}, "design": dict(DESIGN), "held-out": dict(HELD_OUT)}[paths]
     check_paths(paths)
     d = draws(draws_n)
-    results = run_compiled(paths, draws_n, d, progress) if compiled else {}
+    results = run_compiled(paths, draws_n, d, progress, presets) if compiled else {}
     t_compiled = time.perf_counter() - t_start
     solve = {}
     if nmpc and nmpc_draws:
@@ -517,7 +526,21 @@ def add_arguments(parser):
                         help="only the NMPC cells (to --merge into a run of the others)")
     parser.add_argument("--merge", metavar="DIR",
                         help="instead: add the cells of the run in DIR to the run in --out")
-    parser.add_argument("--workers", type=int, default=2, help="NMPC worker processes")
+    parser.add_argument("--tune", action="store_true",
+                        help="instead: tune every controller with one budget on the design "
+                             "paths (bsrtrack.experiments.tuning) and write tuned-*.toml to --out")
+    parser.add_argument("--trials", type=int, default=48, help="--tune: trials per controller")
+    parser.add_argument("--tune-draws", type=int, default=16,
+                        help="--tune: runs per design path and trial")
+    parser.add_argument("--controllers", nargs="+", metavar="NAME",
+                        help="--tune: only these controllers (default: all)")
+    parser.add_argument("--presets", metavar="DIR",
+                        help="compare the tuned-<name>.toml presets in DIR (a --tune output) "
+                             "instead of the shipped ones")
+    parser.add_argument("--scheduler", metavar="ADDRESS",
+                        help="--tune: run the trials on this Dask scheduler (default: a local "
+                             "cluster of --workers processes)")
+    parser.add_argument("--workers", type=int, default=2, help="worker processes")
     parser.add_argument("--overwrite", action="store_true", help="replace earlier results in --out")
 
 
@@ -528,8 +551,20 @@ def run_from_args(args, progress=print, notice=None):
             raise ConfigError(f"--{name} must be >= 1, got {getattr(args, name)}")
     if args.nmpc_draws < 0:
         raise ConfigError(f"--nmpc-draws must be >= 0, got {args.nmpc_draws}")
+    if args.presets and not Path(args.presets).is_dir():
+        raise ConfigError(f"--presets {args.presets}: no such folder (a bsrtrack protocol --tune "
+                          "output)")
     if notice:
         notice()
+    if args.tune:
+        from .tuning import Budget, tune_all
+        for name in ("trials", "tune_draws"):
+            if getattr(args, name) < 1:
+                raise ConfigError(f"--{name.replace('_', '-')} must be >= 1, "
+                                  f"got {getattr(args, name)}")
+        budget = Budget(trials=args.trials, seeds=args.tune_draws, heldout_seeds=args.tune_draws)
+        tune_all(args.out, budget, args.controllers, args.scheduler, args.workers, progress=progress)
+        return 0
     if args.merge:
         merge(args.out, args.merge, progress)
         return 0
@@ -538,5 +573,5 @@ def run_from_args(args, progress=print, notice=None):
         return 0
     paths = "held-out" if args.held_out_only else ("design" if args.design_only else "all")
     evaluate(args.out, args.draws, args.nmpc_draws, not args.no_nmpc, paths, args.overwrite,
-             progress, args.workers, compiled=not args.nmpc_only)
+             progress, args.workers, compiled=not args.nmpc_only, presets=args.presets)
     return 0

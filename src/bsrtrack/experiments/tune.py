@@ -129,8 +129,10 @@ class TuneConfig:
         The trajectories/conditions a trial runs, one batch each.
     params : tuple of Param
     randomize : dict
-        Per-run draws by key: ``{"low": .., "high": ..}`` (uniform) or
-        ``{"scale": [a, b]}`` (the scenario's value times U[a, b]).
+        Per-run draws by key: ``{"low": .., "high": ..}`` (uniform),
+        ``{"scale": [a, b]}`` (the scenario's value times U[a, b]) or
+        ``{"offset": [low, high]}`` (the scenario's value plus U[low, high], element
+        by element for a vector key such as ``initial.pose``).
     seeds, first_seed : int
         Training runs per scenario: seeds ``first_seed ..``.
     heldout_seeds, heldout_first_seed : int
@@ -209,7 +211,8 @@ class TuneConfig:
 
 def expand_params(values, wo_ratio=4.0):
     """Scenario overrides (dotted key -> value) of searched ``values`` (name -> value),
-    with the bandwidth form expanded (see `bandwidth_gains`)."""
+    with the bandwidth form expanded (see `bandwidth_gains`) and ``controller.xy.KEY``
+    setting the X and Y channels' ``KEY`` together."""
     out = {}
     for name, v in values.items():
         parts = name.split(".")
@@ -218,6 +221,9 @@ def expand_params(values, wo_ratio=4.0):
             k = values.get(f"controller.{ch}.wo_ratio", wo_ratio)
             for g, gv in bandwidth_gains(float(v), float(k)).items():
                 out[f"controller.{ch}.{g}"] = gv
+        elif len(parts) == 3 and parts[:2] == ["controller", "xy"]:
+            for ch in ("x", "y"):  # X and Y share the gain
+                out[f"controller.{ch}.{parts[2]}"] = v
         elif parts[-1] != "wo_ratio":
             out[name] = v
     return out
@@ -260,11 +266,21 @@ def _draws(cfg, scenario, index, n, salt):
         if "scale" in d:
             a, b = d["scale"]
             out[key] = base * rng.uniform(a, b, shape)
+        elif "offset" in d:
+            lo, hi = _offset_bounds(d, base.shape)
+            out[key] = base + lo + (hi - lo) * rng.random(shape)
         else:
             lo = np.broadcast_to(np.asarray(d["low"], float), base.shape)
             hi = np.broadcast_to(np.asarray(d["high"], float), base.shape)
             out[key] = lo + (hi - lo) * rng.random(shape)
     return out
+
+
+def _offset_bounds(d, shape):
+    """``(low, high)`` of an ``offset`` draw, broadcast to the key's ``shape``."""
+    lo, hi = d["offset"]
+    return (np.broadcast_to(np.asarray(lo, float), shape),
+            np.broadcast_to(np.asarray(hi, float), shape))
 
 
 def _run_set(cfg, which):
@@ -389,8 +405,12 @@ def _check_params(cfg, scenarios):
             over = {k: np.asarray([v], float) for k, v in over.items()}
             for key, d in cfg.randomize.items():
                 base = np.asarray(_get(sc, key), dtype=float)
-                v = base * d["scale"][0 if end == "low" else 1] if "scale" in d else \
-                    np.broadcast_to(np.asarray(d[end], float), base.shape)
+                if "scale" in d:
+                    v = base * d["scale"][0 if end == "low" else 1]
+                elif "offset" in d:
+                    v = base + _offset_bounds(d, base.shape)[0 if end == "low" else 1]
+                else:
+                    v = np.broadcast_to(np.asarray(d[end], float), base.shape)
                 over[key] = np.asarray([v], float)
             try:
                 _run_runs(tiny, np.zeros(1, dtype=np.int64), over, None)
@@ -622,7 +642,7 @@ def _write_outputs(out, cfg, study, res, plots, elapsed):
         data["name"] = f"{sc.name}-tuned"
         data["description"] = f"{sc.description} Gains tuned by bsrtrack tune."
         data["reading"] = f"{sc.name} with tuned {header_params}"
-        path = out / f"best-{sc.name}.toml"
+        path = out / f"best-{sc.name.replace('/', '-')}.toml"  # a protocol cell: path/cond
         atomic_write_text(path, to_toml(data, f"bsrtrack tune: best of {res.trials} trials "
                                               f"({cfg.sampler}, seed {cfg.seed})\n{header_params}"))
         res.best_scenarios.append(path)
@@ -728,13 +748,15 @@ def load_tune_config(path):
         params.append(Param(name, d["low"], d["high"], bool(d.get("log", False))))
     rand = t.pop("randomize", None) or {}
     for key, d in rand.items():
-        ok = isinstance(d, dict) and (set(d) == {"scale"} or set(d) == {"low", "high"})
-        if ok and "scale" in d:
-            ok = (isinstance(d["scale"], list) and len(d["scale"]) == 2
-                  and all(isinstance(x, (int, float)) for x in d["scale"]))
+        ok = isinstance(d, dict) and (set(d) in ({"scale"}, {"offset"}, {"low", "high"}))
+        for form in ("scale", "offset"):
+            if ok and form in d:
+                ok = isinstance(d[form], list) and len(d[form]) == 2 and all(
+                    isinstance(x, (int, float, list)) and not isinstance(x, bool)
+                    for x in d[form])
         if not ok:
-            raise ConfigError(f"{src}: tune.randomize.{key} must be {{ low = .., high = .. }} or "
-                              "{ scale = [a, b] }")
+            raise ConfigError(f"{src}: tune.randomize.{key} must be {{ low = .., high = .. }}, "
+                              "{ scale = [a, b] } or { offset = [low, high] }")
     cost = t.pop("cost", None) or {}
     try:
         cost = Cost(**cost)

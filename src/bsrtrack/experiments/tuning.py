@@ -1,184 +1,167 @@
-"""Equal-budget tuning of the compiled controllers on the design paths (Optuna).
+"""Equal tuning effort for the protocol's controllers: one `tune` study each, one budget.
 
-Every controller gets the same procedure and budget: ``trials`` evaluations
-of Optuna's TPE sampler (seeded; the first trial is the shipped values),
-each over the same ``draws`` random-mismatch draws with drawn initial poses
-on each path of ``TUNE_PATHS`` (design paths only).  The draws come from
-their own seed (``TUNE_SEED``), not the protocol's, so nothing is reported
-from a draw set that was tuned on.  The objective is the mean over runs of
-``min(e_d, LOST)`` plus ``LOST`` for each lost run: a loss costs more than
-any tracking error.  Search ranges: each gain within 1/4..4 times its
-shipped value (log-uniform); X and Y share their gains.
+Every compared controller (ADRC, ADRC+, PID, SMC and the NMPC) is tuned by
+the same procedure, `bsrtrack.experiments.tune` (Optuna's TPE, the study in
+SQLite, trials run as Dask tasks), with the same `Budget`: the same number
+of trials, each over the same random runs on every design path
+(`protocol.DESIGN`: nothing held out is ever tuned on):
 
-The result ships as scenario presets ``tuned-<controller>`` (the as-printed
-robot of ``adrc-plus-circle`` with the tuned ``[controller]``), which the
-protocol compares.  This is a small stand-in for a general ``tune`` command.
+- plant mismatch: every parameter of eq. (3-4) scaled by its own factor
+  from U[0.5, 1.5], the protocol's mismatch;
+- the start pose offset by U[-0.7, 0.7] m in x and y and any heading;
+- the draws come from the study's own seed, not the protocol's draw seed,
+  so no reported number comes from a draw that was tuned on.
+
+The cost is the mean final-window e_d, a lost run (status not
+``tracking``: e_d above 0.15 m, diverged or failed) counting 0.3 m, more
+than any tracked run.  The search ranges follow one rule for everyone: each
+parameter within 1/4..4 times its hand-set value (log-uniform), or a stated
+range for an option that is off by hand; X and Y share their gains.
+
+`tune_all` writes, per controller, the study folder of `tune` and the
+preset ``tuned-<name>.toml`` (the best trial, or the hand-set values where no
+trial trained better) (the as-printed robot on the circle with the
+tuned controller) that ``bsrtrack protocol`` compares; the shipped presets in
+``bsrtrack/scenarios`` are copies of those (``bsrtrack protocol --tune``).
 """
 
 import dataclasses
-import json
 import math
 import time
 from pathlib import Path
 
-import numpy as np
-
-from ..batch import simulate_batch
-from ..io import atomic_write_text
+from ..errors import ConfigError
 from . import protocol as P
+from .tune import Cost, Param, TuneConfig
 
-TUNE_SEED = 777
-TUNE_PATHS = ("straight", "circle", "circle-0.5")
+__all__ = ["Budget", "SPACES", "RANDOMIZE", "COST", "search_space", "study_config", "tune_all",
+           "preset_scenario"]
 
-#: name -> (key, kind): ``xy.`` keys set the X and Y channel together;
-#: kind "log" (1/4..4 x the shipped value) or (lo, hi) for a uniform range.
+#: name -> searched keys (``controller.`` omitted); ``xy.`` keys set X and Y together.
 SPACES = {
     "adrc": ("xy.kp", "xy.kd", "xy.wo", "yaw.kp", "yaw.kd", "yaw.wo", "los_gain"),
     "adrc-plus": ("xy.kp", "xy.kd", "xy.wo", "yaw.kp", "yaw.kd", "yaw.wo", "los_gain",
                   "surge_gate", "speed_margin"),
     "pid": ("xy.kp", "xy.ki", "xy.kd", "yaw.kp", "yaw.ki", "yaw.kd", "los_gain"),
     "smc": ("xy.lam", "xy.gain", "xy.phi", "yaw.lam", "yaw.gain", "yaw.phi", "los_gain"),
+    "nmpc": ("q_vel", "r_force", "r_rate", "terminal_weight"),
 }
+#: Ranges of options that are off (0) by hand: (low, high), uniform.
+OFF_RANGES = {"surge_gate": (0.0, 8.0), "speed_margin": (0.0, 0.3), "target_rate": (0.0, 3.0)}
+
+#: The runs every trial sees (per design path, the same for every controller).
+RANDOMIZE = {**{f"plant.{f}": {"scale": [0.5, 1.5]} for f in P.PLANT_FIELDS},
+             "initial.pose": {"offset": [[-0.7, -0.7, -math.pi], [0.7, 0.7, math.pi]]}}
+COST = Cost(statistic="mean", metric="ed_ss", lost_value=2 * P.LOST)
 
 
-def _get(cfg, key):
+@dataclasses.dataclass(frozen=True)
+class Budget:
+    """What every controller's study gets.
+
+    Attributes
+    ----------
+    trials : int
+        Optuna trials (the first ones random, then TPE).
+    seeds : int
+        Runs per design path and trial (each its own mismatch and pose draw).
+    heldout_seeds : int
+        Runs per path re-evaluating the best trial and the hand-set values.
+    batch : int
+        Trials per generation, evaluated in parallel.
+    seed : int
+        Seeds the sampler and the draws.
+    """
+
+    trials: int = 48
+    seeds: int = 16
+    heldout_seeds: int = 16
+    batch: int = 4
+    seed: int = 0
+
+
+def _value(cfg, key):
     obj = cfg
     for part in key.replace("xy.", "x.").split("."):
         obj = getattr(obj, part)
     return float(obj)
 
 
-def apply(cfg, values):
-    """``cfg`` with ``values`` (search key -> value) set; ``xy.`` sets X and Y."""
-    for key, v in values.items():
-        targets = [key.replace("xy.", "x."), key.replace("xy.", "y.")] if key.startswith("xy.") \
-            else [key]
-        for k in targets:
-            cfg = _set(cfg, k.split("."), float(v))
-    return cfg
-
-
-def _set(obj, parts, value):
-    """``dataclasses.replace`` along a dotted path (the dataclasses validate)."""
-    if len(parts) == 1:
-        return dataclasses.replace(obj, **{parts[0]: value})
-    return dataclasses.replace(obj, **{parts[0]: _set(getattr(obj, parts[0]), parts[1:], value)})
-
-
-def score(cfg, draws_n, d):
-    """The objective (lower is better) and the fraction of runs lost."""
-    costs, lost = [], []
-    idx = np.arange(draws_n)
-    for p in TUNE_PATHS:
-        sc = P.base_scenario(p, P.DESIGN[p], "mismatch", cfg)
-        b = simulate_batch(sc, idx, P.cell_overrides(sc, p, "mismatch", d, idx))
-        ed = np.asarray(b.metrics["ed_ss"], dtype=float)
-        bad = ~P.completed(b.status) | ~(ed <= P.LOST)
-        costs.append(np.where(bad, 2 * P.LOST, np.minimum(ed, P.LOST)))
-        lost.append(bad)
-    return float(np.mean(costs)), float(np.mean(lost))
-
-
-def tune(name, cfg, trials=40, draws_n=40, seed=0):
-    """Tune one controller; returns (best values, best score, history)."""
-    import optuna
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
-    d = P.draws(draws_n, seed=TUNE_SEED)
-    keys = SPACES[name]
-    base = {k: _get(cfg, k) for k in keys}
-    sampler = optuna.samplers.TPESampler(seed=seed)
-    study = optuna.create_study(direction="minimize", sampler=sampler)
-    study.enqueue_trial(base)
-    history = []
-
-    def objective(trial):
-        vals = {}
-        for k in keys:
-            v0 = base[k]
-            if v0 > 0:
-                vals[k] = trial.suggest_float(k, v0 / 4, v0 * 4, log=True)
-            else:  # an option that is off: search a small range including off
-                vals[k] = trial.suggest_float(k, 0.0, 4.0 if k == "surge_gate" else 0.3)
-        try:
-            s, lost = score(apply(cfg, vals), draws_n, d)
-        except Exception as exc:  # an invalid combination: the worst score
-            from ..errors import ConfigError
-            if not isinstance(exc, ConfigError):
-                raise
-            s, lost = 2 * P.LOST, 1.0
-        history.append({"values": vals, "score": s, "lost": lost})
-        return s
-
-    study.optimize(objective, n_trials=trials)
-    return study.best_params, study.best_value, history
-
-
-def preset_text(name, cfg, values, best, trials, draws_n):
-    """A scenario TOML: the as-printed robot with the tuned controller."""
-    from ..scenario import _plain
-    base = (Path(__file__).resolve().parent.parent / "scenarios" / "adrc-plus-circle.toml")
-    text = base.read_text(encoding="utf-8")
-    head, _, _ = text.partition("[controller]")
-    head = head.replace('name = "adrc-plus-circle"', f'name = "tuned-{name}"')
-    head = head.replace(head.splitlines()[1], f'description = "{name}, tuned by the equal-budget '
-                        f'search on the design paths ({trials} trials x {draws_n} draws x '
-                        f'{len(TUNE_PATHS)} paths; score {best:.4f})."')
-    head = head.replace(head.splitlines()[2], 'reading = "as-printed plant and thrusters; '
-                        'controller gains from bsrtrack.experiments.tuning"')
-    lines = [head.rstrip() + "\n", "[controller]"]
-    plain = _plain(cfg)
-    from ..scenario import CONTROLLERS
-    ctype = next(k for k, c in CONTROLLERS.items() if k != "nmpc" and type(cfg) is c())
-    lines.append(f'type = "{ctype}"')
-    tables = []
-    for key, v in plain.items():
-        if isinstance(v, dict):
-            tables.append((key, v))
+def search_space(name, cfg):
+    """The `Param` list of controller ``name`` around its hand-set ``cfg``."""
+    if name not in SPACES:
+        raise ConfigError(f"no tuning space for controller {name!r}; known: {', '.join(SPACES)}")
+    params = []
+    for key in SPACES[name]:
+        v0 = _value(cfg, key)
+        if v0 > 0:
+            params.append(Param(f"controller.{key}", v0 / 4, v0 * 4, log=True))
         else:
-            lines.append(f"{key} = {_toml(v)}")
-    for key, tab in tables:
-        lines.append(f"[controller.{key}]")
-        lines += [f"{k} = {_toml(v)}" for k, v in tab.items()]
-    return "\n".join(lines) + "\n"
+            lo, hi = OFF_RANGES[key.split(".")[-1]]
+            params.append(Param(f"controller.{key}", lo, hi))
+    return tuple(params)
 
 
-def _toml(v):
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, str):
-        return json.dumps(v)
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml(x) for x in v) + "]"
-    return repr(float(v)) if isinstance(v, float) else repr(v)
+def study_config(name, cfg, budget=Budget()):
+    """The `TuneConfig` of controller ``name`` (hand-set ``cfg``) on the design paths."""
+    scenarios = tuple(P.base_scenario(p, P.DESIGN[p], "mismatch", cfg) for p in P.DESIGN)
+    return TuneConfig(scenarios=scenarios, params=search_space(name, cfg), randomize=RANDOMIZE,
+                      seeds=budget.seeds, heldout_seeds=budget.heldout_seeds,
+                      sampler="tpe", trials=budget.trials, batch=budget.batch,
+                      seed=budget.seed, cost=COST)
 
 
-def tune_all(trials=40, draws_n=40, out_dir=None, progress=print):
-    """Tune every compiled controller with the same budget; write the presets."""
-    out_dir = Path(out_dir) if out_dir else Path(__file__).resolve().parent.parent / "scenarios"
+def preset_scenario(name, overrides, note):
+    """The ``tuned-<name>`` preset: the as-printed robot on the circle with the
+    hand-set controller plus ``overrides`` (scenario key -> value), validated."""
+    from ..scenario import apply_overrides, load_scenario, scenario_from_dict
+    from .tune import _toml_value
+    hand = P.controllers(tuned=False)[name]
+    sc = dataclasses.replace(load_scenario("adrc-plus-circle"), controller=hand)
+    data = apply_overrides(sc.to_dict(), [f"{k}={_toml_value(v)}" for k, v in overrides.items()])
+    data["name"] = f"tuned-{name}"
+    data["description"] = f"{name}, tuned by the equal-budget search on the design paths ({note})."
+    data["reading"] = ("as-printed plant and thrusters; controller from "
+                       "bsrtrack.experiments.tuning (bsrtrack protocol --tune)")
+    return scenario_from_dict(data)
+
+
+def tune_all(out, budget=Budget(), names=None, scheduler=None, workers=None, resume=False,
+             progress=print, client=None):
+    """Tune every protocol controller (or ``names``) with ``budget``; returns a report.
+
+    Writes ``out/<name>/`` (the `tune` study folder) and ``out/tuned-<name>.toml``.
+    """
+    from .._toml import dumps
+    from ..io import atomic_write_text
+    from .tune import evaluate, tune
+    out = Path(out)
+    hand = P.controllers(tuned=False, nmpc=True)
+    names = list(names or hand)
+    unknown = [n for n in names if n not in hand]
+    if unknown:
+        raise ConfigError(f"--controllers: unknown controller {unknown[0]!r}; "
+                          f"known: {', '.join(hand)}")
     report = {}
-    for name, cfg in P.controllers(tuned=False).items():
+    for name in names:
         t0 = time.perf_counter()
-        values, best, history = tune(name, cfg, trials, draws_n)
-        tuned = apply(cfg, values)
-        atomic_write_text(out_dir / f"tuned-{name}.toml",
-                          preset_text(name, tuned, values, best, trials, draws_n))
-        report[name] = {"best": best, "values": values, "shipped_score": history[0]["score"],
-                        "best_lost": min(h["lost"] for h in history if math.isclose(
-                            h["score"], best)), "seconds": time.perf_counter() - t0}
+        cfg = study_config(name, hand[name], budget)
+        res = tune(cfg, out / name, scheduler=scheduler, workers=workers, client=client,
+                   resume=resume, progress=False)
+        # The search need not beat the hand-set values; ship whichever trains better.
+        hand_cost, _ = evaluate(cfg, None, "train")
+        use_hand = hand_cost <= res.best_value
+        note = (f"{budget.trials} trials x {budget.seeds} draws x {len(P.DESIGN)} paths; "
+                f"training cost {min(hand_cost, res.best_value):.4f} m"
+                + (", the hand-set values: no trial beat them" if use_hand else ""))
+        sc = preset_scenario(name, {} if use_hand else res.best_overrides, note)
+        atomic_write_text(out / f"tuned-{name}.toml",
+                          dumps(sc.to_dict(), f"bsrtrack protocol --tune: {note}"))
+        report[name] = {"best": res.best_value, "hand": hand_cost, "shipped_hand": use_hand,
+                        "heldout": res.heldout_cost,
+                        "hand_heldout": res.baseline_heldout_cost, "params": res.best_params,
+                        "seconds": time.perf_counter() - t0}
         if progress:
-            progress(f"  {name}: score {history[0]['score']:.4f} -> {best:.4f} "
-                     f"({report[name]['seconds']:.0f} s)")
+            progress(f"  {name}: held-out cost {res.baseline_heldout_cost:.4f} (hand-set) -> "
+                     f"{res.heldout_cost:.4f} m ({report[name]['seconds']:.0f} s)")
     return report
-
-
-def tuned_config(name):
-    """The controller config of the shipped ``tuned-<name>`` preset, or None."""
-    from ..errors import ConfigError
-    from ..scenario import load_scenario
-    try:
-        return load_scenario(f"tuned-{name}").controller
-    except ConfigError:
-        return None
-
-
-__all__ = ["tune", "tune_all", "tuned_config", "score", "apply", "SPACES"]
