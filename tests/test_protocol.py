@@ -119,3 +119,18 @@ def test_adrc_plus_targets_over_1000_draws(path, condition, max_lost, max_p99):
     assert dist["lost"] <= max_lost
     if max_p99 is not None:
         assert dist["p99"] <= max_p99
+
+
+def test_cells_on_a_dask_scheduler_equal_the_local_run():
+    from distributed import LocalCluster
+    paths = {"straight": P.DESIGN["straight"]}
+    d = P.draws(2)
+    local, cost = P.run_compiled(paths, 2, d)
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                      dashboard_address=":0") as cluster:
+        remote, _ = P.run_compiled(paths, 2, d, scheduler=cluster.scheduler_address)
+    assert local.keys() == remote.keys() and len(local) == 4 * 5
+    for k in local:
+        np.testing.assert_array_equal(local[k][0], remote[k][0])
+        np.testing.assert_array_equal(local[k][1], remote[k][1])
+    assert {v["runs"] for v in cost.values()} == {10}

@@ -22,8 +22,10 @@ Draw ``i`` of a cell uses seed ``i`` and the same plant factors, pose and
 current direction for every controller.  A run *loses the path* when its
 mean e_d over the final window is above ``LOST`` (0.15 m) or it diverges.
 Reported per cell: median, p95, p99, max, fraction lost, fraction diverged.
-Compiled controllers run as batches; the NMPC runs draw by draw in worker
-processes, on fewer draws (``nmpc_draws``) and only on ``NMPC_CELLS``.
+Compiled controllers run as batches (in this process, or as Dask tasks on a
+given scheduler); the compiled NMPC (``solver = "rti"``) runs every cell on
+``nmpc_draws`` draws; a CasADi NMPC runs draw by draw in worker processes,
+only on ``NMPC_CELLS``.
 """
 
 import dataclasses
@@ -197,20 +199,53 @@ def cells(paths):
             yield p, c
 
 
-def run_compiled(paths, n, d, progress=None, presets=None):
-    """Every compiled controller on every cell; returns {(ctrl, path, cond): (ed, ok)}."""
-    out = {}
+def _cell(cfg, p, traj, c, n, d):
+    """One cell's batch: ``(ed, ok, failed_solves, seconds)`` of draws ``0 .. n-1``."""
     idx = np.arange(n)
-    for cname, cfg in controllers(presets=presets).items():
-        t0 = time.perf_counter()
-        for p, c in cells(paths):
-            sc = base_scenario(p, paths[p], c, cfg)
-            b = simulate_batch(sc, idx, cell_overrides(sc, p, c, d, idx))
-            out[(cname, p, c)] = (b.metrics["ed_ss"], completed(b.status))
-        if progress:
-            progress(f"  {cname}: {n} draws x {len(list(cells(paths)))} cells "
-                     f"({time.perf_counter() - t0:.0f} s)")
-    return out
+    t0 = time.perf_counter()
+    sc = base_scenario(p, traj, c, cfg)
+    b = simulate_batch(sc, idx, cell_overrides(sc, p, c, d, idx))
+    failed = b.metrics.get("nmpc_failed_solves")
+    failed = int(np.nansum(failed)) if failed is not None else 0
+    return b.metrics["ed_ss"], completed(b.status), failed, time.perf_counter() - t0
+
+
+def run_compiled(paths, n, d, progress=None, presets=None, nmpc_n=0, scheduler=None):
+    """Every compiled controller on every cell; returns ``({(ctrl, path, cond): (ed, ok)},
+    {ctrl: {"seconds", "runs", "failed_solves"}})``.
+
+    ``nmpc_n`` > 0 adds the NMPC when its configuration is compiled (``solver =
+    "rti"``), on ``nmpc_n`` draws per cell.  ``scheduler``: run the cells as tasks
+    on that Dask scheduler instead of one after the other in this process.
+    """
+    ctrls = {k: v for k, v in controllers(nmpc=nmpc_n > 0, presets=presets).items()
+             if v.compiled}
+    jobs = [(cname, p, c, nmpc_n if cname == "nmpc" else n)
+            for cname in ctrls for p, c in cells(paths)]
+    jobs = [j for j in jobs if j[3] > 0]
+    args = [(ctrls[cname], p, paths[p], c, m, d) for cname, p, c, m in jobs]
+    if scheduler:
+        from .cluster import open_client
+        with open_client(scheduler, quiet=True) as client:
+            futs = [client.submit(_cell, *a, pure=False) for a in args]
+            outs = client.gather(futs)
+    else:
+        outs = []
+        for j, a in enumerate(args):
+            outs.append(_cell(*a))
+            last = j + 1 == len(jobs) or jobs[j + 1][0] != jobs[j][0]
+            if progress and last:
+                done = [o for (cn, *_), o in zip(jobs, outs, strict=False) if cn == jobs[j][0]]
+                progress(f"  {jobs[j][0]}: {jobs[j][3]} draws x {len(done)} cells "
+                         f"({sum(o[3] for o in done):.0f} s)")
+    out, cost = {}, {}
+    for (cname, p, c, m), (ed, ok, failed, sec) in zip(jobs, outs, strict=True):
+        out[(cname, p, c)] = (ed, ok)
+        k = cost.setdefault(cname, {"seconds": 0.0, "runs": 0, "failed_solves": 0})
+        k["seconds"] += sec
+        k["runs"] += m
+        k["failed_solves"] += failed
+    return out, cost
 
 
 def run_in_processes(fn, jobs, workers=2, progress=None, label=""):
@@ -307,6 +342,7 @@ def merge(out, other, progress=print):
     summary["cells"] = {"|".join(k): distribution(*v) for k, v in results.items()}
     summary["pooled"] = pool(results, paths)
     summary["nmpc_solve"].update(extra["nmpc_solve"])
+    summary.setdefault("cost", {}).update(extra.get("cost", {}))
     summary["nmpc_draws"] = max(summary["nmpc_draws"], extra["nmpc_draws"])
     summary["elapsed_s"] += extra["elapsed_s"]
     summary["merged_from"] = str(other)
@@ -317,22 +353,31 @@ def merge(out, other, progress=print):
 
 
 def evaluate(out, draws_n=1000, nmpc_draws=100, nmpc=True, paths="all", overwrite=False,
-             progress=print, workers=2, compiled=True, presets=None):
+             progress=print, workers=2, compiled=True, presets=None, scheduler=None):
     """Run the protocol; writes protocol.json, PROTOCOL.md, draws.npz and ECDF figures.
 
     ``paths``: "all", "design" or "held-out".  ``compiled=False`` runs the
     NMPC only (to `merge` into a run of the compiled controllers).  ``presets``:
     a folder of ``tuned-<name>.toml`` to compare instead of the shipped presets.
+    The compiled NMPC (``solver = "rti"``) runs every cell on ``nmpc_draws``
+    draws; a CasADi NMPC runs draw by draw in ``workers`` processes on
+    ``NMPC_CELLS`` only.  ``scheduler``: the compiled cells run on that Dask
+    scheduler.
     """
     t_start = time.perf_counter()
     paths = {"all": {**DESIGN, **HELD_OUT}, "design": dict(DESIGN), "held-out": dict(HELD_OUT)}[paths]
     check_paths(paths)
     d = draws(draws_n)
-    results = run_compiled(paths, draws_n, d, progress, presets) if compiled else {}
+    nmpc_n = min(nmpc_draws, draws_n) if nmpc else 0
+    nmpc_cfg = controllers(nmpc=True, presets=presets)["nmpc"] if nmpc_n else None
+    results, cost = run_compiled(paths, draws_n if compiled else 0, d, progress, presets,
+                                 nmpc_n if nmpc_cfg is not None and nmpc_cfg.compiled else 0,
+                                 scheduler)
+    results = {k: v for k, v in results.items() if compiled or k[0] == "nmpc"}
     t_compiled = time.perf_counter() - t_start
     solve = {}
-    if nmpc and nmpc_draws:
-        nres = run_nmpc(paths, min(nmpc_draws, draws_n), d, workers=workers, progress=progress)
+    if nmpc_cfg is not None and not nmpc_cfg.compiled:
+        nres = run_nmpc(paths, nmpc_n, d, nmpc_cfg, workers=workers, progress=progress)
         for key, (ed, ok, st) in nres.items():
             results[key] = (ed, ok)
             solve[key] = {"p50_ms": float(np.nanmedian(st[:, 0]) * 1e3),
@@ -342,10 +387,10 @@ def evaluate(out, draws_n=1000, nmpc_draws=100, nmpc=True, paths="all", overwrit
     elapsed = time.perf_counter() - t_start
     table = {"|".join(k): distribution(*v) for k, v in results.items()}
     pooled = pool(results, paths)
-    summary = {"draws": draws_n, "nmpc_draws": nmpc_draws if nmpc else 0, "lost_threshold_m": LOST,
+    summary = {"draws": draws_n, "nmpc_draws": nmpc_n, "lost_threshold_m": LOST,
                "duration_s": DURATION, "window_s": WINDOW, "elapsed_s": elapsed,
                "compiled_s": t_compiled, "design": list(DESIGN), "held_out": list(HELD_OUT),
-               "cells": table, "pooled": pooled,
+               "cells": table, "pooled": pooled, "cost": cost,
                "nmpc_solve": {"|".join(k): v for k, v in solve.items()}}
     write_run(out, summary, results, paths, overwrite)
     if progress:
@@ -408,6 +453,15 @@ def render(s):
             lines.append(f"| {p} | {k} | {c} | {v['n']} | {_fmt(v['median'])} | {_fmt(v['p95'])} "
                          f"| {_fmt(v['p99'])} | {_fmt(v['max'])} | {100 * v['lost']:.1f}% | "
                          f"{100 * v['diverged']:.1f}% |")
+        lines.append("")
+    if s.get("cost"):
+        lines += ["## Cost of the runs", "",
+                  "| controller | runs | wall time [s] | per 150 s run [ms] | failed solves |",
+                  "|---|---|---|---|---|"]
+        for c, v in s["cost"].items():
+            lines.append(f"| {c} | {v['runs']} | {v['seconds']:.0f} | "
+                         f"{1e3 * v['seconds'] / max(v['runs'], 1):.1f} | "
+                         f"{v['failed_solves'] if c == 'nmpc' else '-'} |")
         lines.append("")
     if s["nmpc_solve"]:
         lines += ["## NMPC solves", "", "| cell | p50 [ms] | p95 [ms] | max [ms] | failed solves |",
@@ -538,8 +592,8 @@ def add_arguments(parser):
                         help="compare the tuned-<name>.toml presets in DIR (a --tune output) "
                              "instead of the shipped ones")
     parser.add_argument("--scheduler", metavar="ADDRESS",
-                        help="--tune: run the trials on this Dask scheduler (default: a local "
-                             "cluster of --workers processes)")
+                        help="run on this Dask scheduler: the compiled cells, or with --tune the "
+                             "trials (default: this process; --tune: a local cluster)")
     parser.add_argument("--workers", type=int, default=2, help="worker processes")
     parser.add_argument("--overwrite", action="store_true", help="replace earlier results in --out")
 
@@ -573,5 +627,6 @@ def run_from_args(args, progress=print, notice=None):
         return 0
     paths = "held-out" if args.held_out_only else ("design" if args.design_only else "all")
     evaluate(args.out, args.draws, args.nmpc_draws, not args.no_nmpc, paths, args.overwrite,
-             progress, args.workers, compiled=not args.nmpc_only, presets=args.presets)
+             progress, args.workers, compiled=not args.nmpc_only, presets=args.presets,
+             scheduler=args.scheduler)
     return 0
