@@ -3,10 +3,11 @@
     python bench/adrc_cells.py [N] [field=value ...]
 
 N draws (default 200; seed 12345, the protocol's ``draws(N)``) per cell, for
-the conditions nominal, mismatch, current and camera; ``field=value``
+every condition of the protocol (``protocol.cells``); ``field=value``
 replaces an `ADRCPlusConfig` field of the tuned preset (for example
-``current_observer=false``).  Prints one line per cell: median, p99, max
-[mm] of the final-window mean e_d and the fraction lost.
+``current_gain=0``, the state before the current observer).  Prints one line
+per cell: median, p95, p99, max [mm] of the final-window mean e_d and the
+fraction lost.
 """
 
 import dataclasses
@@ -37,15 +38,14 @@ def main(argv):
     d, idx = P.draws(n), np.arange(n)
     paths = P.DESIGN | P.HELD_OUT
     t0 = time.perf_counter()
-    for path, traj in paths.items():
-        for cond in ("nominal", "mismatch", "current", "camera"):
-            sc = P.base_scenario(path, traj, cond, ctrl)
-            b = simulate_batch(sc, idx, P.cell_overrides(sc, path, cond, d, idx))
-            s = P.distribution(b.metrics["ed_ss"], P.completed(b.status))
-            tag = "design  " if path in P.DESIGN else "held-out"
-            print(f"{tag} {path:18s} {cond:9s} med {1e3 * s['median']:6.1f} "
-                  f"p99 {1e3 * s['p99']:6.1f} max {1e3 * s['max']:7.1f} "
-                  f"lost {100 * s['lost']:5.1f}%", flush=True)
+    for path, cond in P.cells(paths):
+        sc = P.base_scenario(path, paths[path], cond, ctrl)
+        b = simulate_batch(sc, idx, P.cell_overrides(sc, path, cond, d, idx))
+        s = P.distribution(b.metrics["ed_ss"], P.completed(b.status))
+        tag = "design  " if path in P.DESIGN else "held-out"
+        print(f"{tag} {path:18s} {cond:19s} med {1e3 * s['median']:6.1f} "
+              f"p95 {1e3 * s['p95']:6.1f} p99 {1e3 * s['p99']:6.1f} max {1e3 * s['max']:7.1f} "
+              f"lost {100 * s['lost']:5.1f}%", flush=True)
     print(f"# {n} draws, {changes or 'tuned preset'}, {time.perf_counter() - t0:.0f} s")
 
 

@@ -487,8 +487,11 @@ class ADRCPlusConfig(ADRCConfig):
     wrench the allocator actually delivers (anti-windup consistent with its
     scaling), and surge shaped to the yaw authority: no forward push while
     the heading is far from its target (``surge_gate``) or the robot is
-    already faster than the reference (``speed_margin``).  Each is an
-    option: ``bsrtrack adrc-plus`` measures what each contributes.
+    already faster than the reference (``speed_margin``); and a current
+    observer (``current_gain``) that steers the LOS course through the water
+    with the rate of the course through the water as the yaw rate reference
+    (docs/adrc-plus.md, "Following a current").  Each is an option:
+    ``bsrtrack adrc-plus`` measures what each contributes.
     """
 
     x: ChannelGains = field(default_factory=_plus_xy)
