@@ -64,6 +64,9 @@ class Params:
         self.yaw_priority = sc.controller.yaw_priority
         if sc.controller.target_rate > 0:
             raise NotImplementedError("the baseline does not implement target_rate")
+        self.yaw_brake = sc.controller.yaw_brake
+        self.yaw_accel_ff = sc.controller.yaw_accel_feedforward
+        self.yaw_pd = sc.controller.yaw.feedback == "pd"
         self.channels = []
         for g in (sc.controller.x, sc.controller.y, sc.controller.yaw):
             k = deg if g.units == "deg" else 1.0
@@ -93,7 +96,8 @@ def yaw_target(P, s, x, y, ref):
 
 
 def controller_reset(P, pose, ref):
-    """Flat state: 3 x [v1, v2, z1, z2, z3], ref_last, ref_acc, psi_last, psi_acc, ux, uy, ur.
+    """Flat state: 3 x [v1, v2, z1, z2, z3], ref_last, ref_acc, psi_last, psi_acc, ux, uy, ur,
+    rr_last (the path heading rate of the last step).
 
     ``ref`` is ``(xr, yr, vxr, vyr, axr, ayr, psir, rr)``.
     """
@@ -102,7 +106,7 @@ def controller_reset(P, pose, ref):
     s = []
     for m in (x, y, psi):
         s += [m, 0.0, m, 0.0, 0.0]
-    return s + [r, psi + wrap(r - psi), psi, psi, 0.0, 0.0, 0.0]
+    return s + [r, psi + wrap(r - psi), psi, psi, 0.0, 0.0, 0.0, ref[7]]
 
 
 def _observe(P, s, i, meas, u_prev):
@@ -127,6 +131,18 @@ def _feedforward(P, s, i, pos, vel, acc, angle):
     z1, z2, z3 = s[5 * i + 2:5 * i + 5]
     e1 = wrap(pos - z1) if angle else pos - z1
     return (kp * e1 + kd * (vel - z2) + acc - z3) / b0
+
+
+def _braked_yaw(P, s, target, rate, acc, a_brake):
+    """Yaw PD whose closing rate is capped by the braking curve sqrt(2 a_brake |e|)."""
+    _, _, _, _, kp, kd, b0, _ = P.channels[2]
+    z1, z2, z3 = s[12:15]
+    e = wrap(target - z1)
+    toward = math.sqrt(2 * a_brake * abs(e))
+    if rate * e < 0:  # the target turns toward the heading: cap the heading's own rate
+        toward += abs(rate)
+    close = min(kp / kd * abs(e), toward)
+    return (kd * (rate + math.copysign(close, e) - z2) + acc - z3) / b0
 
 
 def _channel(P, s, i, target, angle):
@@ -161,13 +177,20 @@ def controller_step(P, s, pose, ref):
     else:
         tx = _channel(P, s, 0, ref[0], False)
         ty = _channel(P, s, 1, ref[1], False)
+    margin = min(P.fmax - P.fs, P.fs - P.fmin)
     if P.yaw_ff:
-        tr = _feedforward(P, s, 2, s[16], ref[7], 0.0, True)
+        authority = abs(P.channels[2][6]) * 4 * margin * P.a  # b0 * largest yaw moment
+        acc = (ref[7] - s[22]) / P.h
+        acc = min(max(acc, -authority), authority) if P.yaw_accel_ff else 0.0
+        if P.yaw_brake > 0 and P.yaw_pd:
+            tr = _braked_yaw(P, s, s[16], ref[7], acc, P.yaw_brake * authority)
+        else:
+            tr = _feedforward(P, s, 2, s[16], ref[7], acc, True)
     else:
         tr = _channel(P, s, 2, s[16], True)
+    s[22] = ref[7]
     c, sn = math.cos(psi), math.sin(psi)
     tu = tx * c + ty * sn
-    margin = min(P.fmax - P.fs, P.fs - P.fmin)
     # ADRC+ surge shaping: gate on the heading error, cap above the reference speed.
     if tu > 0 and P.gate > 0:
         tu *= max(math.cos(wrap(r - s[18])), 0.0) ** P.gate
@@ -212,7 +235,8 @@ def rk4(st, tau, m, dt):
 
 
 def reference(sc, t):
-    """``(xr, yr, vxr, vyr, axr, ayr, psir, rr)``, written out for the paper's two paths."""
+    """``(xr, yr, vxr, vyr, axr, ayr, psir, rr)``, written out for the paper's two paths
+    and the figure-eight (x = a sin wt, y = (a/2) sin 2wt about its centre)."""
     tr = sc.trajectory
     if hasattr(tr, "radius"):
         ang = tr.omega * t + tr.phase
@@ -220,6 +244,12 @@ def reference(sc, t):
         vx, vy = -R * w * s, R * w * c
         return (tr.center[0] + R * c, tr.center[1] + R * s, vx, vy, -R * w * w * c,
                 -R * w * w * s, math.atan2(vy, vx), w)
+    if hasattr(tr, "size"):
+        a, w = tr.size, tr.omega
+        vx, vy = a * w * math.cos(w * t), a * w * math.cos(2 * w * t)
+        ax, ay = -a * w * w * math.sin(w * t), -2 * a * w * w * math.sin(2 * w * t)
+        return (tr.center[0] + a * math.sin(w * t), tr.center[1] + 0.5 * a * math.sin(2 * w * t),
+                vx, vy, ax, ay, math.atan2(vy, vx), (vx * ay - vy * ax) / (vx * vx + vy * vy))
     vx, vy = tr.speed * math.cos(tr.heading), tr.speed * math.sin(tr.heading)
     return tr.start[0] + vx * t, tr.start[1] + vy * t, vx, vy, 0.0, 0.0, math.atan2(vy, vx), 0.0
 

@@ -255,6 +255,18 @@ class ADRCConfig:
         relative to the path heading (LOS correction, sideslip) to the rate
         reference, as a finite difference filtered with this time constant
         [s] (0: path heading rate only).
+    yaw_brake : float
+        With ``yaw_feedforward``: share ``beta`` (0 to 1) of the yaw
+        acceleration authority ``A = b0 * 4 c a`` [rad/s^2] (eq. 8 with no
+        surge; ``c = min(f_max - f_static, f_static - f_min)``) on whose
+        braking curve the heading closes a large error ``e``: it turns toward
+        its target at most ``sqrt(2 beta A |e|)`` [rad/s] faster than the
+        target turns away, and follows the linear PD near the target.  0:
+        the linear PD everywhere.  Needs the PD law (``yaw.feedback = "pd"``).
+    yaw_accel_feedforward : bool
+        With ``yaw_feedforward``: add the path heading's acceleration (the
+        difference of its rate over one period [rad/s^2], clipped to
+        ``b0 * 4 c a``) to the yaw law's virtual control.
     """
 
     x: ChannelGains = field(default_factory=ChannelGains)
@@ -272,6 +284,8 @@ class ADRCConfig:
     surge_gate: float = 0.0
     speed_margin: float = 0.0
     target_rate: float = 0.0
+    yaw_brake: float = 0.0
+    yaw_accel_feedforward: bool = False
 
     compiled = True
 
@@ -293,6 +307,13 @@ class ADRCConfig:
         choice(self, "yaw_reference", tuple(YAW_MODES))
         choice(self, "td_init", tuple(_TD_INITS))
         nonnegative(self, "los_gain", "surge_gate", "speed_margin", "target_rate")
+        nonnegative(self, "yaw_brake")
+        if self.yaw_brake > 1.0:
+            fail(self, "yaw_brake", "must be a share of the yaw authority from 0 to 1",
+                 self.yaw_brake)
+        if self.yaw_brake > 0.0 and self.yaw.feedback != "pd":
+            fail(self, "yaw_brake", f"needs yaw.feedback = \"pd\" (yaw.feedback is "
+                 f"{self.yaw.feedback!r}); set yaw_brake = 0 for the fal law", self.yaw_brake)
 
     def as_array(self, period, model=None):
         """Kernel parameter vector for control period ``period`` [s].
@@ -305,7 +326,9 @@ class ADRCConfig:
                   "td_init": _TD_INITS[self.td_init], "feedforward": float(self.feedforward),
                   "sideslip": float(self.sideslip), "yaw_ff": float(self.yaw_feedforward),
                   "yaw_priority": float(self.yaw_priority), "surge_gate": self.surge_gate,
-                  "speed_margin": self.speed_margin, "target_rate": self.target_rate}
+                  "speed_margin": self.speed_margin, "target_rate": self.target_rate,
+                  "yaw_brake": self.yaw_brake,
+                  "yaw_accel_ff": float(self.yaw_accel_feedforward)}
         for name in ("x", "y", "yaw"):
             for f, v in getattr(self, name).as_fields(period).items():
                 values[f"{name}_{f}"] = v
@@ -462,7 +485,10 @@ class ADRCPlusConfig(ADRCConfig):
     wrench the allocator actually delivers (anti-windup consistent with its
     scaling), and surge shaped to the yaw authority: no forward push while
     the heading is far from its target (``surge_gate``) or the robot is
-    already faster than the reference (``speed_margin``).  Each is an
+    already faster than the reference (``speed_margin``); and a yaw law
+    aware of its 0.11 N m limit: the path heading's acceleration fed
+    forward (``yaw_accel_feedforward``) and large heading errors closed on
+    a braking curve the propellers can follow (``yaw_brake``).  Each is an
     option: ``bsrtrack adrc-plus`` measures what each contributes.
     """
 
@@ -476,3 +502,5 @@ class ADRCPlusConfig(ADRCConfig):
     yaw_feedforward: bool = True
     surge_gate: float = 2.0
     speed_margin: float = 0.1
+    yaw_brake: float = 0.2
+    yaw_accel_feedforward: bool = True

@@ -12,7 +12,7 @@ import math
 
 from numba import njit
 
-from .adrc import ESO_TEXTBOOK, eso_correct, eso_gains, feedback, td_update
+from .adrc import ESO_TEXTBOOK, LAW_PD, eso_correct, eso_gains, feedback, td_update
 from .common import wrap_angle
 from .guidance import allocate_outputs, filtered_rate, unwrap, unwrap_reset, yaw_reference
 from .layout import Layout
@@ -41,6 +41,9 @@ ADRC_PARAMS = Layout("ADRC parameters", [
     "surge_gate",   # n >= 0: forward surge times max(cos(heading error), 0)^n (0: off)
     "speed_margin",  # [m/s] no forward surge above the reference speed plus this (0: off)
     "target_rate",  # [s] > 0: yaw rate reference adds the target's own rate, so filtered
+    "yaw_brake",    # (0, 1]: far from its target yaw closes on a braking curve with this
+                    # share of the yaw acceleration authority b0 tau_r,max (0: linear PD)
+    "yaw_accel_ff",  # 1: the yaw law adds the path heading's acceleration (difference of rr)
 ])
 CH_X, CH_Y, CH_YAW = ADRC_PARAMS.at("x y yaw")
 (G_H, G_ESO_METHOD, G_ESO_INPUT, G_YAW_MODE, G_LOS_GAIN, G_TD_INIT, G_FEEDFORWARD, G_SIDESLIP,
@@ -48,6 +51,7 @@ CH_X, CH_Y, CH_YAW = ADRC_PARAMS.at("x y yaw")
                             "sideslip yaw_ff")
 G_YAW_PRIORITY, G_SURGE_GATE, G_SPEED_MARGIN, G_TARGET_RATE = ADRC_PARAMS.at(
     "yaw_priority surge_gate speed_margin target_rate")
+G_YAW_BRAKE, G_YAW_ACCEL_FF = ADRC_PARAMS.at("yaw_brake yaw_accel_ff")
 N_ADRC_PARAMS = ADRC_PARAMS.size
 
 INPUT_APPLIED, INPUT_COMMANDED = 0, 1
@@ -62,12 +66,14 @@ ADRC_STATE = Layout("ADRC state", [
     ("x", ADRC_CHANNEL_STATE), ("y", ADRC_CHANNEL_STATE), ("yaw", ADRC_CHANNEL_STATE),
     "ref_last", "ref_unwrap", "psi_last", "psi_unwrap", "ux", "uy", "ur",
     "dev_last", "dev_rate",  # yaw target minus path heading [rad], its filtered rate
+    "rr_last", "rr_acc",  # path heading rate at the last step [rad/s], its difference [rad/s^2]
 ])
 SX, SY, SYAW = ADRC_STATE.at("x y yaw")
 S_REF_LAST, S_REF_UNWRAP, S_PSI_LAST, S_PSI_UNWRAP = ADRC_STATE.at(
     "ref_last ref_unwrap psi_last psi_unwrap")
 S_UX, S_UY, S_UR = ADRC_STATE.at("ux uy ur")
 S_DEV_LAST, S_DEV_RATE = ADRC_STATE.at("dev_last dev_rate")
+S_RR_LAST, S_RR_ACC = ADRC_STATE.at("rr_last rr_acc")
 N_ADRC_STATE = ADRC_STATE.size
 
 # Where `adrc_diag` puts each channel's TD and ESO states among the internals.
@@ -115,6 +121,7 @@ def adrc_reset(st, cp, x, y, psi, ref, k):
     target = _yaw_target(st, cp, x, y, ref, k)
     unwrap_reset(st, S_REF_LAST, S_REF_UNWRAP, target, psi)
     st[S_DEV_LAST] = wrap_angle(target - ref[k, PSIR])
+    st[S_RR_LAST] = ref[k, RR]
     measured = (x, y, psi)
     if cp[G_TD_INIT] == TD_INIT_REFERENCE:
         start = (ref[k, XR], ref[k, YR], st[S_REF_UNWRAP])
@@ -168,6 +175,47 @@ def _feedforward_control(st, s, cp, c, pos, vel, acc, wrap_error):
 
 
 @njit(cache=True, error_model="numpy")
+def _yaw_authority(cp, q):
+    """Largest yaw acceleration the propellers can give [rad/s^2], as the law sees it.
+
+    ``b0 * 4 c a``: the yaw moment of eq. (8) with no surge (``c`` the force
+    margin ``min(f_max - f_static, f_static - f_min)``, ``a`` the arm) times
+    the yaw channel's input gain ``b0`` (1/m33 for ADRC+).
+    """
+    margin = min(q[F_MAX] - q[F_STATIC], q[F_STATIC] - q[F_MIN])
+    return abs(cp[CH_YAW + AC_B0]) * 4.0 * margin * q[A_ARM]
+
+
+@njit(cache=True, error_model="numpy")
+def _yaw_control(st, cp, q, pos, rate, acc):
+    """Yaw feed-forward tracking (`_feedforward_control`), with a braking curve.
+
+    With ``G_YAW_BRAKE = beta > 0`` and the PD law the virtual control is
+    ``u0 = kd (r_ff + sign(e) w - z2) + acc`` with ``e`` the heading error,
+    ``r_ff`` the rate reference and
+
+        w = min(kp/kd |e|, sqrt(2 A |e|) + max(-sign(e) r_ff, 0)),  A = beta b0 4 c a:
+
+    the linear PD ``kp e + kd (r_ff - z2)`` while ``|e|`` is small, and far
+    from the target a turn toward it at most ``sqrt(2 A |e|)`` faster than
+    the target turns away: the rate from which the heading can still stop
+    on the target with the share ``beta`` of the yaw acceleration authority
+    (`_yaw_authority`).  Without it the saturated PD overshoots, the LOS
+    target swings with the position error it causes, and the heading locks
+    into an oscillation far wider than the path's.
+    """
+    e1 = wrap_angle(pos - st[SYAW + Z1])
+    kp, kd = cp[CH_YAW + AC_KP], cp[CH_YAW + AC_KD]
+    if cp[G_YAW_BRAKE] > 0.0 and cp[CH_YAW + AC_LAW] == LAW_PD and kd > 0.0:
+        a_brake = cp[G_YAW_BRAKE] * _yaw_authority(cp, q)
+        w = min(kp / kd * abs(e1),
+                math.sqrt(2.0 * a_brake * abs(e1)) + max(-rate * math.copysign(1.0, e1), 0.0))
+        u0 = kd * (rate + math.copysign(w, e1) - st[SYAW + Z2]) + acc
+        return (u0 - st[SYAW + Z3]) / cp[CH_YAW + AC_B0]
+    return _feedforward_control(st, SYAW, cp, CH_YAW, pos, rate, acc, True)
+
+
+@njit(cache=True, error_model="numpy")
 def _shape_demand(st, cp, q, tau_u, tau_r, target, psi_c, c, s, v_ref):
     """ADRC+ demand shaping before the allocator; returns ``(tau_u, tau_r)``.
 
@@ -211,6 +259,23 @@ def _target_rate(st, cp, target, ref, k):
         st[S_DEV_RATE] = filtered_rate(0.0, step, st[S_DEV_RATE], cp[G_H], cp[G_TARGET_RATE])
         rate += st[S_DEV_RATE]
     return rate
+
+
+@njit(cache=True, error_model="numpy")
+def _path_yaw_accel(st, cp, q, ref, k):
+    """Acceleration feed-forward of the yaw law [rad/s^2] (0 unless ``G_YAW_ACCEL_FF``).
+
+    The path heading's acceleration, the backward difference of its rate
+    ``rr`` over one period (the reference row holds no jerk), clipped to the
+    yaw authority (`_yaw_authority`) so that a jump in ``rr`` is one
+    saturated step, not a spike.
+    """
+    st[S_RR_ACC] = (ref[k, RR] - st[S_RR_LAST]) / cp[G_H]
+    st[S_RR_LAST] = ref[k, RR]
+    if cp[G_YAW_ACCEL_FF] != 1.0:
+        return 0.0
+    lim = _yaw_authority(cp, q)
+    return min(max(st[S_RR_ACC], -lim), lim)
 
 
 @njit(cache=True, error_model="numpy")
@@ -264,8 +329,8 @@ def adrc_step(st, cp, q, x, y, psi, ref, k, out):
         tau_x = _control(st, SX, cp, CH_X, ref[k, XR], 0.0, 0.0, False)  # eq. 11-13
         tau_y = _control(st, SY, cp, CH_Y, ref[k, YR], 0.0, 0.0, False)
     if cp[G_YAW_FF] == 1.0:
-        tau_r = _feedforward_control(st, SYAW, cp, CH_YAW, ref_c, _target_rate(st, cp, target, ref, k),
-                                     0.0, True)
+        tau_r = _yaw_control(st, cp, q, ref_c, _target_rate(st, cp, target, ref, k),
+                             _path_yaw_accel(st, cp, q, ref, k))
     else:
         tau_r = _control(st, SYAW, cp, CH_YAW, ref_c, 0.0, 0.0, True)  # eq. 17-18
     c, s = math.cos(psi), math.sin(psi)

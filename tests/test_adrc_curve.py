@@ -1,0 +1,146 @@
+"""ADRC+ on curved paths: the yaw braking curve and the yaw acceleration feed-forward.
+
+Hand-derived values for both formulas (`bsrtrack.kernels.tracking._yaw_control`
+and `_path_yaw_accel`), their validation, and the loss check on the paths
+where ADRC+ without them lost draws under random mismatch.
+"""
+
+import dataclasses
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bsrtrack import ADRCController, load_scenario, simulate, simulate_batch
+from bsrtrack.controller import ADRCPlusConfig, ChannelGains
+from bsrtrack.errors import ConfigError
+from bsrtrack.experiments import protocol as P
+from bsrtrack.thrusters import ThrusterParams
+from bsrtrack.trajectories import FigureEight
+
+# Default ADRC+ yaw gains kp = 0.25, kd = 1.0, b0 = 0.25; default thrusters:
+# c = 1 N, a = 0.0275 m, so the yaw authority is b0 * 4 c a = 0.0275 rad/s^2.
+KP, KD, B0, AUTHORITY = 0.25, 1.0, 0.25, 0.25 * 4 * 1.0 * 0.0275
+
+
+def _demanded_yaw(cfg, psi, rr, rr_reset=None):
+    """Yaw moment demanded at the first step from pose (0, 0, psi) [N m].
+
+    The reference is 1 cm ahead along +x at 0.1 m/s with path heading 0 and
+    heading rate ``rr`` (``rr_reset`` at the reset): the LOS target is
+    atan2(0, 0.1 + kb 0.01) = 0.  At the first step the ESOs still hold the
+    measurement with zero rate and disturbance (z1 = psi, z2 = z3 = 0).
+    """
+    ctrl = ADRCController(cfg, ThrusterParams(), period=0.02)
+    row = lambda r: (0.01, 0.0, 0.1, 0.0, 0.0, 0.0, 0.0, r)  # noqa: E731
+    ctrl.reset((0.0, 0.0, psi), row(rr if rr_reset is None else rr_reset))
+    ctrl.step(0.0, (0.0, 0.0, psi), row(rr))
+    assert ctrl.state[12:15].tolist() == [psi, 0.0, 0.0]  # yaw ESO untouched
+    return ctrl.demanded_wrench[1]
+
+
+def _cfg(**kw):
+    return ADRCPlusConfig(sideslip=False, yaw_accel_feedforward=False, **kw)
+
+
+def test_braking_curve_caps_the_closing_rate_far_from_the_target():
+    # e = -1.2 rad: linear closing rate kp/kd |e| = 0.3 rad/s; braking curve with
+    # beta = 0.2: sqrt(2 * 0.2 * 0.0275 * 1.2) = sqrt(0.0132) = 0.114891 rad/s.
+    w = math.sqrt(0.0132)
+    assert _demanded_yaw(_cfg(yaw_brake=0.2), 1.2, 0.0) == pytest.approx(-KD * w / B0, rel=1e-12)
+    # Without it: the linear PD, kp e / b0 = -1.2 N m.
+    assert _demanded_yaw(_cfg(yaw_brake=0.0), 1.2, 0.0) == pytest.approx(-1.2, rel=1e-12)
+
+
+def test_braking_curve_counts_the_target_turning_away_not_toward():
+    w = math.sqrt(0.0132)
+    # Target turning away (rr = -0.05 rad/s, e < 0): close 0.114891 rad/s faster
+    # than it turns, u0 = kd (-0.05 - w).
+    away = _demanded_yaw(_cfg(yaw_brake=0.2), 1.2, -0.05)
+    assert away == pytest.approx(KD * (-0.05 - w) / B0, rel=1e-12)
+    # Target turning toward the heading (rr = +0.05): the heading's own rate is
+    # capped by the curve, u0 = kd (0.05 - (w + 0.05)) = -kd w.
+    toward = _demanded_yaw(_cfg(yaw_brake=0.2), 1.2, 0.05)
+    assert toward == pytest.approx(-KD * w / B0, rel=1e-12)
+
+
+def test_braking_curve_is_the_linear_pd_near_the_target():
+    # e = -0.01: kp/kd |e| = 0.0025 < sqrt(2 * 0.0055 * 0.01) = 0.0105, so
+    # u0 = kp e + kd rr exactly as without the curve.
+    for rr in (0.0, 0.03, -0.03):
+        on = _demanded_yaw(_cfg(yaw_brake=0.2), 0.01, rr)
+        off = _demanded_yaw(_cfg(yaw_brake=0.0), 0.01, rr)
+        assert on == pytest.approx(off, rel=1e-12)
+        assert on == pytest.approx((KP * -0.01 + KD * rr) / B0, rel=1e-12)
+
+
+def test_yaw_acceleration_feedforward_is_the_difference_of_the_heading_rate():
+    # rr goes 0 -> 1e-4 rad/s in one 0.02 s period: 0.005 rad/s^2, i.e. 0.02 N m
+    # more yaw demand at b0 = 0.25.
+    on = _demanded_yaw(ADRCPlusConfig(sideslip=False, yaw_brake=0.0), 0.0, 1e-4, rr_reset=0.0)
+    off = _demanded_yaw(_cfg(yaw_brake=0.0), 0.0, 1e-4, rr_reset=0.0)
+    assert on - off == pytest.approx(0.005 / B0, rel=1e-9)
+    # A jump of 0.1 rad/s (5 rad/s^2) is clipped to the authority, 0.0275 rad/s^2.
+    on = _demanded_yaw(ADRCPlusConfig(sideslip=False, yaw_brake=0.0), 0.0, 0.1, rr_reset=0.0)
+    off = _demanded_yaw(_cfg(yaw_brake=0.0), 0.0, 0.1, rr_reset=0.0)
+    assert on - off == pytest.approx(AUTHORITY / B0, rel=1e-9)
+
+
+def test_validation():
+    with pytest.raises(ConfigError, match="yaw_brake must be a share"):
+        ADRCPlusConfig(yaw_brake=1.5)
+    with pytest.raises(ConfigError, match="yaw_brake must be a finite number >= 0"):
+        ADRCPlusConfig(yaw_brake=-0.1)
+    with pytest.raises(ConfigError, match='needs yaw.feedback = "pd"'):
+        ADRCPlusConfig(yaw=ChannelGains(feedback="fal", b0=0.25))
+    ADRCPlusConfig(yaw=ChannelGains(feedback="fal", b0=0.25), yaw_brake=0.0)  # fine
+    with pytest.raises(ConfigError, match="yaw_brake"):
+        load_scenario("adrc-plus-circle", ["controller.yaw_brake=2"])
+
+
+def _figure_eight():
+    sc = load_scenario("adrc-plus-circle", ["simulation.duration=40"])
+    return dataclasses.replace(sc, trajectory=FigureEight(size=1.0, omega=0.05))
+
+
+def test_python_driven_adrc_plus_equals_compiled_on_a_figure_eight():
+    sc = _figure_eight()
+    compiled = simulate(sc, seed=3)
+    python = simulate(sc, seed=3, controller=ADRCController(sc.controller, sc.thrusters,
+                                                            sc.simulation.period))
+    np.testing.assert_array_equal(python.trace, compiled.trace)
+
+
+def test_kernels_match_plain_python_on_a_figure_eight():
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+    import baseline
+    sc = _figure_eight()
+    res = simulate(sc, seed=4)
+    states = np.array(baseline.simulate(sc, seed=4))
+    assert np.max(np.abs(states - res.trace[:, 1:7])) < 1e-9
+    # The braking curve and the feed-forward were both active on this run.
+    assert np.any(np.abs(res["tau_r_dem"]) > 0.11)
+
+
+def _lost(path, n, **kw):
+    ctrl = dataclasses.replace(P.controllers()["adrc-plus"], **kw)
+    traj = {**P.DESIGN, **P.HELD_OUT}[path]
+    sc = P.base_scenario(path, traj, "mismatch", ctrl)
+    d, idx = P.draws(n), np.arange(n)
+    b = simulate_batch(sc, idx, P.cell_overrides(sc, path, "mismatch", d, idx), progress=None)
+    return P.distribution(b.metrics["ed_ss"], P.completed(b.status))["lost"]
+
+
+def test_no_loss_on_the_losing_curved_paths_under_mismatch():
+    """Before the two options ADRC+ lost 21% of sinusoid-0.3 draws (300 draws)."""
+    assert _lost("sinusoid-0.3", 100) == 0.0
+    assert _lost("sinusoid-0.3", 100, yaw_brake=0.0, yaw_accel_feedforward=False) > 0.1
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path", ["figure-eight-1.5", "sinusoid-0.3", "circle-0.5",
+                                  "figure-eight-1.0", "sinusoid-0.2-fast"])
+def test_at_most_half_a_percent_lost_over_1000_mismatch_draws(path):
+    assert _lost(path, 1000) <= 0.005
