@@ -2,11 +2,12 @@
 
 Runs the protocol's ADRC+ (the tuned preset, `bsrtrack.experiments.protocol`)
 on every design and held-out path under every condition, over the
-protocol's draws (``P.draws(n)``, seed 12345), twice: with ``yaw_brake = 0``
-and ``yaw_accel_feedforward = false`` (ADRC+ before them) and with the
-shipped defaults, and prints one Markdown table: median / p99 / max [mm]
+protocol's draws (``P.draws(n)``, seed 12345), three times: with
+``yaw_brake = 0`` and ``yaw_accel_feedforward = false`` (ADRC+ before them),
+with the acceleration feed-forward only, and with the shipped defaults
+(both), and prints one Markdown table: median / p99 / max [mm]
 and the fraction of draws lost.  Usage:
-``python bench/adrc_curve_table.py [n_draws]`` (1000: about 8 minutes on 2 cores).
+``python bench/adrc_curve_table.py [n_draws]`` (1000: about 12 minutes on 2 cores).
 """
 
 import dataclasses
@@ -17,7 +18,8 @@ import numpy as np
 from bsrtrack import simulate_batch
 from bsrtrack.experiments import protocol as P
 
-VARIANTS = {"before": {"yaw_brake": 0.0, "yaw_accel_feedforward": False}, "after": {}}
+VARIANTS = {"before": {"yaw_brake": 0.0, "yaw_accel_feedforward": False},
+            "accel. feed-forward only": {"yaw_brake": 0.0}, "after (both)": {}}
 
 
 def cell(ctrl, path, traj, cond, d, idx):
@@ -36,8 +38,8 @@ def main(n=1000):
     base = P.controllers()["adrc-plus"]
     ctrls = {k: dataclasses.replace(base, **v) for k, v in VARIANTS.items()}
     print(f"n = {n} draws per cell; median / p99 / max [mm], lost")
-    print("| set | path | condition | before | after |")
-    print("|---|---|---|---|---|")
+    print("| set | path | condition | " + " | ".join(VARIANTS) + " |")
+    print("|---|---|---|" + "---|" * len(VARIANTS))
     for set_name, paths in (("design", P.DESIGN), ("held-out", P.HELD_OUT)):
         for path, traj in paths.items():
             for _, cond in P.cells({path: traj}):

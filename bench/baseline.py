@@ -182,7 +182,7 @@ def controller_step(P, s, pose, ref):
         authority = abs(P.channels[2][6]) * 4 * margin * P.a  # b0 * largest yaw moment
         acc = (ref[7] - s[22]) / P.h
         acc = min(max(acc, -authority), authority) if P.yaw_accel_ff else 0.0
-        if P.yaw_brake > 0 and P.yaw_pd:
+        if P.yaw_brake > 0 and P.yaw_pd and math.hypot(ref[2], ref[3]) > 0.01:
             tr = _braked_yaw(P, s, s[16], ref[7], acc, P.yaw_brake * authority)
         else:
             tr = _feedforward(P, s, 2, s[16], ref[7], acc, True)

@@ -144,3 +144,13 @@ def test_no_loss_on_the_losing_curved_paths_under_mismatch():
                                   "figure-eight-1.0", "sinusoid-0.2-fast"])
 def test_at_most_half_a_percent_lost_over_1000_mismatch_draws(path):
     assert _lost(path, 1000) <= 0.005
+
+
+def test_braking_curve_is_off_at_a_standstill_reference():
+    # Reference at rest 1 cm ahead: the LOS target is the azimuth atan2(0, kb 0.01) = 0;
+    # e = -1.2 gives the linear PD's kp e / b0 = -1.2 N m even with the curve on.
+    ctrl = ADRCController(_cfg(yaw_brake=0.2), ThrusterParams(), period=0.02)
+    row = (0.01, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    ctrl.reset((0.0, 0.0, 1.2), row)
+    ctrl.step(0.0, (0.0, 0.0, 1.2), row)
+    assert ctrl.demanded_wrench[1] == pytest.approx(KP * -1.2 / B0, rel=1e-12)

@@ -261,8 +261,9 @@ class ADRCConfig:
         surge; ``c = min(f_max - f_static, f_static - f_min)``) on whose
         braking curve the heading closes a large error ``e``: it turns toward
         its target at most ``sqrt(2 beta A |e|)`` [rad/s] faster than the
-        target turns away, and follows the linear PD near the target.  0:
-        the linear PD everywhere.  Needs the PD law (``yaw.feedback = "pd"``).
+        target turns away, and follows the linear PD near the target (and
+        while the reference moves slower than 0.01 m/s).  0: the linear PD
+        everywhere.  Needs the PD law (``yaw.feedback = "pd"``).
     yaw_accel_feedforward : bool
         With ``yaw_feedforward``: add the path heading's acceleration (the
         difference of its rate over one period [rad/s^2], clipped to
@@ -502,5 +503,5 @@ class ADRCPlusConfig(ADRCConfig):
     yaw_feedforward: bool = True
     surge_gate: float = 2.0
     speed_margin: float = 0.1
-    yaw_brake: float = 0.2
+    yaw_brake: float = 0.3
     yaw_accel_feedforward: bool = True

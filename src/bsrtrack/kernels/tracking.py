@@ -56,6 +56,7 @@ N_ADRC_PARAMS = ADRC_PARAMS.size
 
 INPUT_APPLIED, INPUT_COMMANDED = 0, 1
 MAX_SLIP = 0.3  # [rad] largest sideslip the compensation believes
+BRAKE_MIN_SPEED = 0.01  # [m/s] reference speed below which the yaw braking curve is off
 TD_INIT_MEASURED, TD_INIT_REFERENCE = 0, 1
 
 # State: per channel the TD outputs and ESO estimates, then the unwrapping
@@ -187,7 +188,7 @@ def _yaw_authority(cp, q):
 
 
 @njit(cache=True, error_model="numpy")
-def _yaw_control(st, cp, q, pos, rate, acc):
+def _yaw_control(st, cp, q, pos, rate, acc, moving):
     """Yaw feed-forward tracking (`_feedforward_control`), with a braking curve.
 
     With ``G_YAW_BRAKE = beta > 0`` and the PD law the virtual control is
@@ -202,11 +203,14 @@ def _yaw_control(st, cp, q, pos, rate, acc):
     on the target with the share ``beta`` of the yaw acceleration authority
     (`_yaw_authority`).  Without it the saturated PD overshoots, the LOS
     target swings with the position error it causes, and the heading locks
-    into an oscillation far wider than the path's.
+    into an oscillation far wider than the path's.  ``moving``: the reference
+    moves faster than ``BRAKE_MIN_SPEED``; at a standstill reference (station
+    keeping) the azimuth target jumps as the robot passes the point, and the
+    curve would only slow the turn: the linear PD is used.
     """
     e1 = wrap_angle(pos - st[SYAW + Z1])
     kp, kd = cp[CH_YAW + AC_KP], cp[CH_YAW + AC_KD]
-    if cp[G_YAW_BRAKE] > 0.0 and cp[CH_YAW + AC_LAW] == LAW_PD and kd > 0.0:
+    if moving and cp[G_YAW_BRAKE] > 0.0 and cp[CH_YAW + AC_LAW] == LAW_PD and kd > 0.0:
         a_brake = cp[G_YAW_BRAKE] * _yaw_authority(cp, q)
         w = min(kp / kd * abs(e1),
                 math.sqrt(2.0 * a_brake * abs(e1)) + max(-rate * math.copysign(1.0, e1), 0.0))
@@ -330,7 +334,8 @@ def adrc_step(st, cp, q, x, y, psi, ref, k, out):
         tau_y = _control(st, SY, cp, CH_Y, ref[k, YR], 0.0, 0.0, False)
     if cp[G_YAW_FF] == 1.0:
         tau_r = _yaw_control(st, cp, q, ref_c, _target_rate(st, cp, target, ref, k),
-                             _path_yaw_accel(st, cp, q, ref, k))
+                             _path_yaw_accel(st, cp, q, ref, k),
+                             ref[k, VXR] ** 2 + ref[k, VYR] ** 2 > BRAKE_MIN_SPEED ** 2)
     else:
         tau_r = _control(st, SYAW, cp, CH_YAW, ref_c, 0.0, 0.0, True)  # eq. 17-18
     c, s = math.cos(psi), math.sin(psi)
