@@ -64,6 +64,9 @@ class Params:
         self.yaw_priority = sc.controller.yaw_priority
         if sc.controller.target_rate > 0:
             raise NotImplementedError("the baseline does not implement target_rate")
+        self.yaw_brake = sc.controller.yaw_brake
+        self.yaw_accel_ff = sc.controller.yaw_accel_feedforward
+        self.yaw_pd = sc.controller.yaw.feedback == "pd"
         # ADRC+ current observer (only with the LOS reference).
         self.current = self.los and sc.controller.current_gain > 0
         self.c_gain, self.c_max = sc.controller.current_gain, sc.controller.current_max
@@ -88,7 +91,7 @@ def yaw_ref(P, x, y, xr, yr, vxr, vyr, *_, cur=(0.0, 0.0)):
 
 
 def yaw_target(P, s, x, y, ref):
-    cur = (s[22], s[23]) if P.current else (0.0, 0.0)
+    cur = (s[23], s[24]) if P.current else (0.0, 0.0)
     r = yaw_ref(P, x, y, *ref, cur=cur)
     vx, vy = s[3] - cur[0], s[8] - cur[1]  # the X and Y ESOs' velocity, through the water
     if P.sideslip and vx * vx + vy * vy > 1e-6:
@@ -99,6 +102,7 @@ def yaw_target(P, s, x, y, ref):
 
 def controller_reset(P, pose, ref):
     """Flat state: 3 x [v1, v2, z1, z2, z3], ref_last, ref_acc, psi_last, psi_acc, ux, uy, ur,
+    rr_last (the path heading rate of the last step);
     cx, cy, cx', cy', e_f (the current observer).
 
     ``ref`` is ``(xr, yr, vxr, vyr, axr, ayr, psir, rr)``.
@@ -109,30 +113,32 @@ def controller_reset(P, pose, ref):
     for m in (x, y, psi):
         s += [m, 0.0, m, 0.0, 0.0]
     # ... then the current estimate, its last change per second, the filtered innovation.
-    return s + [r, psi + wrap(r - psi), psi, psi, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    return s + [r, psi + wrap(r - psi), psi, psi, 0.0, 0.0, 0.0, ref[7], 0.0, 0.0, 0.0, 0.0, 0.0]
 
 
 def _current(P, s, psi):
     """Current estimate: the body-frame sway through the water that -(m11/d22) u r misses."""
     c, sn = math.cos(psi), math.sin(psi)
-    wx, wy = s[3] - s[22], s[8] - s[23]
+    wx, wy = s[3] - s[23], s[8] - s[24]
     surge, sway = c * wx + sn * wy, -sn * wx + c * wy
-    s[26] += P.h / (P.c_filter + P.h) * (sway + P.sway_time * surge * s[13] - s[26])
-    nx, ny = s[22] - P.h * P.c_gain * s[26] * sn, s[23] + P.h * P.c_gain * s[26] * c
+    s[27] += P.h / (P.c_filter + P.h) * (sway + P.sway_time * surge * s[13] - s[27])
+    nx, ny = s[23] - P.h * P.c_gain * s[27] * sn, s[24] + P.h * P.c_gain * s[27] * c
     size = math.hypot(nx, ny)
     if size > P.c_max:
         nx, ny = nx * P.c_max / size, ny * P.c_max / size
-    s[24], s[25] = (nx - s[22]) / P.h, (ny - s[23]) / P.h
-    s[22], s[23] = nx, ny
+    s[25], s[26] = (nx - s[23]) / P.h, (ny - s[24]) / P.h
+    s[23], s[24] = nx, ny
 
 
 def _yaw_rate_ref(P, s, ref):
     """Path heading rate, or the rate of the on-path water course atan2(v_r - v_c)."""
     if not P.current:
         return ref[7]
-    wx, wy = ref[2] - s[22], ref[3] - s[23]
-    ax, ay = ref[4] - s[24], ref[5] - s[25]
-    return (wx * ay - wy * ax) / max(wx * wx + wy * wy, 0.003 ** 2)
+    def turn(cx, cy, dcx, dcy):
+        wx, wy = ref[2] - cx, ref[3] - cy
+        return (wx * (ref[5] - dcy) - wy * (ref[4] - dcx)) / max(wx * wx + wy * wy, 0.003 ** 2)
+
+    return ref[7] + turn(s[23], s[24], s[25], s[26]) - turn(0.0, 0.0, 0.0, 0.0)
 
 
 def _observe(P, s, i, meas, u_prev):
@@ -157,6 +163,18 @@ def _feedforward(P, s, i, pos, vel, acc, angle):
     z1, z2, z3 = s[5 * i + 2:5 * i + 5]
     e1 = wrap(pos - z1) if angle else pos - z1
     return (kp * e1 + kd * (vel - z2) + acc - z3) / b0
+
+
+def _braked_yaw(P, s, target, rate, acc, a_brake):
+    """Yaw PD whose closing rate is capped by the braking curve sqrt(2 a_brake |e|)."""
+    _, _, _, _, kp, kd, b0, _ = P.channels[2]
+    z1, z2, z3 = s[12:15]
+    e = wrap(target - z1)
+    toward = math.sqrt(2 * a_brake * abs(e))
+    if rate * e < 0:  # the target turns toward the heading: cap the heading's own rate
+        toward += abs(rate)
+    close = min(kp / kd * abs(e), toward)
+    return (kd * (rate + math.copysign(close, e) - z2) + acc - z3) / b0
 
 
 def _channel(P, s, i, target, angle):
@@ -193,13 +211,21 @@ def controller_step(P, s, pose, ref):
     else:
         tx = _channel(P, s, 0, ref[0], False)
         ty = _channel(P, s, 1, ref[1], False)
+    margin = min(P.fmax - P.fs, P.fs - P.fmin)
     if P.yaw_ff:
-        tr = _feedforward(P, s, 2, s[16], _yaw_rate_ref(P, s, ref), 0.0, True)
+        rate_ref = _yaw_rate_ref(P, s, ref)
+        authority = abs(P.channels[2][6]) * 4 * margin * P.a  # b0 * largest yaw moment
+        acc = (ref[7] - s[22]) / P.h
+        acc = min(max(acc, -authority), authority) if P.yaw_accel_ff else 0.0
+        if P.yaw_brake > 0 and P.yaw_pd and math.hypot(ref[2], ref[3]) > 0.01:
+            tr = _braked_yaw(P, s, s[16], rate_ref, acc, P.yaw_brake * authority)
+        else:
+            tr = _feedforward(P, s, 2, s[16], rate_ref, acc, True)
     else:
         tr = _channel(P, s, 2, s[16], True)
+    s[22] = ref[7]
     c, sn = math.cos(psi), math.sin(psi)
     tu = tx * c + ty * sn
-    margin = min(P.fmax - P.fs, P.fs - P.fmin)
     # ADRC+ surge shaping: gate on the heading error, cap above the reference speed.
     if tu > 0 and P.gate > 0:
         tu *= max(math.cos(wrap(r - s[18])), 0.0) ** P.gate
@@ -244,7 +270,8 @@ def rk4(st, tau, m, dt):
 
 
 def reference(sc, t):
-    """``(xr, yr, vxr, vyr, axr, ayr, psir, rr)``, written out for the paper's two paths."""
+    """``(xr, yr, vxr, vyr, axr, ayr, psir, rr)``, written out for the paper's two paths
+    and the figure-eight (x = a sin wt, y = (a/2) sin 2wt about its centre)."""
     tr = sc.trajectory
     if hasattr(tr, "radius"):
         ang = tr.omega * t + tr.phase
@@ -252,6 +279,12 @@ def reference(sc, t):
         vx, vy = -R * w * s, R * w * c
         return (tr.center[0] + R * c, tr.center[1] + R * s, vx, vy, -R * w * w * c,
                 -R * w * w * s, math.atan2(vy, vx), w)
+    if hasattr(tr, "size"):
+        a, w = tr.size, tr.omega
+        vx, vy = a * w * math.cos(w * t), a * w * math.cos(2 * w * t)
+        ax, ay = -a * w * w * math.sin(w * t), -2 * a * w * w * math.sin(2 * w * t)
+        return (tr.center[0] + a * math.sin(w * t), tr.center[1] + 0.5 * a * math.sin(2 * w * t),
+                vx, vy, ax, ay, math.atan2(vy, vx), (vx * ay - vy * ax) / (vx * vx + vy * vy))
     vx, vy = tr.speed * math.cos(tr.heading), tr.speed * math.sin(tr.heading)
     return tr.start[0] + vx * t, tr.start[1] + vy * t, vx, vy, 0.0, 0.0, math.atan2(vy, vx), 0.0
 
