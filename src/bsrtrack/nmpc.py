@@ -22,10 +22,13 @@ contribution can be measured (``bsrtrack.experiments.protocol`` ablates them):
   states that enter the prediction model: offset-free tracking) or
   ``"difference"`` (filtered finite differences of the camera pose, no
   disturbance estimate).
-- ``solver``: ``"ipopt"`` (interior point, iterated to convergence) or
-  ``"sqp-rti"`` (CasADi's ``sqpmethod`` with the QP solver ``qpsol``, a
-  fixed small number of SQP iterations from the warm start: the real-time
-  iteration scheme).
+- ``solver``: ``"rti"`` (default: the compiled Gauss-Newton real-time
+  iteration of ``bsrtrack.kernels.nmpc``, ``iterations`` Gauss-Newton steps
+  per solve; the configuration is then compiled like the PID and SMC, so
+  ``simulate_batch``, ``sweep`` and ``tune`` run it, and CasADi is not
+  needed), ``"ipopt"`` (CasADi, interior point, iterated to convergence: the
+  reference) or ``"sqp-rti"`` (CasADi's ``sqpmethod`` with the QP solver
+  ``qpsol``, a fixed small number of SQP iterations from the warm start).
 
 Every solve's return status is checked and counted (``solve_status``).  A
 failed solve is not applied: the controller falls back to the last
@@ -43,6 +46,9 @@ import numpy as np
 
 from ._validate import choice, fail, integer, nonnegative, positive
 from .errors import BsrtrackError, ConfigError
+from .kernels import controllers as KC
+from .kernels import nmpc as KN
+from .kernels.ekf import EKF_SCRATCH, ekf_reset, ekf_update
 from .kernels.guidance import filtered_rate
 from .kernels.outputs import (
     N_CTRL_OUT,
@@ -57,10 +63,10 @@ from .kernels.reference import VXR, VYR, XR, YR
 from .model import BSRParams
 from .thrusters import ThrusterParams
 
-__all__ = ["NMPCConfig", "NMPCController", "require_casadi"]
+__all__ = ["NMPCConfig", "NMPCController", "CompiledNMPC", "require_casadi"]
 
 ESTIMATORS = ("ekf", "difference")
-SOLVERS = ("ipopt", "sqp-rti")
+SOLVERS = ("rti", "ipopt", "sqp-rti")
 NX, ND, NU = 6, 3, 4
 
 
@@ -88,12 +94,19 @@ class NMPCConfig:
     estimator : {"ekf", "difference"}
         State estimate from the camera: EKF with disturbance states, or
         filtered finite differences without them.
-    solver : {"ipopt", "sqp-rti"}
-        NLP solver (see the module docstring).
+    solver : {"rti", "ipopt", "sqp-rti"}
+        Solver (see the module docstring): compiled real-time iteration, or
+        CasADi's IPOPT or SQP.
+    iterations : int
+        ``rti``: Gauss-Newton iterations per solve (1: the real-time iteration).
+    qp_max_iter : int
+        ``rti``: active-set iteration cap of each QP (a QP that reaches it is
+        a failed solve).
     qpsol : str
         QP solver of ``sqp-rti`` (CasADi plugin name: qrqp, osqp, hpipm...).
     max_iter : int
-        Iteration limit per solve (IPOPT iterations, or SQP iterations).
+        Iteration limit per solve of the CasADi solvers (IPOPT iterations, or
+        SQP iterations).
     derivative_filter : float
         Time constant of the finite-difference velocity filter [s].
     ekf_pose_std : tuple of 3 float
@@ -115,7 +128,9 @@ class NMPCConfig:
     r_rate: float = 1.0
     terminal_weight: float = 1.0
     estimator: str = "ekf"
-    solver: str = "ipopt"
+    solver: str = "rti"
+    iterations: int = 1
+    qp_max_iter: int = 200
     qpsol: str = "osqp"
     max_iter: int = 50
     derivative_filter: float = 0.1
@@ -123,7 +138,17 @@ class NMPCConfig:
     ekf_force_std: tuple = (0.06, 0.06, 0.005)
     ekf_dist_rate: tuple = (0.01, 0.01, 0.001)
 
-    compiled = False
+    reference_size = 4  # the cost uses the reference velocity
+
+    @property
+    def compiled(self):
+        """True for ``solver = "rti"``: the controller runs in the compiled loop."""
+        return self.solver == "rti"
+
+    @property
+    def preview(self):
+        """Reference time the controller reads beyond the current instant [s]."""
+        return self.intervals * self.dt
 
     def __post_init__(self):
         positive(self, "horizon", "dt")
@@ -131,8 +156,9 @@ class NMPCConfig:
                     "derivative_filter")
         choice(self, "estimator", ESTIMATORS)
         choice(self, "solver", SOLVERS)
-        for name in ("substeps", "resolve_every", "max_iter"):
+        for name in ("substeps", "resolve_every", "max_iter", "qp_max_iter"):
             integer(self, name, 1, 10_000)
+        integer(self, "iterations", 1, 50)
         for name in ("ekf_pose_std", "ekf_force_std", "ekf_dist_rate"):
             v = getattr(self, name)
             if len(v) != 3 or not all(isinstance(x, (int, float)) and x > 0 for x in v):
@@ -140,14 +166,33 @@ class NMPCConfig:
             object.__setattr__(self, name, tuple(float(x) for x in v))
         if self.horizon < self.dt:
             fail(self, "horizon", f"must be >= dt ({self.dt} s)", self.horizon)
+        if self.solver == "rti" and self.intervals > KN.MAX_INTERVALS:
+            fail(self, "horizon", f"must be at most {KN.MAX_INTERVALS} intervals of dt with "
+                 f"solver = 'rti' (<= {KN.MAX_INTERVALS * self.dt:g} s)", self.horizon)
 
     @property
     def intervals(self):
         """Shooting intervals N."""
         return max(int(round(self.horizon / self.dt)), 1)
 
+    def as_array(self, period, model=None):
+        """Kernel parameter vector (``kernels.nmpc.NMPC_PARAMS``) of ``solver = "rti"``."""
+        m = model or BSRParams()
+        qd, rd = ekf_noise(self, m, period)
+        values = {"type": KC.TYPE_NMPC, "h": period, "model": m.as_array(),
+                  "intervals": self.intervals, "dt": self.dt, "substeps": self.substeps,
+                  "resolve_every": self.resolve_every, "q_pos": self.q_pos,
+                  "q_vel": self.q_vel, "r_force": self.r_force, "r_rate": self.r_rate,
+                  "terminal_weight": self.terminal_weight, "iterations": self.iterations,
+                  "qp_max_iter": self.qp_max_iter,
+                  "estimator": KN.EST_EKF if self.estimator == "ekf" else KN.EST_DIFFERENCE,
+                  "tf": self.derivative_filter, "ekf_q": qd, "ekf_r": rd}
+        return KN.NMPC_PARAMS.pack(values, np.zeros(KC.N_CTRL_PARAMS))
+
     def make(self, thrusters=None, period=0.02, model=None, trajectory=None):
         """The controller object (needs the trajectory: it predicts ahead)."""
+        if self.compiled:
+            return CompiledNMPC(self, thrusters, period, model, trajectory)
         return NMPCController(self, thrusters, period, model, trajectory)
 
 
@@ -260,46 +305,40 @@ def solve_succeeded(stats, solver):
 
 
 class _EKF:
-    """Extended Kalman filter on ``[x, y, psi, u, v, r, d_u, d_v, d_r]``.
-
-    Prediction: one RK4 step of the nominal model over the control period
-    with the forces applied over it and the disturbance states held
-    (random walk); correction with the camera pose (heading innovation
-    wrapped).
-    """
+    """The NMPC's extended Kalman filter (``bsrtrack.kernels.ekf``, the kernel the
+    compiled controller runs) on ``[x, y, psi, u, v, r, d_u, d_v, d_r]``."""
 
     def __init__(self, cfg, thr, m, period):
-        ca = _casadi()
-        f = _rk4(ca, _dynamics(ca, m, thr.a), period, 1)
-        z, u = ca.SX.sym("z", NX + ND), ca.SX.sym("f", NU)
-        zn = ca.vertcat(f(z[:NX], u, z[NX:]), z[NX:])
-        self._pred = ca.Function("ekf_pred", [z, u], [zn, ca.jacobian(zn, z)])
-        masses = np.array([m.m11, m.m22, m.m33])
-        qv = (np.array(cfg.ekf_force_std) / masses * period) ** 2  # velocity noise per period
-        qd = np.array(cfg.ekf_dist_rate) ** 2 * period
-        self.Q = np.diag(np.concatenate([np.full(3, 1e-12), qv, qd]))
-        self.R = np.diag(np.array(cfg.ekf_pose_std) ** 2)
+        self.a = float(thr.a)
+        self.p = m.as_array()
+        self.h = float(period)
+        self.q, self.r = ekf_noise(cfg, m, period)
         self.z = np.zeros(NX + ND)
         self.P = np.eye(NX + ND)
+        self._scratch = np.empty(EKF_SCRATCH)
 
     def reset(self, pose):
-        self.z[:] = 0.0
-        self.z[:3] = pose
-        self.P = np.diag([1e-4, 1e-4, 1e-4, 1e-2, 1e-2, 1e-3, 1e-2, 1e-2, 1e-4])
+        x, y, psi = (float(v) for v in pose)
+        ekf_reset(self.z, self.P, x, y, psi)
 
     def update(self, pose, forces):
-        zn, F = self._pred(self.z, forces)
-        z = np.array(zn).ravel()
-        F = np.array(F)
-        P = F @ self.P @ F.T + self.Q
-        innov = np.asarray(pose, dtype=float) - z[:3]
-        innov[2] = math.remainder(innov[2], 2 * math.pi)
-        S = P[:3, :3] + self.R
-        K = np.linalg.solve(S, P[:3, :]).T  # P H^T S^-1 (S symmetric)
-        self.z = z + K @ innov
-        self.P = P - K @ P[:3, :]
-        self.P = 0.5 * (self.P + self.P.T)
+        x, y, psi = (float(v) for v in pose)
+        ekf_update(self.z, self.P, x, y, psi, np.asarray(forces, dtype=np.float64), self.a,
+                   self.p, self.h, self.q, self.r, self._scratch)
         return self.z
+
+
+def ekf_noise(cfg, m, period):
+    """Process noise per period (9,) and camera noise (3,) variances of the EKF.
+
+    Velocity noise from ``ekf_force_std`` over the period through the masses,
+    a random walk of ``ekf_dist_rate`` for the disturbance states, and a
+    tiny floor on the pose (its model is exact kinematics).
+    """
+    masses = np.array([m.m11, m.m22, m.m33])
+    qv = (np.array(cfg.ekf_force_std) / masses * period) ** 2
+    qd = np.array(cfg.ekf_dist_rate) ** 2 * period
+    return np.concatenate([np.full(3, 1e-12), qv, qd]), np.array(cfg.ekf_pose_std) ** 2
 
 
 class NMPCController:
@@ -432,3 +471,59 @@ class NMPCController:
         out[O_PSI_D] = np.nan
         self.compute_time += time.perf_counter() - t_start
         return f.copy()
+
+
+class CompiledNMPC:
+    """The compiled NMPC (``solver = "rti"``) with the common controller interface.
+
+    The closed loop runs the same kernel on the scenario's reference table;
+    here each solve gets the horizon's rows from the trajectory.  Attributes:
+    ``solves``, ``failed_solves``, ``status`` (QP status of the last solve,
+    ``bsrtrack.kernels.qp.QP_STATUS_NAMES``; -1 for a non-finite plan).
+    """
+
+    def __init__(self, config, thrusters=None, period=0.02, model=None, trajectory=None):
+        if trajectory is None:
+            raise ConfigError("the NMPC needs the reference trajectory to predict ahead")
+        self.config = config
+        self.thrusters = thrusters or ThrusterParams()
+        self.period = float(period)
+        self.trajectory = trajectory
+        self.params = config.as_array(self.period, model)
+        self.q = self.thrusters.as_array()
+        self.state = np.zeros(KC.state_size(self.params))
+        self.output = np.full(N_CTRL_OUT, np.nan)
+        n_rows = int(math.ceil(config.preview / self.period)) + 2
+        self._offsets = np.arange(n_rows) * self.period
+        self._table = None
+
+    def _rows(self, t):
+        self._table = np.ascontiguousarray(self.trajectory.table(t + self._offsets))
+        return self._table
+
+    def reset(self, pose, reference):
+        x, y, psi = (float(v) for v in pose)
+        KC.controller_reset(self.state, self.params, x, y, psi, self._rows(0.0), 0)
+
+    def step(self, t, pose, reference):
+        """One control period: returns the propeller forces ``[f1..f4]`` [N]."""
+        x, y, psi = (float(v) for v in pose)
+        if not all(math.isfinite(v) for v in (x, y, psi)):
+            raise ValueError(f"non-finite pose {(x, y, psi)!r}")
+        if self._table is None or int(self.state[KN.NS_K]) % self.config.resolve_every == 0:
+            self._rows(float(t))
+        KC.controller_step(self.state, self.params, self.q, x, y, psi, self._table, 0,
+                           self.output)
+        return self.output[:4].copy()
+
+    @property
+    def solves(self):
+        return int(self.state[KN.NS_SOLVES])
+
+    @property
+    def failed_solves(self):
+        return int(self.state[KN.NS_FAILED])
+
+    @property
+    def status(self):
+        return int(self.state[KN.NS_STATUS])

@@ -109,9 +109,15 @@ class LoopVectors:
 
 
 def reference_for(scenario):
-    """The scenario's reference table at its control instants, shape (n_steps, N_REF)."""
+    """The scenario's reference table at its control instants, shape (n_steps, N_REF).
+
+    A controller that predicts (``preview`` [s], the NMPC's horizon) gets the
+    rows it reads beyond the run's end too; the loop reads only the first
+    ``n_steps``.
+    """
     s = scenario.simulation
-    return np.ascontiguousarray(scenario.trajectory.table(np.arange(s.n_steps) * s.period))
+    extra = int(math.ceil(getattr(scenario.controller, "preview", 0.0) / s.period))
+    return np.ascontiguousarray(scenario.trajectory.table(np.arange(s.n_steps + extra) * s.period))
 
 
 def scenario_vectors(scenario, record_every=1, reference=None):

@@ -103,7 +103,8 @@ class _StateMap:
 def _prepare(scenario):
     if not isinstance(scenario, Scenario):
         scenario = load_scenario(scenario)
-    if not scenario.controller.compiled:
+    if not scenario.controller.compiled or hasattr(scenario.controller, "preview"):
+        # The NMPC's plan and covariance are no system states here.
         raise ConfigError("closed_loop_system needs a compiled controller (adrc, adrc-plus, pid, "
                           f"smc), got {type(scenario.controller).__name__}")
     if len(scenario.disturbance.events) >= Ke.MAX_EVENTS:

@@ -5,7 +5,8 @@ Every compiled controller has ``*_reset(st, cp, x, y, psi, ref, k)`` and
 table ``ref``: indexing, not a row view, keeps threads off the table's
 reference count) with the outputs of ``bsrtrack.kernels.outputs``
 (``O_*``).  Each type has its own parameter and state tables
-(``ADRC_PARAMS``, ``PID_PARAMS``, ``SMC_PARAMS``; ``*_STATE``); every
+(``ADRC_PARAMS``, ``PID_PARAMS``, ``SMC_PARAMS``, ``NMPC_PARAMS``;
+``*_STATE``); every
 parameter table starts with ``type``, and the vectors are sized for the
 largest.
 """
@@ -14,6 +15,16 @@ import numpy as np
 from numba import njit
 
 from .layout import require
+from .nmpc import (
+    N_NMPC_PARAMS,
+    N_NMPC_STATE,
+    NMPC_PARAMS,
+    NP_N,
+    NS_FAILED,
+    nmpc_reset,
+    nmpc_scratch_size,
+    nmpc_step,
+)
 from .outputs import N_DIAG, O_DIAG
 from .pid import N_PID_PARAMS, N_PID_STATE, PID_PARAMS, pid_reset, pid_step
 from .smc import N_SMC_PARAMS, N_SMC_STATE, SMC_PARAMS, smc_reset, smc_step
@@ -26,20 +37,38 @@ from .tracking import (
     adrc_step,
 )
 
-TYPE_ADRC, TYPE_PID, TYPE_SMC = 0, 1, 2
+TYPE_ADRC, TYPE_PID, TYPE_SMC, TYPE_NMPC = 0, 1, 2, 3
 #: Parameter table of each type code.
-PARAMS = {TYPE_ADRC: ADRC_PARAMS, TYPE_PID: PID_PARAMS, TYPE_SMC: SMC_PARAMS}
+PARAMS = {TYPE_ADRC: ADRC_PARAMS, TYPE_PID: PID_PARAMS, TYPE_SMC: SMC_PARAMS,
+          TYPE_NMPC: NMPC_PARAMS}
 N_CTRL_PARAMS = 64
+# The NMPC's state (plan, EKF covariance) and work space are larger: they go
+# after these slots (`controller_scratch`), so the others' vectors stay small.
 N_CTRL_STATE = 32
 CP_TYPE = 0
 for _layout in PARAMS.values():
     require(_layout["type"] == CP_TYPE, f"{_layout.name}: 'type' must be the first field")
-require(max(N_ADRC_PARAMS, N_PID_PARAMS, N_SMC_PARAMS) <= N_CTRL_PARAMS,
-        f"controller parameters need {max(N_ADRC_PARAMS, N_PID_PARAMS, N_SMC_PARAMS)} slots, "
+require(max(N_ADRC_PARAMS, N_PID_PARAMS, N_SMC_PARAMS, N_NMPC_PARAMS) <= N_CTRL_PARAMS,
+        f"controller parameters need {max(N_ADRC_PARAMS, N_PID_PARAMS, N_SMC_PARAMS, N_NMPC_PARAMS)} slots, "
         f"N_CTRL_PARAMS is {N_CTRL_PARAMS}")
 require(max(N_ADRC_STATE, N_PID_STATE, N_SMC_STATE) <= N_CTRL_STATE,
         f"controller state needs {max(N_ADRC_STATE, N_PID_STATE, N_SMC_STATE)} slots, "
         f"N_CTRL_STATE is {N_CTRL_STATE}")
+
+
+@njit(cache=True, error_model="numpy")
+def controller_scratch(cp):
+    """Slots a controller needs after its ``N_CTRL_STATE`` of state (the NMPC's
+    work space: the loop is compiled without memory management, so kernels
+    allocate nothing); 0 for the others."""
+    if cp[CP_TYPE] == TYPE_NMPC:
+        return N_NMPC_STATE - N_CTRL_STATE + nmpc_scratch_size(int(cp[NP_N]))
+    return 0
+
+
+def state_size(cp):
+    """Length of the state vector controller ``cp`` needs (state plus scratch)."""
+    return N_CTRL_STATE + max(int(controller_scratch(cp)), 0)
 
 
 @njit(cache=True, error_model="numpy")
@@ -55,6 +84,8 @@ def controller_reset(st, cp, x, y, psi, ref, k):
         pid_reset(st, cp, x, y, psi, ref, k)
     elif kind == TYPE_SMC:
         smc_reset(st, cp, x, y, psi, ref, k)
+    elif kind == TYPE_NMPC:
+        nmpc_reset(st, cp, x, y, psi, ref, k)
     else:
         return False
     return True
@@ -73,6 +104,8 @@ def controller_step(st, cp, q, x, y, psi, ref, k, out):
         pid_step(st, cp, q, x, y, psi, ref, k, out)
     elif kind == TYPE_SMC:
         smc_step(st, cp, q, x, y, psi, ref, k, out)
+    elif kind == TYPE_NMPC:
+        nmpc_step(st, cp, q, x, y, psi, ref, k, out)
     else:
         return False
     return True
@@ -87,3 +120,11 @@ def controller_diag(st, cp, out):
     else:
         for j in range(N_DIAG):
             out[O_DIAG + j] = np.nan
+
+
+@njit(cache=True, error_model="numpy")
+def controller_failures(st, cp):
+    """Failed solves of a controller that solves (NMPC: its count); NaN for the others."""
+    if cp[CP_TYPE] == TYPE_NMPC:
+        return st[NS_FAILED]
+    return np.nan

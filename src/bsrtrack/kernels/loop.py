@@ -21,11 +21,19 @@ from numba import njit
 from .actuators import actuator_substep, actuators_ideal
 from .camera import N_CAMERA_STATE, camera_measure
 from .common import SALT_CAMERA, SALT_CURRENT, _mix64, stream_key
-from .controllers import N_CTRL_STATE, controller_diag, controller_reset, controller_step
+from .controllers import (
+    N_CTRL_STATE,
+    controller_diag,
+    controller_failures,
+    controller_reset,
+    controller_scratch,
+    controller_step,
+)
 from .environment import N_CURRENT_STATE, current_update, disturbance_forces
 from .layout import Layout
 from .metrics import (  # noqa: F401
     M_DIVERGED_T,
+    M_NMPC_FAILED,
     M_STEPS_DONE,
     METRIC_NAMES,
     N_ACC,
@@ -172,9 +180,12 @@ def check_state(x, ref, k, max_distance, max_speed):
 # One work vector holds a run's mutable state, so the loop needs no allocation.
 WORK = Layout("loop work", [
     ("x", 7),  # the plant state (+1 spare)
-    ("st", N_CTRL_STATE), ("out", N_CTRL_OUT), ("tau_d", 3), ("pose", 3),
+    ("out", N_CTRL_OUT), ("tau_d", 3), ("pose", 3),
     ("cs", N_CAMERA_STATE), ("cur", N_CURRENT_STATE), ("fa", 4), ("acc", N_ACC),
     ("xs", 6),  # the state at the start of the period, for the trace
+    # Last: a controller that needs scratch (`controller_scratch`) gets the
+    # slots appended after it.
+    ("st", N_CTRL_STATE),
 ])
 W_X, W_ST, W_OUT, W_TAU_D, W_POSE, W_CS, W_CUR, W_FA, W_ACC, W_XS = WORK.at(
     "x st out tau_d pose cs cur fa acc xs")
@@ -259,7 +270,7 @@ def run_closed_loop(x0, p, q, dp, cam, ap, ref, cp, sp, seed, rec, met):
         metrics then cover the periods done and ``M_DIVERGED_T`` says when
         the plant diverged.
     """
-    work = np.zeros(N_WORK)
+    work = np.zeros(N_WORK + controller_scratch(cp))
     work[W_X:W_X + 6] = x0
     work[W_FA:W_FA + 4] = q[F_STATIC]  # as in `new_work`
     return _loop(work, p, q, dp, cam, ap, ref, cp, sp, seed, rec, met)
@@ -275,7 +286,7 @@ def _loop(work, p, q, dp, cam, ap, ref, cp, sp, seed, rec, met):
     rec_every = int(sp[SP_REC_EVERY])
     key_d, key_cam, key_c = stream_keys(seed)
     x = work[W_X:W_X + 6]
-    st = work[W_ST:W_ST + N_CTRL_STATE]
+    st = work[W_ST:]  # the state and any scratch after it
     out = work[W_OUT:W_OUT + N_CTRL_OUT]
     pose = work[W_POSE:W_POSE + 3]
     cs = work[W_CS:W_CS + N_CAMERA_STATE]
@@ -297,4 +308,6 @@ def _loop(work, p, q, dp, cam, ap, ref, cp, sp, seed, rec, met):
             outcome = code
             break
     metrics_finalize(work[W_ACC:W_ACC + N_ACC], met, k_done, int(sp[SP_SS_START]), sp[SP_H])
+    if k_done > 0:
+        met[M_NMPC_FAILED] = controller_failures(st, cp)
     return outcome

@@ -33,12 +33,14 @@ METRICS = Layout("metrics", [
     "ed_ss", "etheta_ss_mean", "etheta_ss_max", "surge_ss", "v_ref", "ed_ss_max",
     "saturated_fraction", "ed_rmse", "iae", "itae", "etheta_max", "effort",
     "smoothness", "settling_time", "ed_final", "steps_done", "diverged_t",
+    "nmpc_failed_solves",  # solves not applied (NMPC; NaN for controllers that do not solve)
 ])
 (M_ED_SS, M_ETH_SS_MEAN, M_ETH_SS_MAX, M_SURGE_SS, M_VREF_SS, M_ED_SS_MAX,
  M_SAT_FRAC, M_ED_RMSE, M_IAE, M_ITAE, M_ETH_MAX, M_EFFORT, M_SMOOTHNESS,
  M_SETTLE, M_ED_FINAL, M_STEPS_DONE, M_DIVERGED_T) = METRICS.at(
     "ed_ss etheta_ss_mean etheta_ss_max surge_ss v_ref ed_ss_max saturated_fraction ed_rmse "
     "iae itae etheta_max effort smoothness settling_time ed_final steps_done diverged_t")
+M_NMPC_FAILED = METRICS["nmpc_failed_solves"]
 N_MET = METRICS.size
 METRIC_NAMES = METRICS.names
 
@@ -113,3 +115,4 @@ def metrics_finalize(acc, met, k_done, ss_start, h):
     met[M_SETTLE] = acc[A_LAST_ABOVE] + h if acc[A_LAST_ABOVE] >= 0.0 else 0.0
     met[M_ED_FINAL] = acc[A_ED]
     met[M_STEPS_DONE] = k_done
+    met[M_NMPC_FAILED] = np.nan  # the loop fills it for a controller that solves
