@@ -46,7 +46,7 @@ class _FailingSolver:
 
 def test_failed_solves_fall_back_and_are_counted():
     sc = load_scenario("adrc-plus-straight", ["simulation.duration=1.0"])
-    ctrl = NMPCConfig(horizon=4.0, dt=0.8).make(sc.thrusters, 0.02, sc.plant, sc.trajectory)
+    ctrl = NMPCConfig(horizon=4.0, dt=0.8, solver="ipopt").make(sc.thrusters, 0.02, sc.plant, sc.trajectory)
     ctrl.reset((-1.0, -2.0, 0.785), None)
     f_good = ctrl.step(0.0, (-1.0, -2.0, 0.785), None)  # a real solve: a plan exists
     assert ctrl.failed_solves == 0 and ctrl._plan is not None
@@ -84,7 +84,7 @@ def test_short_closed_loop_tracks_and_reports_solves():
     sc = load_scenario("adrc-plus-straight", ["simulation.duration=30", "simulation.steady_window=5",
                                               "initial.pose=[-1.9, -2.0, 0.785]"])
     import dataclasses
-    sc = dataclasses.replace(sc, controller=NMPCConfig(horizon=12.0))
+    sc = dataclasses.replace(sc, controller=NMPCConfig(horizon=12.0, solver="ipopt"))
     res = simulate(sc, record_every=0)
     m = res.metrics
     assert res.success and m["ed_ss"] < 0.02

@@ -233,7 +233,7 @@ def test_python_driven_controller_runs_one_simulate_per_run():
     from bsrtrack.scenario import scenario_from_dict
     d = load_scenario("paper-circle-los", ["simulation.duration=2",
                                            "simulation.steady_window=1"]).to_dict()
-    d["controller"] = {"type": "nmpc", "horizon": 2.0, "max_iter": 10}
+    d["controller"] = {"type": "nmpc", "solver": "ipopt", "horizon": 2.0, "max_iter": 10}
     sc = scenario_from_dict(d)
     cfg = TuneConfig(scenarios=(sc,), params=(Param("controller.q_pos", 10.0, 200.0),),
                      randomize={"plant.m11": {"scale": [0.9, 1.1]}}, seeds=2, heldout_seeds=1)

@@ -201,7 +201,8 @@ def simulate_batch(scenario, seeds, overrides=None, keep="metrics", *, decimate=
     check_memory(scenario, record_every, n)
 
     if not scenario.controller.compiled:
-        raise ConfigError(f"simulate_batch needs a compiled controller (adrc, pid, smc), got "
+        raise ConfigError(f"simulate_batch needs a compiled controller (adrc, adrc-plus, pid, smc, "
+                          f"nmpc with solver = 'rti'), got "
                           f"{type(scenario.controller).__name__}; use simulate per seed")
     scenarios = _per_run_scenarios(scenario, n, overrides)
     ref = reference_for(scenario)  # shared: trajectories cannot vary per run

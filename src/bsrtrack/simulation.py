@@ -78,7 +78,8 @@ def check_memory(scenario, record_every, runs=1, columns=None):
     columns = L.N_TRACE if columns is None else columns
     n = scenario.simulation.n_steps
     n_rec = -(-n // record_every) if record_every > 0 else 0
-    need = 8 * runs * n_rec * columns + REFERENCE_BYTES_PER_STEP * n  # trace + reference
+    n_ref = n + _preview_rows(scenario)
+    need = 8 * runs * n_rec * columns + REFERENCE_BYTES_PER_STEP * n_ref  # trace + reference
     try:
         avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
     except (ValueError, OSError, AttributeError):
@@ -116,8 +117,13 @@ def reference_for(scenario):
     ``n_steps``.
     """
     s = scenario.simulation
-    extra = int(math.ceil(getattr(scenario.controller, "preview", 0.0) / s.period))
-    return np.ascontiguousarray(scenario.trajectory.table(np.arange(s.n_steps + extra) * s.period))
+    n = s.n_steps + _preview_rows(scenario)
+    return np.ascontiguousarray(scenario.trajectory.table(np.arange(n) * s.period))
+
+
+def _preview_rows(scenario):
+    """Reference rows a predicting controller reads beyond the run's end."""
+    return int(math.ceil(getattr(scenario.controller, "preview", 0.0) / scenario.simulation.period))
 
 
 def scenario_vectors(scenario, record_every=1, reference=None):

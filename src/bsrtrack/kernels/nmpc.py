@@ -94,6 +94,8 @@ NMPC_STATE = Layout("NMPC state", [
 N_NMPC_STATE = NMPC_STATE.size
 #: The residuals of one node: x, y, vx, vy.
 NO = 4
+#: Halvings of the step before the last (smallest) one is taken anyway.
+LINE_SEARCH_STEPS = 8
 
 
 @njit(cache=True, error_model="numpy")
@@ -159,6 +161,51 @@ def reference_node(ref, k, offset, col):
 
 
 @njit(cache=True, error_model="numpy")
+def node_residuals(x, ref, k, offset, res):
+    """``res`` (4,) = position and inertial-velocity errors of state ``x`` against the
+    reference ``offset`` rows after ``k``; returns the velocity ``(vx, vy)``."""
+    cs, sn = math.cos(x[2]), math.sin(x[2])
+    vx, vy = cs * x[3] - sn * x[4], sn * x[3] + cs * x[4]
+    res[0] = x[0] - reference_node(ref, k, offset, XR)
+    res[1] = x[1] - reference_node(ref, k, offset, YR)
+    res[2] = vx - reference_node(ref, k, offset, VXR)
+    res[3] = vy - reference_node(ref, k, offset, VYR)
+    return vx, vy
+
+
+@njit(cache=True, error_model="numpy")
+def input_cost(cp, w_last, w):
+    """Force and rate cost of the inputs ``w`` (2N,), halved (see `gn_qp`)."""
+    cost = 0.0
+    for c in range(2 * int(cp[NP_N])):
+        dw = w[c] - (w_last[c] if c < 2 else w[c - 2])
+        cost += cp[NP_RF] * w[c] ** 2 + cp[NP_RR] * dw * dw
+    return cost
+
+
+@njit(cache=True, error_model="numpy")
+def plan_cost(cp, q, x0, d, w_last, ref, k, w, tmp):
+    """The cost (halved) of plan ``w`` from ``x0``: the merit of the line search
+    (``tmp``: 10 slots)."""
+    n = int(cp[NP_N])
+    p = cp[NP_MODEL:NP_MODEL + 6]
+    rows = cp[NP_DT] / cp[NP_H]
+    x, res = tmp[0:6], tmp[6:10]
+    for i in range(6):
+        x[i] = x0[i]
+    cost = 0.0
+    for j in range(n + 1):
+        if j > 0:
+            interval_step(x, w[2 * j - 2], w[2 * j - 1], d, p, q[A_ARM], cp[NP_DT],
+                          int(cp[NP_SUB]))
+        node_residuals(x, ref, k, j * rows, res)
+        wj = cp[NP_TW] if j == n else 1.0
+        cost += 0.5 * wj * (cp[NP_QPOS] * (res[0] ** 2 + res[1] ** 2)
+                            + cp[NP_QVEL] * (res[2] ** 2 + res[3] ** 2))
+    return cost + input_cost(cp, w_last, w)
+
+
+@njit(cache=True, error_model="numpy")
 def gn_qp(cp, q, x0, d, w_last, ref, k, w, H, g, scratch):
     """The Gauss-Newton QP of the plan ``w`` (2N,) from ``x0`` (6,): ``H`` (2N, 2N)
     and ``g`` (2N,) of ``0.5 dw^T H dw + g^T dw`` (the cost halved).  Returns
@@ -203,13 +250,7 @@ def gn_qp(cp, q, x0, d, w_last, ref, k, w, H, g, scratch):
                 x[r] = xn[r]
         wj = cp[NP_TW] if j == n else 1.0
         cs, sn = math.cos(x[2]), math.sin(x[2])
-        u, v = x[3], x[4]
-        vx, vy = cs * u - sn * v, sn * u + cs * v
-        off = j * rows
-        res[0] = x[0] - reference_node(ref, k, off, XR)
-        res[1] = x[1] - reference_node(ref, k, off, YR)
-        res[2] = vx - reference_node(ref, k, off, VXR)
-        res[3] = vy - reference_node(ref, k, off, VYR)
+        vx, vy = node_residuals(x, ref, k, j * rows, res)
         wt0, wt2 = wj * qpos, wj * qvel
         cost += 0.5 * (wt0 * (res[0] ** 2 + res[1] ** 2) + wt2 * (res[2] ** 2 + res[3] ** 2))
         if j == 0:
@@ -231,6 +272,7 @@ def gn_qp(cp, q, x0, d, w_last, ref, k, w, H, g, scratch):
                 for c2 in range(c + 1):
                     H[c, c2] += yc * Y[o, c2]
     # Inputs: r_force sum |f - f_static|^2 = 2 r_force |w|^2; the same for the rates.
+    cost += input_cost(cp, w_last, w)
     for j in range(n):
         for i in range(2):
             c = 2 * j + i
@@ -238,7 +280,6 @@ def gn_qp(cp, q, x0, d, w_last, ref, k, w, H, g, scratch):
             dw = w[c] - prev
             H[c, c] += 2.0 * rf + 2.0 * rr
             g[c] += 2.0 * rf * w[c] + 2.0 * rr * dw
-            cost += rf * w[c] ** 2 + rr * dw * dw
             if j > 0:
                 H[c, c - 2] -= 2.0 * rr
                 H[c - 2, c - 2] += 2.0 * rr
@@ -295,7 +336,7 @@ def nmpc_solve(st, cp, q, x0, d, ref, k):
     status = QP_OK
     qp_iters = 0
     for _ in range(int(cp[NP_ITERS])):
-        gn_qp(cp, q, x0, d, w_last, ref, k, w, H, g, gn_scratch)
+        cost = gn_qp(cp, q, x0, d, w_last, ref, k, w, H, g, gn_scratch)
         # In the absolute inputs: 0.5 w'Hw + (g - H w0)'w.
         for i in range(nv):
             s = g[i]
@@ -307,8 +348,17 @@ def nmpc_solve(st, cp, q, x0, d, ref, k):
         qp_iters += its
         if status != QP_OK:
             break
+        # Backtrack on the cost (the full step when it descends, as near the
+        # optimum it does): a guard for solves far from the path.
+        alpha = 1.0
+        for _ in range(LINE_SEARCH_STEPS):
+            for i in range(nv):
+                rhs[i] = w[i] + alpha * (wn[i] - w[i])
+            if plan_cost(cp, q, x0, d, w_last, ref, k, rhs, gn_scratch[nv:nv + 10]) <= cost:
+                break
+            alpha *= 0.5
         for i in range(nv):
-            w[i] = wn[i]
+            w[i] = rhs[i]
     ok = status == QP_OK
     if ok:
         for i in range(nv):
