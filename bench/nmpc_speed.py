@@ -61,10 +61,12 @@ def main():
         bt.simulate(dataclasses.replace(sc, simulation=dataclasses.replace(
             sc.simulation, duration=1.0, steady_window=0.5)), record_every=0,
             progress=None)  # compile / build once
-        ctrl = _TimedSolves(cfg.make(sc.thrusters, sc.simulation.period, sc.nominal_model,
-                                     sc.trajectory), cfg.resolve_every)
+        inner = cfg.make(sc.thrusters, sc.simulation.period, sc.nominal_model, sc.trajectory)
+        inner.reset(tuple(sc.initial.pose), None)
+        inner.step(0.0, tuple(sc.initial.pose), None)  # first call: numba loads its code
+        ctrl = _TimedSolves(inner, cfg.resolve_every)
         r_py = bt.simulate(sc, record_every=0, controller=ctrl, progress=None)
-        times = ctrl.times if cfg.compiled else ctrl.ctrl.solve_times
+        times = ctrl.times if cfg.compiled else inner.solve_times
         runs = []
         for _ in range(args.repeat if cfg.compiled else 1):
             t0 = time.perf_counter()
