@@ -1,6 +1,7 @@
-"""Baseline: nonlinear MPC with CasADi (optional extra ``bsrtrack[nmpc]``).
+"""Baseline: nonlinear MPC, compiled (``solver = "rti"``) or with CasADi (optional
+extra ``bsrtrack[nmpc]``).
 
-Multiple shooting over ``horizon`` seconds in intervals of ``dt``, on the
+The CasADi version: multiple shooting over ``horizon`` seconds in intervals of ``dt``, on the
 exact BSR model (eq. 3-4, with the scenario's nominal ``model``) driven by
 the four propeller forces through eq. (5), the forces bounded to
 ``[f_min, f_max]`` (eq. 7).  The cost weighs position error, inertial
@@ -35,7 +36,9 @@ failed solve is not applied: the controller falls back to the last
 successful plan, advanced to the current time (``f_static`` if there is
 none), counts it in ``failed_solves`` (the metric ``nmpc_failed_solves``)
 and keeps its status in ``failed_statuses``.  Wall time of every solve is kept in
-``solve_times``.
+``solve_times``.  The compiled solver (``bsrtrack.kernels.nmpc``) follows the
+same rules and counts its failed solves in its state; the closed loop reports
+them as the same metric.
 """
 
 import math
@@ -45,7 +48,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._validate import choice, fail, integer, nonnegative, positive
-from .errors import BsrtrackError, ConfigError
+from .controller import CompiledController
+from .errors import BsrtrackError, ConfigError, InputError
 from .kernels import controllers as KC
 from .kernels import nmpc as KN
 from .kernels.ekf import EKF_SCRATCH, ekf_reset, ekf_update
@@ -473,26 +477,24 @@ class NMPCController:
         return f.copy()
 
 
-class CompiledNMPC:
+class CompiledNMPC(CompiledController):
     """The compiled NMPC (``solver = "rti"``) with the common controller interface.
 
     The closed loop runs the same kernel on the scenario's reference table;
-    here each solve gets the horizon's rows from the trajectory.  Attributes:
-    ``solves``, ``failed_solves``, ``status`` (QP status of the last solve,
-    ``bsrtrack.kernels.qp.QP_STATUS_NAMES``; -1 for a non-finite plan).
+    here each solve gets the horizon's rows from the trajectory (``t`` of
+    `step` is the time of the reference).  Attributes: ``solves``,
+    ``failed_solves``, ``status`` (QP status of the last solve,
+    ``bsrtrack.kernels.qp.QP_STATUS_NAMES``; -1 for a non-finite plan), and
+    those of `bsrtrack.controller.CompiledController`.
     """
 
     def __init__(self, config, thrusters=None, period=0.02, model=None, trajectory=None):
         if trajectory is None:
             raise ConfigError("the NMPC needs the reference trajectory to predict ahead")
-        self.config = config
-        self.thrusters = thrusters or ThrusterParams()
-        self.period = float(period)
+        super().__init__(config, thrusters, period, model)
         self.trajectory = trajectory
-        self.params = config.as_array(self.period, model)
-        self.q = self.thrusters.as_array()
-        self.state = np.zeros(KC.state_size(self.params))
-        self.output = np.full(N_CTRL_OUT, np.nan)
+        self.state = np.zeros(KC.state_size(self.params))  # state and work space
+        self.output[:] = np.nan
         n_rows = int(math.ceil(config.preview / self.period)) + 2
         self._offsets = np.arange(n_rows) * self.period
         self._table = None
@@ -509,7 +511,7 @@ class CompiledNMPC:
         """One control period: returns the propeller forces ``[f1..f4]`` [N]."""
         x, y, psi = (float(v) for v in pose)
         if not all(math.isfinite(v) for v in (x, y, psi)):
-            raise ValueError(f"non-finite pose {(x, y, psi)!r}")
+            raise InputError(f"pose {(x, y, psi)!r} is not finite: sample refused")
         if self._table is None or int(self.state[KN.NS_K]) % self.config.resolve_every == 0:
             self._rows(float(t))
         KC.controller_step(self.state, self.params, self.q, x, y, psi, self._table, 0,

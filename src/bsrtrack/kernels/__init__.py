@@ -11,7 +11,7 @@ in the module of the kernel that reads it: ``model.PLANT``,
 ``environment.DISTURBANCE``, ``reference.REFERENCE``, the controller
 parameters and state of each type (``tracking.ADRC_PARAMS`` /
 ``ADRC_STATE``, ``pid.PID_PARAMS`` / ``PID_STATE``, ``smc.SMC_PARAMS`` /
-``SMC_STATE``), ``outputs.OUTPUTS`` and ``outputs.DIAGNOSTICS`` (what every
+``SMC_STATE``, ``nmpc.NMPC_PARAMS`` / ``NMPC_STATE``), ``outputs.OUTPUTS`` and ``outputs.DIAGNOSTICS`` (what every
 controller step writes), ``loop.SIM``, ``loop.TRACE``, ``loop.WORK``,
 ``metrics.METRICS``.  The index constants are looked up in the table by
 name, the Python side packs by name, and blocks a kernel loops over are

@@ -38,9 +38,13 @@ failed: it is counted (``failed``) and the previous plan, advanced in
 time, stays in force (``f_static`` without one), as in ``bsrtrack.nmpc``.
 Between solves the plan's current interval is applied.
 
-Parameters ``cp`` follow ``NMPC_PARAMS``; the state ``NMPC_STATE``.  Scratch
-matrices are allocated per solve (microseconds, against hundreds for the
-solve) to keep the state vector, which every controller type shares, small.
+Parameters ``cp`` follow ``NMPC_PARAMS``; the state ``NMPC_STATE``, followed
+by ``nmpc_scratch_size(N)`` slots of work space (the Hessian, sensitivities,
+QP and EKF temporaries: 9,204 slots, 74 kB, for N = 30).  The closed loop is
+compiled without numba's memory management (``loop._loop``), so nothing
+here allocates: the loop appends these slots to its work vector for this
+controller only (``controllers.controller_scratch``), and the other
+controllers' vectors keep their size.
 """
 
 import math
