@@ -99,7 +99,8 @@ def run_nmpc(seeds, plants, progress=None, workers=2, ticker=None):
     jobs = []
     for p in PATHS:
         base = load_scenario(f"adrc-plus-{p}")
-        base = dataclasses.replace(base, controller=NMPCConfig(), model=BSRParams())
+        base = dataclasses.replace(base, controller=NMPCConfig(solver="ipopt"),
+                                   model=BSRParams())  # IPOPT: its solve times are reported
         for i in range(seeds):
             sc = base if plants is None else dataclasses.replace(base, plant=plants[i])
             jobs.append((sc, i))
