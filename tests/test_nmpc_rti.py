@@ -334,3 +334,22 @@ def test_serve_supervisor_runs_the_compiled_nmpc():
     assert all(r.tracking and np.isfinite(r.forces).all() for r in replies)
     assert replies[-1].internals["scale"] == 1.0
     assert sup.controller.solves == 3 and sup.controller.failed_solves == 0
+
+
+def test_tune_evaluates_the_compiled_nmpc_in_batches():
+    """`tune` runs a compiled controller through `simulate_batch`: the NMPC's weights
+    reach the kernel (a different q_pos, a different cost)."""
+    pytest.importorskip("optuna")
+    from bsrtrack.experiments.tune import Param, TuneConfig, evaluate
+    from bsrtrack.scenario import scenario_from_dict
+    d = bt.load_scenario("adrc-plus-circle", ["simulation.duration=20",
+                                              "simulation.steady_window=5",
+                                              "initial.pose=[1.0, 0.0, 1.5708]"]).to_dict()
+    d["controller"] = {"type": "nmpc", "horizon": 8.0}
+    sc = scenario_from_dict(d)
+    assert sc.controller.compiled
+    cfg = TuneConfig(scenarios=(sc,), params=(Param("controller.q_pos", 10.0, 200.0),),
+                     randomize={"plant.m11": {"scale": [0.9, 1.1]}}, seeds=2, heldout_seeds=1)
+    c50, _ = evaluate(cfg, {"controller.q_pos": 50.0})
+    c150, _ = evaluate(cfg, {"controller.q_pos": 150.0})
+    assert np.isfinite(c50) and np.isfinite(c150) and c50 != c150
