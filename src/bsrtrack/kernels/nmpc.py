@@ -31,8 +31,11 @@ new time, then ``iterations`` Gauss-Newton steps: simulate along the plan,
 linearise (central differences of the model kernel), condense onto the
 inputs (single shooting: the Hessian is ``J^T J`` of the stacked weighted
 residuals, in ``2 N`` variables), and solve the box-constrained QP
-(``kernels.qp.box_qp``, warm-started from the shifted active set).  One
-iteration is the real-time iteration; more iterate to the optimum.  A solve
+(``kernels.qp.box_qp``, warm-started from the shifted active set); the step
+is halved (up to ``LINE_SEARCH_STEPS`` times) while it would raise the cost,
+a guard for solves far from the path (the full step otherwise).  One
+iteration is the real-time iteration; more iterate to the optimum (the
+tests find IPOPT's first forces to 1e-7 N after 10).  A solve
 whose QP hits its iteration cap or fails, or whose plan is not finite, is
 failed: it is counted (``failed``) and the previous plan, advanced in
 time, stays in force (``f_static`` without one), as in ``bsrtrack.nmpc``.
