@@ -35,7 +35,8 @@ residuals, in ``2 N`` variables), and solve the box-constrained QP
 is halved (up to ``LINE_SEARCH_STEPS`` times) while it would raise the cost,
 a guard for solves far from the path (the full step otherwise).  One
 iteration is the real-time iteration; more iterate to the optimum (the
-tests find IPOPT's first forces to 1e-7 N after 10).  A solve
+forces of the first interval reach IPOPT's to 1e-7 N after 30 from a state
+off the path).  A solve
 whose QP hits its iteration cap or fails, or whose plan is not finite, is
 failed: it is counted (``failed``) and the previous plan, advanced in
 time, stays in force (``f_static`` without one), as in ``bsrtrack.nmpc``.
