@@ -78,7 +78,8 @@ def check_memory(scenario, record_every, runs=1, columns=None):
     columns = L.N_TRACE if columns is None else columns
     n = scenario.simulation.n_steps
     n_rec = -(-n // record_every) if record_every > 0 else 0
-    need = 8 * runs * n_rec * columns + REFERENCE_BYTES_PER_STEP * n  # trace + reference
+    n_ref = n + _preview_rows(scenario)
+    need = 8 * runs * n_rec * columns + REFERENCE_BYTES_PER_STEP * n_ref  # trace + reference
     try:
         avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
     except (ValueError, OSError, AttributeError):
@@ -109,9 +110,20 @@ class LoopVectors:
 
 
 def reference_for(scenario):
-    """The scenario's reference table at its control instants, shape (n_steps, N_REF)."""
+    """The scenario's reference table at its control instants, shape (n_steps, N_REF).
+
+    A controller that predicts (``preview`` [s], the NMPC's horizon) gets the
+    rows it reads beyond the run's end too; the loop reads only the first
+    ``n_steps``.
+    """
     s = scenario.simulation
-    return np.ascontiguousarray(scenario.trajectory.table(np.arange(s.n_steps) * s.period))
+    n = s.n_steps + _preview_rows(scenario)
+    return np.ascontiguousarray(scenario.trajectory.table(np.arange(n) * s.period))
+
+
+def _preview_rows(scenario):
+    """Reference rows a predicting controller reads beyond the run's end."""
+    return int(math.ceil(getattr(scenario.controller, "preview", 0.0) / scenario.simulation.period))
 
 
 def scenario_vectors(scenario, record_every=1, reference=None):
