@@ -26,8 +26,10 @@ def test_every_controller_gets_the_same_rule_and_runs():
             v0 = cfg
             for part in key.split("."):
                 v0 = getattr(v0, part)
-            if v0 > 0:  # 1/4..4 x the hand-set value, log-uniform
-                assert (p.low, p.high, p.log) == pytest.approx((v0 / 4, v0 * 4, True))
+            if v0 > 0:  # 1/4..4 x the hand-set value, log-uniform, within the option's bounds
+                lo, hi = T.BOUNDS.get(key.removeprefix("x."), (0.0, math.inf))
+                assert (p.low, p.high, p.log) == pytest.approx((max(v0 / 4, lo),
+                                                                min(v0 * 4, hi), True))
             else:
                 assert p.low == 0.0 and not p.log
     a = T.study_config("pid", hand["pid"])

@@ -41,13 +41,15 @@ __all__ = ["Budget", "SPACES", "RANDOMIZE", "COST", "search_space", "study_confi
 SPACES = {
     "adrc": ("xy.kp", "xy.kd", "xy.wo", "yaw.kp", "yaw.kd", "yaw.wo", "los_gain"),
     "adrc-plus": ("xy.kp", "xy.kd", "xy.wo", "yaw.kp", "yaw.kd", "yaw.wo", "los_gain",
-                  "surge_gate", "speed_margin"),
+                  "surge_gate", "speed_margin", "yaw_brake", "current_gain"),
     "pid": ("xy.kp", "xy.ki", "xy.kd", "yaw.kp", "yaw.ki", "yaw.kd", "los_gain"),
     "smc": ("xy.lam", "xy.gain", "xy.phi", "yaw.lam", "yaw.gain", "yaw.phi", "los_gain"),
     "nmpc": ("q_vel", "r_force", "r_rate", "terminal_weight"),
 }
 #: Ranges of options that are off (0) by hand: (low, high), uniform.
 OFF_RANGES = {"surge_gate": (0.0, 8.0), "speed_margin": (0.0, 0.3), "target_rate": (0.0, 3.0)}
+#: Where the option itself is bounded, the rule's range is cut to it.
+BOUNDS = {"yaw_brake": (0.0, 1.0)}
 
 #: The runs every trial sees (per design path, the same for every controller).
 RANDOMIZE = {**{f"plant.{f}": {"scale": [0.5, 1.5]} for f in P.PLANT_FIELDS},
@@ -95,7 +97,8 @@ def search_space(name, cfg):
     for key in SPACES[name]:
         v0 = _value(cfg, key)
         if v0 > 0:
-            params.append(Param(f"controller.{key}", v0 / 4, v0 * 4, log=True))
+            lo, hi = BOUNDS.get(key, (0.0, math.inf))
+            params.append(Param(f"controller.{key}", max(v0 / 4, lo), min(v0 * 4, hi), log=True))
         else:
             lo, hi = OFF_RANGES[key.split(".")[-1]]
             params.append(Param(f"controller.{key}", lo, hi))
