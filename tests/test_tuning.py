@@ -88,10 +88,10 @@ def test_tune_all_writes_a_preset_that_the_protocol_compares(tmp_path):
     assert sc.name == "tuned-pid"
     hand = P.controllers(tuned=False)["pid"]
     if r["shipped_hand"]:
-        assert sc.controller == hand and r["hand"] <= r["best"]
+        assert sc.controller == hand and r["hand_validation"] <= r["validation"]
     else:
-        assert r["best"] < r["hand"]
+        assert r["validation"] < r["hand_validation"]
         assert sc.controller.x.kp == pytest.approx(r["params"]["controller.xy.kp"])
         assert sc.controller.y.kp == sc.controller.x.kp
-    assert math.isfinite(r["heldout"]) and (tmp_path / "pid" / "study.db").is_file()
+    assert math.isfinite(r["validation"]) and (tmp_path / "pid" / "study.db").is_file()
     assert P.controllers(presets=tmp_path)["pid"] == sc.controller

@@ -204,7 +204,7 @@ def _cell(cfg, p, traj, c, n, d):
     idx = np.arange(n)
     t0 = time.perf_counter()
     sc = base_scenario(p, traj, c, cfg)
-    b = simulate_batch(sc, idx, cell_overrides(sc, p, c, d, idx))
+    b = simulate_batch(sc, idx, cell_overrides(sc, p, c, d, idx), progress=False)
     failed = b.metrics.get("nmpc_failed_solves")
     failed = int(np.nansum(failed)) if failed is not None else 0
     return b.metrics["ed_ss"], completed(b.status), failed, time.perf_counter() - t0

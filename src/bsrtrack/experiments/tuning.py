@@ -19,13 +19,14 @@ parameter within 1/4..4 times its hand-set value (log-uniform), or a stated
 range for an option that is off by hand; X and Y share their gains.
 
 `tune_all` writes, per controller, the study folder of `tune` and the
-preset ``tuned-<name>.toml`` (the best trial, or the hand-set values where no
-trial trained better) (the as-printed robot on the circle with the
+preset ``tuned-<name>.toml`` (the best trial, or the hand-set values where
+they do better on the validation runs: `write_preset`) (the as-printed robot on the circle with the
 tuned controller) that ``bsrtrack protocol`` compares; the shipped presets in
 ``bsrtrack/scenarios`` are copies of those (``bsrtrack protocol --tune``).
 """
 
 import dataclasses
+import json
 import math
 import time
 from pathlib import Path
@@ -35,7 +36,7 @@ from . import protocol as P
 from .tune import Cost, Param, TuneConfig
 
 __all__ = ["Budget", "SPACES", "RANDOMIZE", "COST", "search_space", "study_config", "tune_all",
-           "preset_scenario"]
+           "preset_scenario", "write_preset"]
 
 #: name -> searched keys (``controller.`` omitted); ``xy.`` keys set X and Y together.
 SPACES = {
@@ -129,15 +130,37 @@ def preset_scenario(name, overrides, note):
     return scenario_from_dict(data)
 
 
+def write_preset(out, name, budget=Budget()):
+    """Write ``out/tuned-<name>.toml`` from the finished study in ``out/<name>``.
+
+    The search need not beat the hand-set values: the preset is the best
+    trial where its cost on the validation runs (`tune`'s re-evaluation on
+    seeds and draws training never saw) is lower than the hand-set values',
+    else the hand-set values.  Returns the study's summary with the choice.
+    """
+    from .._toml import dumps
+    from ..io import atomic_write_text
+    out = Path(out)
+    res = json.loads((out / name / "result.json").read_text(encoding="utf-8"))
+    use_hand = res["baseline_heldout_cost"] <= res["heldout_cost"]
+    note = (f"{budget.trials} trials x {budget.seeds} draws x {len(P.DESIGN)} paths; "
+            f"validation cost {res['heldout_cost']:.4f} m, hand-set {res['baseline_heldout_cost']:.4f} m"
+            + ("; ships the hand-set values" if use_hand else ""))
+    sc = preset_scenario(name, {} if use_hand else res["best_overrides"], note)
+    atomic_write_text(out / f"tuned-{name}.toml", dumps(sc.to_dict(), f"bsrtrack protocol --tune: {note}"))
+    return {"train": res["best_value"], "validation": res["heldout_cost"],
+            "hand_validation": res["baseline_heldout_cost"], "shipped_hand": use_hand,
+            "params": res["best_params"]}
+
+
 def tune_all(out, budget=Budget(), names=None, scheduler=None, workers=None, resume=False,
              progress=print, client=None):
     """Tune every protocol controller (or ``names``) with ``budget``; returns a report.
 
-    Writes ``out/<name>/`` (the `tune` study folder) and ``out/tuned-<name>.toml``.
+    Writes ``out/<name>/`` (the `tune` study folder) and ``out/tuned-<name>.toml``
+    (`write_preset`).
     """
-    from .._toml import dumps
-    from ..io import atomic_write_text
-    from .tune import evaluate, tune
+    from .tune import tune
     out = Path(out)
     hand = P.controllers(tuned=False, nmpc=True)
     names = list(names or hand)
@@ -148,23 +171,13 @@ def tune_all(out, budget=Budget(), names=None, scheduler=None, workers=None, res
     report = {}
     for name in names:
         t0 = time.perf_counter()
-        cfg = study_config(name, hand[name], budget)
-        res = tune(cfg, out / name, scheduler=scheduler, workers=workers, client=client,
-                   resume=resume, progress=False)
-        # The search need not beat the hand-set values; ship whichever trains better.
-        hand_cost, _ = evaluate(cfg, None, "train")
-        use_hand = hand_cost <= res.best_value
-        note = (f"{budget.trials} trials x {budget.seeds} draws x {len(P.DESIGN)} paths; "
-                f"training cost {min(hand_cost, res.best_value):.4f} m"
-                + (", the hand-set values: no trial beat them" if use_hand else ""))
-        sc = preset_scenario(name, {} if use_hand else res.best_overrides, note)
-        atomic_write_text(out / f"tuned-{name}.toml",
-                          dumps(sc.to_dict(), f"bsrtrack protocol --tune: {note}"))
-        report[name] = {"best": res.best_value, "hand": hand_cost, "shipped_hand": use_hand,
-                        "heldout": res.heldout_cost,
-                        "hand_heldout": res.baseline_heldout_cost, "params": res.best_params,
-                        "seconds": time.perf_counter() - t0}
+        tune(study_config(name, hand[name], budget), out / name, scheduler=scheduler,
+             workers=workers, client=client, resume=resume, progress=False)
+        report[name] = write_preset(out, name, budget)
+        report[name]["seconds"] = time.perf_counter() - t0
         if progress:
-            progress(f"  {name}: held-out cost {res.baseline_heldout_cost:.4f} (hand-set) -> "
-                     f"{res.heldout_cost:.4f} m ({report[name]['seconds']:.0f} s)")
+            r = report[name]
+            progress(f"  {name}: validation cost {r['hand_validation']:.4f} m hand-set, "
+                     f"{r['validation']:.4f} m tuned; ships "
+                     f"{'hand-set' if r['shipped_hand'] else 'tuned'} ({r['seconds']:.0f} s)")
     return report
