@@ -134,3 +134,14 @@ def test_cells_on_a_dask_scheduler_equal_the_local_run():
         np.testing.assert_array_equal(local[k][0], remote[k][0])
         np.testing.assert_array_equal(local[k][1], remote[k][1])
     assert {v["runs"] for v in cost.values()} == {10}
+
+
+def test_nmpc_ablation_varies_the_shipped_nmpc(tmp_path, monkeypatch):
+    monkeypatch.setattr(P, "DURATION", 30.0)
+    monkeypatch.setattr(P, "WINDOW", 10.0)
+    rows = P.nmpc_ablation(tmp_path / "abl", n=2, workers=1, progress=None, variants=[0, 6])
+    assert [r["options"] for r in rows] == [{}, {"r_rate_scale": 0.1}]
+    base, scaled = (r["straight"]["median"] for r in rows)
+    assert np.isfinite(base) and np.isfinite(scaled) and base != scaled
+    text = (tmp_path / "abl" / "NMPC_ABLATION.md").read_text()
+    assert "force-change weight / 10" in text and "compiled: bench/nmpc_speed.py" in text

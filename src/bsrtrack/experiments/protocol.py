@@ -276,8 +276,9 @@ def run_nmpc(paths, n, d, config=None, workers=2, progress=None, cells=None):
     """The NMPC on ``cells`` (default ``NMPC_CELLS``; those whose path is in ``paths``)."""
     from ..nmpc import NMPCConfig, require_casadi
     from ..scenario import ScenarioEditor
-    require_casadi()
     cfg = config or NMPCConfig()
+    if not cfg.compiled:
+        require_casadi()
     jobs, keys = [], []
     for p, c, share in cells or NMPC_CELLS:
         if p not in paths:
@@ -295,6 +296,17 @@ def run_nmpc(paths, n, d, config=None, workers=2, progress=None, cells=None):
         chunk = np.array(res[lo:hi], dtype=float)
         out[("nmpc", p, c)] = (chunk[:, 0], chunk[:, 1].astype(bool), chunk[:, 2:])
     return out
+
+
+def solve_stats(st):
+    """Solve times of NMPC runs (`run_nmpc`'s per-run rows): the median over runs of
+    each run's p50 and p95 and the largest [ms] (NaN where the runs did not time
+    their solves: the compiled NMPC), failed solves and solves."""
+    def ms(fn, col):
+        v = st[:, col][np.isfinite(st[:, col])]
+        return float(fn(v) * 1e3) if v.size else float("nan")
+    return {"p50_ms": ms(np.median, 0), "p95_ms": ms(np.median, 1), "max_ms": ms(np.max, 2),
+            "failures": int(st[:, 3].sum()), "solves": int(st[:, 4].sum())}
 
 
 def write_run(out, summary, results, paths, overwrite=False, folder=None):
@@ -380,10 +392,7 @@ def evaluate(out, draws_n=1000, nmpc_draws=100, nmpc=True, paths="all", overwrit
         nres = run_nmpc(paths, nmpc_n, d, nmpc_cfg, workers=workers, progress=progress)
         for key, (ed, ok, st) in nres.items():
             results[key] = (ed, ok)
-            solve[key] = {"p50_ms": float(np.nanmedian(st[:, 0]) * 1e3),
-                          "p95_ms": float(np.nanmedian(st[:, 1]) * 1e3),
-                          "max_ms": float(np.nanmax(st[:, 2]) * 1e3),
-                          "failures": int(st[:, 3].sum()), "solves": int(st[:, 4].sum())}
+            solve[key] = solve_stats(st)
     elapsed = time.perf_counter() - t_start
     table = {"|".join(k): distribution(*v) for k, v in results.items()}
     pooled = pool(results, paths)
@@ -508,33 +517,38 @@ def _ecdf(out, results, paths):
 
 #: NMPC ingredients, one changed at a time from the default (label, options).
 NMPC_ABLATION = (
-    ("default: 24 s / 0.8 s, EKF with disturbance states, IPOPT, every 0.2 s", {}),
+    ("shipped (tuned-nmpc): 24 s / 0.8 s, EKF with disturbance states, compiled RTI, "
+     "every 0.2 s", {}),
+    ("IPOPT to convergence (CasADi), the reference", {"solver": "ipopt"}),
+    ("3 Gauss-Newton iterations per solve", {"iterations": 3}),
     ("8 s horizon in 0.4 s intervals (the first version's)", {"horizon": 8.0, "dt": 0.4}),
     ("finite-difference velocities, no disturbance states", {"estimator": "difference"}),
-    ("real-time iteration: one SQP step with OSQP", {"solver": "sqp-rti", "max_iter": 1}),
     ("re-solved every 0.4 s", {"resolve_every": 20}),
-    ("force-change weight 0.1 instead of 1", {"r_rate": 0.1}),
-    ("terminal cost x10", {"terminal_weight": 10.0}),
+    ("force-change weight / 10", {"r_rate_scale": 0.1}),
+    ("terminal cost x10", {"terminal_weight_scale": 10.0}),
 )
 
 
 def nmpc_ablation(out, n=10, workers=2, progress=print, overwrite=False, variants=None):
     """Each NMPC ingredient's effect under random mismatch on the design straight and
     circle (``n`` draws each, drawn poses); writes NMPC_ABLATION.md and .json."""
-    from ..nmpc import NMPCConfig
+    base = controllers(nmpc=True)["nmpc"]
     paths = {p: DESIGN[p] for p in ("straight", "circle")}
     d = draws(n)
     rows = []
     for label, opts in NMPC_ABLATION if variants is None else [NMPC_ABLATION[i] for i in variants]:
         t0 = time.perf_counter()
-        res = run_nmpc(paths, n, d, NMPCConfig(**opts), workers,
+        cfg = dict(opts)
+        for key in ("r_rate", "terminal_weight"):  # scales of the shipped weight
+            if f"{key}_scale" in cfg:
+                cfg[key] = getattr(base, key) * cfg.pop(f"{key}_scale")
+        res = run_nmpc(paths, n, d, dataclasses.replace(base, **cfg), workers,
                        cells=[(p, "mismatch", 1.0) for p in paths])
-        row = {"variant": label, "options": opts}
+        row = {"variant": label, "options": opts, "config": cfg}
         for p in paths:
             ed, ok, st = res[("nmpc", p, "mismatch")]
-            row[p] = {**distribution(ed, ok), "solve_p50_ms": float(np.nanmedian(st[:, 0]) * 1e3),
-                      "solve_p95_ms": float(np.nanmedian(st[:, 1]) * 1e3),
-                      "solve_max_ms": float(np.nanmax(st[:, 2]) * 1e3),
+            row[p] = {**distribution(ed, ok),
+                      **{f"solve_{k}": v for k, v in solve_stats(st).items() if k.endswith("ms")},
                       "failures": int(st[:, 3].sum()), "solves": int(st[:, 4].sum())}
         rows.append(row)
         if progress:
@@ -542,6 +556,14 @@ def nmpc_ablation(out, n=10, workers=2, progress=print, overwrite=False, variant
     with results_dir(out, label="nmpc-ablation", overwrite=overwrite) as staging:
         _write_ablation(staging, rows, paths, n)
     return rows
+
+
+def _ms(v):
+    """Solve times of an ablation row; the compiled NMPC does not time its solves
+    (see BENCHMARKS.md, bench/nmpc_speed.py)."""
+    if v["solve_p50_ms"] != v["solve_p50_ms"]:
+        return "compiled: bench/nmpc_speed.py"
+    return f"{v['solve_p50_ms']:.1f} / {v['solve_p95_ms']:.1f} / {v['solve_max_ms']:.0f}"
 
 
 def _write_ablation(out, rows, paths, n):
@@ -556,10 +578,10 @@ def _write_ablation(out, rows, paths, n):
     for row in rows:
         for p in paths:
             v = row[p]
+            of = f" of {v['solves']}" if v["solves"] else ""  # the compiled NMPC does not count them
             lines.append(f"| {row['variant']} | {p} | {_fmt(v['median'])} | {_fmt(v['p95'])} | "
-                         f"{_fmt(v['max'])} | {100 * v['lost']:.0f}% | {v['solve_p50_ms']:.1f} / "
-                         f"{v['solve_p95_ms']:.1f} / {v['solve_max_ms']:.0f} | "
-                         f"{v['failures']} of {v['solves']} |")
+                         f"{_fmt(v['max'])} | {100 * v['lost']:.0f}% | {_ms(v)} | "
+                         f"{v['failures']}{of} |")
     atomic_write_text(out / "NMPC_ABLATION.md", "\n".join(lines) + "\n")
 
 

@@ -120,7 +120,7 @@ def preset_scenario(name, overrides, note):
     hand-set controller plus ``overrides`` (scenario key -> value), validated."""
     from ..scenario import apply_overrides, load_scenario, scenario_from_dict
     from .tune import _toml_value
-    hand = P.controllers(tuned=False)[name]
+    hand = P.controllers(tuned=False, nmpc=True)[name]
     sc = dataclasses.replace(load_scenario("adrc-plus-circle"), controller=hand)
     data = apply_overrides(sc.to_dict(), [f"{k}={_toml_value(v)}" for k, v in overrides.items()])
     data["name"] = f"tuned-{name}"
