@@ -435,7 +435,7 @@ def render(s):
     """PROTOCOL.md: one table per set, e_d distribution per controller and condition."""
     lines = ["# Evaluation protocol", "",
              f"{s['draws']} draws per cell for the compiled controllers, {s['nmpc_draws']} for "
-             f"the NMPC (only on its cells); {s['duration_s']:g} s runs, e_d is the mean over the "
+             f"the NMPC; {s['duration_s']:g} s runs, e_d is the mean over the "
              f"final {s['window_s']:g} s; lost: e_d > {s['lost_threshold_m']} m or diverged. "
              f"Generated in {s['elapsed_s']:.0f} s ({s['compiled_s']:.0f} s compiled).", ""]
     pooled = s.get("pooled", {})
@@ -451,6 +451,7 @@ def render(s):
                            f"{_fmt(v['max'])}, {100 * v['lost']:.1f}% (n={v['n']})")
             lines.append(f"| {c} | " + " | ".join(row) + " |")
         lines.append("")
+    lines += _versus(s, "adrc-plus", "nmpc")
     for set_name, names in (("Held-out paths", s["held_out"]), ("Design paths", s["design"])):
         lines += [f"## {set_name}", "",
                   "| path | condition | controller | n | median [mm] | p95 [mm] | p99 [mm] | "
@@ -479,6 +480,29 @@ def render(s):
             lines.append(f"| {key} | {v['p50_ms']:.1f} | {v['p95_ms']:.1f} | {v['max_ms']:.1f} | "
                          f"{v['failures']} of {v['solves']} |")
     return "\n".join(lines) + "\n"
+
+
+def _versus(s, a, b):
+    """Lines of the table of controller ``a`` against ``b`` on every held-out and design
+    cell both ran: medians, their ratio, p99, max and fraction lost."""
+    cells = s["cells"]
+    rows = []
+    for set_name in ("held_out", "design"):
+        for p in s[set_name]:
+            for cond in CONDITIONS:
+                va, vb = cells.get(f"{a}|{p}|{cond}"), cells.get(f"{b}|{p}|{cond}")
+                if va is None or vb is None:
+                    continue
+                ratio = va["median"] / vb["median"] if vb["median"] > 0 else float("nan")
+                rows.append(f"| {set_name.replace('_', '-')} | {p} | {cond} | {_fmt(va['median'])} "
+                            f"({va['n']}) | {_fmt(vb['median'])} ({vb['n']}) | {ratio:.2f} | "
+                            f"{_fmt(va['p99'])} / {_fmt(va['max'])}, {100 * va['lost']:.1f}% | "
+                            f"{_fmt(vb['p99'])} / {_fmt(vb['max'])}, {100 * vb['lost']:.1f}% |")
+    if not rows:
+        return []
+    return [f"## {a} against {b}: medians [mm] (n), ratio, p99 / max [mm] and lost", "",
+            f"| set | path | condition | {a} median | {b} median | {a} / {b} | {a} p99 / max, "
+            f"lost | {b} p99 / max, lost |", "|---|---|---|---|---|---|---|---|", *rows, ""]
 
 
 def _ecdf(out, results, paths):
@@ -606,7 +630,7 @@ def add_arguments(parser):
                         help="instead: tune every controller with one budget on the design "
                              "paths (bsrtrack.experiments.tuning) and write tuned-*.toml to --out")
     parser.add_argument("--trials", type=int, default=48, help="--tune: trials per controller")
-    parser.add_argument("--tune-draws", type=int, default=16,
+    parser.add_argument("--tune-draws", type=int, default=24,
                         help="--tune: runs per design path and trial")
     parser.add_argument("--controllers", nargs="+", metavar="NAME",
                         help="--tune: only these controllers (default: all)")

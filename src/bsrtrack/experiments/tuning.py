@@ -9,6 +9,9 @@ of trials, each over the same random runs on every design path
 - plant mismatch: every parameter of eq. (3-4) scaled by its own factor
   from U[0.5, 1.5], the protocol's mismatch;
 - the start pose offset by U[-0.7, 0.7] m in x and y and any heading;
+- a current of U[-2.1, 2.1] cm/s in x and in y (up to 3 cm/s) and camera noise
+  of U[0, 3] mm in x and y and U[0, 5] mrad in heading (the protocol's
+  ``current`` and ``camera`` conditions, without the camera's latency);
 - the draws come from the study's own seed, not the protocol's draw seed,
   so no reported number comes from a draw that was tuned on.
 
@@ -52,9 +55,13 @@ OFF_RANGES = {"surge_gate": (0.0, 8.0), "speed_margin": (0.0, 0.3), "target_rate
 #: Where the option itself is bounded, the rule's range is cut to it.
 BOUNDS = {"yaw_brake": (0.0, 1.0)}
 
-#: The runs every trial sees (per design path, the same for every controller).
+#: The runs every trial sees (per design path, the same for every controller): every
+#: condition of the protocol at once, each drawn per run (a controller tuned on
+#: mismatch alone raised its gains until camera noise lost 83% of the figure-eights).
 RANDOMIZE = {**{f"plant.{f}": {"scale": [0.5, 1.5]} for f in P.PLANT_FIELDS},
-             "initial.pose": {"offset": [[-0.7, -0.7, -math.pi], [0.7, 0.7, math.pi]]}}
+             "initial.pose": {"offset": [[-0.7, -0.7, -math.pi], [0.7, 0.7, math.pi]]},
+             "disturbance.current.velocity": {"offset": [[-0.021, -0.021], [0.021, 0.021]]},
+             "camera.noise": {"low": [0.0, 0.0, 0.0], "high": [0.003, 0.003, 0.005]}}
 COST = Cost(statistic="mean", metric="ed_ss", lost_value=2 * P.LOST)
 
 
@@ -77,8 +84,8 @@ class Budget:
     """
 
     trials: int = 48
-    seeds: int = 16
-    heldout_seeds: int = 16
+    seeds: int = 24
+    heldout_seeds: int = 24
     batch: int = 4
     seed: int = 0
 
