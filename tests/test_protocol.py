@@ -27,6 +27,9 @@ def test_draws_are_deterministic_and_span_both_directions():
     f = b["factors"]
     assert f.min() >= 0.5 and f.max() <= 1.5
     assert ((f[:, 0] > f[:, 1]).mean() > 0.4)  # m11 > m22 in about half the draws
+    small = P.draws(100)  # a smaller run sees the first draws of a larger one
+    for k in a:
+        np.testing.assert_array_equal(small[k], a[k][:100])
 
 
 def test_design_and_held_out_are_disjoint_and_feasible():

@@ -128,15 +128,22 @@ def check_paths(paths, duration=DURATION):
             raise ConfigError(f"path {name!r}: {msg}")
 
 
-def draws(n, seed=12345, lo=0.5, hi=1.5):
-    """Per-draw plant factors, pose offsets and current directions (independent streams)."""
-    rng = np.random.default_rng(seed)
+DRAW_SEED = 12345  # the protocol's draws; tuning draws its own runs (experiments.tuning)
+
+
+def draws(n, seed=DRAW_SEED, lo=0.5, hi=1.5):
+    """Per-draw plant factors, pose offsets and current directions.
+
+    Each quantity has its own random stream (children of ``seed``), drawn
+    draw by draw, so the first ``m`` draws of ``draws(n)`` are ``draws(m)``.
+    """
+    rng = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(5)]
     return {
-        "factors": rng.uniform(lo, hi, (n, len(PLANT_FIELDS))),
-        "offset": rng.uniform(0.0, 1.0, n),  # [m]
-        "bearing": rng.uniform(-math.pi, math.pi, n),
-        "heading": rng.uniform(-math.pi, math.pi, n),  # relative to the path heading
-        "current_dir": rng.uniform(-math.pi, math.pi, n),
+        "factors": rng[0].uniform(lo, hi, (n, len(PLANT_FIELDS))),
+        "offset": rng[1].uniform(0.0, 1.0, n),  # [m]
+        "bearing": rng[2].uniform(-math.pi, math.pi, n),
+        "heading": rng[3].uniform(-math.pi, math.pi, n),  # relative to the path heading
+        "current_dir": rng[4].uniform(-math.pi, math.pi, n),
     }
 
 
@@ -340,6 +347,10 @@ def merge(out, other, progress=print):
             raise ConfigError(f"{folder} holds no protocol run (no protocol.json)")
     summary = json.loads((out / "protocol.json").read_text())
     extra = json.loads((other / "protocol.json").read_text())
+    if extra.get("draw_seed", DRAW_SEED) != summary.get("draw_seed", DRAW_SEED):
+        raise ConfigError(f"{other} used draw seed {extra.get('draw_seed', DRAW_SEED)}, {out} "
+                          f"{summary.get('draw_seed', DRAW_SEED)}: cells of different draw sets "
+                          "cannot be merged")
     if extra["draws"] != summary["draws"]:
         raise ConfigError(f"{other} used {extra['draws']} draws, {out} {summary['draws']}: "
                           "cells of different draw sets cannot be merged")
@@ -365,7 +376,8 @@ def merge(out, other, progress=print):
 
 
 def evaluate(out, draws_n=1000, nmpc_draws=100, nmpc=True, paths="all", overwrite=False,
-             progress=print, workers=2, compiled=True, presets=None, scheduler=None):
+             progress=print, workers=2, compiled=True, presets=None, scheduler=None,
+             draw_seed=DRAW_SEED):
     """Run the protocol; writes protocol.json, PROTOCOL.md, draws.npz and ECDF figures.
 
     ``paths``: "all", "design" or "held-out".  ``compiled=False`` runs the
@@ -379,7 +391,7 @@ def evaluate(out, draws_n=1000, nmpc_draws=100, nmpc=True, paths="all", overwrit
     t_start = time.perf_counter()
     paths = {"all": {**DESIGN, **HELD_OUT}, "design": dict(DESIGN), "held-out": dict(HELD_OUT)}[paths]
     check_paths(paths)
-    d = draws(draws_n)
+    d = draws(draws_n, seed=draw_seed)
     nmpc_n = min(nmpc_draws, draws_n) if nmpc else 0
     nmpc_cfg = controllers(nmpc=True, presets=presets)["nmpc"] if nmpc_n else None
     results, cost = run_compiled(paths, draws_n if compiled else 0, d, progress, presets,
@@ -396,7 +408,8 @@ def evaluate(out, draws_n=1000, nmpc_draws=100, nmpc=True, paths="all", overwrit
     elapsed = time.perf_counter() - t_start
     table = {"|".join(k): distribution(*v) for k, v in results.items()}
     pooled = pool(results, paths)
-    summary = {"draws": draws_n, "nmpc_draws": nmpc_n, "lost_threshold_m": LOST,
+    summary = {"draws": draws_n, "draw_seed": draw_seed, "nmpc_draws": nmpc_n,
+               "lost_threshold_m": LOST,
                "duration_s": DURATION, "window_s": WINDOW, "elapsed_s": elapsed,
                "compiled_s": t_compiled, "design": list(DESIGN), "held_out": list(HELD_OUT),
                "cells": table, "pooled": pooled, "cost": cost,
@@ -434,10 +447,12 @@ def _fmt(v):
 def render(s):
     """PROTOCOL.md: one table per set, e_d distribution per controller and condition."""
     lines = ["# Evaluation protocol", "",
-             f"{s['draws']} draws per cell for the compiled controllers, {s['nmpc_draws']} for "
+             f"{s['draws']} draws (seed {s.get('draw_seed', DRAW_SEED)}) per cell for the compiled "
+             f"controllers, {s['nmpc_draws']} for "
              f"the NMPC; {s['duration_s']:g} s runs, e_d is the mean over the "
              f"final {s['window_s']:g} s; lost: e_d > {s['lost_threshold_m']} m or diverged. "
-             f"Generated in {s['elapsed_s']:.0f} s ({s['compiled_s']:.0f} s compiled).", ""]
+             f"Generated in {s['elapsed_s']:.0f} s of wall time (per controller: \"Cost of the "
+             f"runs\").", ""]
     pooled = s.get("pooled", {})
     for set_name in ("held-out", "design"):
         lines += [f"## {set_name.capitalize()} paths pooled: median / p99 / max [mm], lost", "",
@@ -626,6 +641,9 @@ def add_arguments(parser):
                         help="only the NMPC cells (to --merge into a run of the others)")
     parser.add_argument("--merge", metavar="DIR",
                         help="instead: add the cells of the run in DIR to the run in --out")
+    parser.add_argument("--seed", type=int, default=DRAW_SEED,
+                        help=f"seed of the draws (default {DRAW_SEED}; others re-check a result "
+                             "on draws nobody looked at)")
     parser.add_argument("--tune", action="store_true",
                         help="instead: tune every controller with one budget on the design "
                              "paths (bsrtrack.experiments.tuning) and write tuned-*.toml to --out")
@@ -674,5 +692,5 @@ def run_from_args(args, progress=print, notice=None):
     paths = "held-out" if args.held_out_only else ("design" if args.design_only else "all")
     evaluate(args.out, args.draws, args.nmpc_draws, not args.no_nmpc, paths, args.overwrite,
              progress, args.workers, compiled=not args.nmpc_only, presets=args.presets,
-             scheduler=args.scheduler)
+             scheduler=args.scheduler, draw_seed=args.seed)
     return 0
