@@ -125,7 +125,7 @@ def test_kernels_match_plain_python_on_a_figure_eight():
 
 
 def _lost(path, n, **kw):
-    ctrl = dataclasses.replace(P.controllers()["adrc-plus"], **kw)
+    ctrl = dataclasses.replace(P.controllers(tuned=False)["adrc-plus"], **kw)
     traj = {**P.DESIGN, **P.HELD_OUT}[path]
     sc = P.base_scenario(path, traj, "mismatch", ctrl)
     d, idx = P.draws(n), np.arange(n)
@@ -134,9 +134,10 @@ def _lost(path, n, **kw):
 
 
 def test_no_loss_on_the_losing_curved_paths_under_mismatch():
-    """Before the two options ADRC+ lost 21% of sinusoid-0.3 draws (300 draws)."""
+    """Hand-set ADRC+ gains: without the two options 8 of the first 100 sinusoid-0.3
+    mismatch draws are lost (21% of 300 with the previous tuned gains), none with them."""
     assert _lost("sinusoid-0.3", 100) == 0.0
-    assert _lost("sinusoid-0.3", 100, yaw_brake=0.0, yaw_accel_feedforward=False) > 0.1
+    assert _lost("sinusoid-0.3", 100, yaw_brake=0.0, yaw_accel_feedforward=False) > 0.05
 
 
 @pytest.mark.slow
