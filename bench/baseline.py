@@ -66,6 +66,7 @@ class Params:
             raise NotImplementedError("the baseline does not implement target_rate")
         self.yaw_brake = sc.controller.yaw_brake
         self.yaw_accel_ff = sc.controller.yaw_accel_feedforward
+        self.slip_rate_ff = sc.controller.slip_rate_feedforward
         self.yaw_pd = sc.controller.yaw.feedback == "pd"
         # ADRC+ current observer (only with the LOS reference).
         self.current = self.los and sc.controller.current_gain > 0
@@ -214,6 +215,8 @@ def controller_step(P, s, pose, ref):
     margin = min(P.fmax - P.fs, P.fs - P.fmin)
     if P.yaw_ff:
         rate_ref = _yaw_rate_ref(P, s, ref)
+        if P.slip_rate_ff and P.sideslip:  # heading target = course + sway_time r
+            rate_ref += P.sway_time * (ref[7] - s[22]) / P.h
         authority = abs(P.channels[2][6]) * 4 * margin * P.a  # b0 * largest yaw moment
         acc = (ref[7] - s[22]) / P.h
         acc = min(max(acc, -authority), authority) if P.yaw_accel_ff else 0.0

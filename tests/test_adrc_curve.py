@@ -88,6 +88,41 @@ def test_yaw_acceleration_feedforward_is_the_difference_of_the_heading_rate():
     assert on - off == pytest.approx(AUTHORITY / B0, rel=1e-9)
 
 
+def test_sideslip_rate_feedforward_adds_sway_time_times_the_heading_acceleration():
+    # The sideslip compensation steers heading = course + sway_time r, so the rate
+    # reference gains sway_time rr'.  rr goes 0 -> 1e-4 rad/s in one 0.02 s period
+    # (rr' = 0.005 rad/s^2); at the first step the ESO velocities are zero, so the
+    # slip itself is not yet applied and only the rate term differs:
+    # kd * sway_time * 0.005 / b0 = 0.01 N m with sway_time = 0.5 s.
+    base = dict(sideslip=True, yaw_accel_feedforward=False, yaw_brake=0.0)
+    off = _demanded_yaw(ADRCPlusConfig(**base, slip_rate_feedforward=False), 0.0, 1e-4,
+                        rr_reset=0.0)
+    for tau in (0.5, 2.0):
+        on = _demanded_yaw(ADRCPlusConfig(**base, sway_time=tau), 0.0, 1e-4, rr_reset=0.0)
+        assert on - off == pytest.approx(KD * tau * 0.005 / B0, rel=1e-9)
+    # Without the sideslip compensation there is no slip to follow: no term.
+    plain = dict(base, sideslip=False)
+    assert _demanded_yaw(ADRCPlusConfig(**plain), 0.0, 1e-4, rr_reset=0.0) == pytest.approx(
+        _demanded_yaw(ADRCPlusConfig(**plain, slip_rate_feedforward=False), 0.0, 1e-4,
+                      rr_reset=0.0), rel=1e-12)
+
+
+def test_sideslip_rate_feedforward_removes_the_yaw_lag_on_a_held_out_sinusoid():
+    # Nominal plant, drawn start poses: without the term the cross-track error
+    # follows the PD's lag of the slip's rate.  20 draws, the hand-set gains:
+    # median 8.6 mm without, 2.1 mm with.
+    def median(on):
+        ctrl = dataclasses.replace(P.controllers(tuned=False)["adrc-plus"],
+                                   slip_rate_feedforward=on)
+        traj = P.HELD_OUT["sinusoid-0.5"]
+        sc = P.base_scenario("sinusoid-0.5", traj, "nominal", ctrl)
+        d, idx = P.draws(20), np.arange(20)
+        b = simulate_batch(sc, idx, P.cell_overrides(sc, "sinusoid-0.5", "nominal", d, idx),
+                           progress=None)
+        return P.distribution(b.metrics["ed_ss"], P.completed(b.status))["median"]
+    assert median(True) < 0.5 * median(False)
+
+
 def test_validation():
     with pytest.raises(ConfigError, match="yaw_brake must be a share"):
         ADRCPlusConfig(yaw_brake=1.5)

@@ -285,6 +285,14 @@ class ADRCConfig:
         Time constant [s] of the first-order low-pass on the observer's
         innovation (the unexplained sway), which keeps the noise of the
         velocity estimate out of the estimate's rate.
+    slip_rate_feedforward : bool
+        With ``sideslip`` and ``yaw_feedforward``: add the rate of the
+        quasi-steady sideslip to the yaw rate reference.  In a turn the
+        robot slips by ``beta = -sway_time r`` (eq. 4, sway row, ``v' = 0``),
+        so the compensated heading target ``course - beta`` turns at
+        ``r_r + sway_time r_r'`` [rad/s] (``r_r'`` the path heading's
+        acceleration, as for ``yaw_accel_feedforward``); without the second
+        term the PD lags it by ``kd/kp`` times that rate.
     """
 
     x: ChannelGains = field(default_factory=ChannelGains)
@@ -308,6 +316,7 @@ class ADRCConfig:
     current_max: float = 0.1
     sway_time: float = 0.5
     current_filter: float = 1.0
+    slip_rate_feedforward: bool = False
 
     compiled = True
 
@@ -354,7 +363,8 @@ class ADRCConfig:
                   "yaw_brake": self.yaw_brake,
                   "yaw_accel_ff": float(self.yaw_accel_feedforward),
                   "current_gain": self.current_gain, "current_max": self.current_max,
-                  "sway_time": self.sway_time, "current_filter": self.current_filter}
+                  "sway_time": self.sway_time, "current_filter": self.current_filter,
+                  "slip_rate_ff": float(self.slip_rate_feedforward)}
         for name in ("x", "y", "yaw"):
             for f, v in getattr(self, name).as_fields(period).items():
                 values[f"{name}_{f}"] = v
@@ -513,8 +523,10 @@ class ADRCPlusConfig(ADRCConfig):
     the heading is far from its target (``surge_gate``) or the robot is
     already faster than the reference (``speed_margin``); a yaw law
     aware of its 0.11 N m limit: the path heading's acceleration fed
-    forward (``yaw_accel_feedforward``) and large heading errors closed on
-    a braking curve the propellers can follow (``yaw_brake``); and a current
+    forward (``yaw_accel_feedforward``), the rate of the sideslip its
+    compensation steers by (``slip_rate_feedforward``) and large heading
+    errors closed on a braking curve the propellers can follow
+    (``yaw_brake``); and a current
     observer (``current_gain``) that steers the LOS course through the water
     with the rate of the course through the water as the yaw rate reference
     (docs/adrc-plus.md, "Following a current").  Each is an option:
@@ -534,3 +546,4 @@ class ADRCPlusConfig(ADRCConfig):
     yaw_brake: float = 0.3
     yaw_accel_feedforward: bool = True
     current_gain: float = 0.1
+    slip_rate_feedforward: bool = True

@@ -57,6 +57,8 @@ ADRC_PARAMS = Layout("ADRC parameters", [
     "current_max",  # [m/s] bound on the current estimate
     "sway_time",    # [s] m11/d22 of the quasi-steady sway the current observer expects
     "current_filter",  # [s] time constant of the low-pass on the observer's innovation
+    "slip_rate_ff",  # 1: the yaw rate reference adds the quasi-steady sideslip's rate
+                     # sway_time * rr' (the sideslip compensation turns the target by it)
 ])
 CH_X, CH_Y, CH_YAW = ADRC_PARAMS.at("x y yaw")
 (G_H, G_ESO_METHOD, G_ESO_INPUT, G_YAW_MODE, G_LOS_GAIN, G_TD_INIT, G_FEEDFORWARD, G_SIDESLIP,
@@ -66,7 +68,7 @@ G_YAW_PRIORITY, G_SURGE_GATE, G_SPEED_MARGIN, G_TARGET_RATE = ADRC_PARAMS.at(
     "yaw_priority surge_gate speed_margin target_rate")
 G_YAW_BRAKE, G_YAW_ACCEL_FF = ADRC_PARAMS.at("yaw_brake yaw_accel_ff")
 G_CURRENT_GAIN, G_CURRENT_MAX, G_SWAY_TIME = ADRC_PARAMS.at("current_gain current_max sway_time")
-G_CURRENT_FILTER = ADRC_PARAMS["current_filter"]
+G_CURRENT_FILTER, G_SLIP_RATE_FF = ADRC_PARAMS.at("current_filter slip_rate_ff")
 N_ADRC_PARAMS = ADRC_PARAMS.size
 
 INPUT_APPLIED, INPUT_COMMANDED = 0, 1
@@ -308,6 +310,9 @@ def _target_rate(st, cp, target, x, y, ref, k):
     the PD lags that part by kd/kp times its rate.
     """
     rate = ref[k, RR]
+    if cp[G_SLIP_RATE_FF] == 1.0 and cp[G_SIDESLIP] == 1.0:
+        # The compensation steers heading = course + sway_time r (slip -sway_time r).
+        rate += cp[G_SWAY_TIME] * st[S_RR_ACC]
     if _current_on(cp):
         # What the current adds: exactly r_r with no estimate, whatever the row's r_r.
         rate += (water_course_rate(ref, k, st[S_CUR_X], st[S_CUR_Y], st[S_CUR_DX], st[S_CUR_DY])
@@ -396,8 +401,9 @@ def adrc_step(st, cp, q, x, y, psi, ref, k, out):
         tau_x = _control(st, SX, cp, CH_X, ref[k, XR], 0.0, 0.0, False)  # eq. 11-13
         tau_y = _control(st, SY, cp, CH_Y, ref[k, YR], 0.0, 0.0, False)
     if cp[G_YAW_FF] == 1.0:
+        acc = _path_yaw_accel(st, cp, q, ref, k)
         rate = _target_rate(st, cp, target, x, y, ref, k)
-        tau_r = _yaw_control(st, cp, q, ref_c, rate, _path_yaw_accel(st, cp, q, ref, k),
+        tau_r = _yaw_control(st, cp, q, ref_c, rate, acc,
                              ref[k, VXR] ** 2 + ref[k, VYR] ** 2 > BRAKE_MIN_SPEED ** 2)
     else:
         tau_r = _control(st, SYAW, cp, CH_YAW, ref_c, 0.0, 0.0, True)  # eq. 17-18
