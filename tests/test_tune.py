@@ -1,6 +1,8 @@
 """Gain tuning: bandwidth form, the cost by hand, spec errors, reproducibility and resume."""
 
 import csv
+import dataclasses
+import math
 import os
 import signal
 import sqlite3
@@ -116,6 +118,21 @@ def test_evaluate_uses_the_shipped_gains_and_the_run_metrics(tmp_path):
     assert single.metrics["ed_ss"] == ed[i]
     assert per[0]["median"] == pytest.approx(np.median(ed), rel=1e-12)
     assert np.isfinite(cost)
+
+
+def test_geometric_cost_is_the_geometric_mean_of_the_scenarios_costs(tmp_path):
+    pooled_cfg = load_tune_config(spec(tmp_path))
+    geo_cfg = dataclasses.replace(pooled_cfg, cost=dataclasses.replace(pooled_cfg.cost,
+                                                                       across="geometric"))
+    pooled, per = evaluate(pooled_cfg, None, "heldout")
+    geo, per_geo = evaluate(geo_cfg, None, "heldout")
+    a, b = per[0]["cost"], per[1]["cost"]
+    assert [p["cost"] for p in per_geo] == [a, b]  # the same runs
+    assert geo == pytest.approx(math.sqrt(a * b), rel=1e-12)
+    # The pooled CVaR of 8 runs is not the geometric mean of the two 4-run ones.
+    assert pooled != pytest.approx(geo, rel=1e-6)
+    with pytest.raises(ConfigError, match="tune.cost.across must be one of pooled, geometric"):
+        Cost(across="harmonic")
 
 
 @pytest.mark.parametrize("old, new, message", [

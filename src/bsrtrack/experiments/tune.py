@@ -4,7 +4,8 @@ A trial sets the searched parameters on every scenario of the spec and runs
 one batch per scenario over the training runs: ``seeds`` seeds, each with
 its own draw of the randomised keys (model mismatch, initial pose, current;
 the same draws for every trial, so trials differ only by their parameters).
-Its cost pools the runs of all scenarios (see `Cost`).  Optuna proposes the
+Its cost pools the runs of all scenarios, or takes the geometric mean of the
+scenarios' own costs (see `Cost`).  Optuna proposes the
 trials (TPE or CMA-ES) in generations of ``batch`` trials that run in
 parallel as Dask tasks; the study lives in ``DIR/study.db`` (SQLite).
 
@@ -45,10 +46,11 @@ from ..errors import BsrtrackError, ConfigError
 from ..scenario import Scenario, _read_toml, load_scenario
 
 __all__ = ["Param", "Cost", "TuneConfig", "TuneResult", "tune", "evaluate", "load_tune_config",
-           "bandwidth_gains", "expand_params", "cost_of", "SAMPLERS", "STATISTICS"]
+           "bandwidth_gains", "expand_params", "cost_of", "SAMPLERS", "STATISTICS", "ACROSS"]
 
 SAMPLERS = ("tpe", "cmaes")
 STATISTICS = ("mean", "quantile", "cvar")
+ACROSS = ("pooled", "geometric")
 _CHANNELS = ("x", "y", "yaw")
 
 
@@ -93,6 +95,12 @@ class Cost:
     plus ``lost`` x the fraction of runs lost, ``effort`` x the mean control
     effort (``effort`` metric, N s) and ``saturation`` x the mean saturated
     fraction of periods.
+
+    ``across``: ``pooled`` takes that cost over the runs of all scenarios
+    together; ``geometric`` takes it per scenario and returns the geometric
+    mean, so that a relative gain counts the same on a scenario tracked to a
+    millimetre as on one tracked to a centimetre (pooled, the scenarios with
+    the largest errors decide).
     """
 
     statistic: str = "mean"
@@ -102,6 +110,7 @@ class Cost:
     lost: float = 0.0
     effort: float = 0.0
     saturation: float = 0.0
+    across: str = "pooled"
 
     def __post_init__(self):
         for f in dataclasses.fields(self):
@@ -111,6 +120,9 @@ class Cost:
         if self.statistic not in STATISTICS:
             raise ConfigError(f"tune.cost.statistic must be one of {', '.join(STATISTICS)}, "
                               f"got {self.statistic!r}")
+        if self.across not in ACROSS:
+            raise ConfigError(f"tune.cost.across must be one of {', '.join(ACROSS)}, "
+                              f"got {self.across!r}")
         if not 0.0 < self.level < 1.0:
             raise ConfigError(f"tune.cost.level must be in (0, 1), got {self.level!r}")
         for name in ("lost_value", "lost", "effort", "saturation"):
@@ -376,6 +388,10 @@ def _evaluate_sets(cfg, overrides, scenarios, seeds, draws):
                     "max": float(finite.max()) if finite.size else None,
                     "cost": cost_of(cfg.cost, m, lost, batch.metrics["effort"],
                                     batch.metrics["saturated_fraction"])})
+    if cfg.cost.across == "geometric":
+        # Every cost is >= 0; a scenario at exactly 0 would zero the product.
+        logs = [math.log(max(p["cost"], 1e-12)) for p in per]
+        return math.exp(sum(logs) / len(logs)), per
     cat = {k: np.concatenate(v) for k, v in parts.items()}
     return cost_of(cfg.cost, cat["metric"], cat["lost"], cat["effort"], cat["saturated"]), per
 
@@ -663,6 +679,7 @@ def _write_outputs(out, cfg, study, res, plots, elapsed):
           "", f"{res.trials} trials ({cfg.sampler}, seed {cfg.seed}, {cfg.batch} per "
           f"generation), {cfg.seeds} training seeds per scenario; cost: {cfg.cost.statistic}"
           + (f" (level {cfg.cost.level})" if cfg.cost.statistic != "mean" else "")
+          + (", geometric mean over scenarios" if cfg.cost.across == "geometric" else "")
           + f" of {cfg.cost.metric}, lost runs count {cfg.cost.lost_value}, + {cfg.cost.lost} x "
           f"fraction lost, + {cfg.cost.effort} x effort, + {cfg.cost.saturation} x saturated "
           f"fraction. {elapsed:.0f} s this session.", "",

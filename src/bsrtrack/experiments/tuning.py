@@ -15,9 +15,12 @@ of trials, each over the same random runs on every design path
 - the draws come from the study's own seed, not the protocol's draw seed,
   so no reported number comes from a draw that was tuned on.
 
-The cost is the mean final-window e_d, a lost run (status not
-``tracking``: e_d above 0.15 m, diverged or failed) counting 0.3 m, more
-than any tracked run.  The search ranges follow one rule for everyone: each
+The cost is the mean final-window e_d on each design path, a lost run
+(status not ``tracking``: e_d above 0.15 m, diverged or failed) counting
+0.3 m, more than any tracked run, and the geometric mean of the five paths'
+costs: pooled, the curved paths' centimetres decided and the straight
+line's tail (slow catch-up from starts facing away: p99 27.8 mm under the
+pooled cost) weighed nothing.  The search ranges follow one rule for everyone: each
 parameter within 1/4..4 times its hand-set value (log-uniform), or a stated
 range for an option that is off by hand; X and Y share their gains.
 
@@ -62,7 +65,7 @@ RANDOMIZE = {**{f"plant.{f}": {"scale": [0.5, 1.5]} for f in P.PLANT_FIELDS},
              "initial.pose": {"offset": [[-0.7, -0.7, -math.pi], [0.7, 0.7, math.pi]]},
              "disturbance.current.velocity": {"offset": [[-0.021, -0.021], [0.021, 0.021]]},
              "camera.noise": {"low": [0.0, 0.0, 0.0], "high": [0.003, 0.003, 0.005]}}
-COST = Cost(statistic="mean", metric="ed_ss", lost_value=2 * P.LOST)
+COST = Cost(statistic="mean", metric="ed_ss", lost_value=2 * P.LOST, across="geometric")
 
 
 @dataclasses.dataclass(frozen=True)
