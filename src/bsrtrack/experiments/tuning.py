@@ -25,8 +25,9 @@ tests.)  The search ranges follow one rule for everyone: each
 parameter within 1/4..4 times its hand-set value (log-uniform), or a stated
 range for an option that is off by hand; X and Y share their gains.
 ADRC+'s ``speed_margin`` is not searched: it only sets how fast a robot that
-starts far behind catches up (on every path's final window it changed
-nothing within 0.5 mm over 300 draws), which the mean cost cannot see; the
+starts far behind catches up (on the curved design paths' final windows
+under mismatch it changed median and p99 by under 0.5 mm over 300 draws),
+which the mean cost cannot see; the
 search left it at 0.033 m/s, where catching up from a start facing away
 took the straight line's p99 to 27.8 mm.  It keeps its hand-set 0.1 m/s.
 
