@@ -67,6 +67,7 @@ class Params:
         self.yaw_brake = sc.controller.yaw_brake
         self.yaw_accel_ff = sc.controller.yaw_accel_feedforward
         self.slip_rate_ff = sc.controller.slip_rate_feedforward
+        self.slip_filter = sc.controller.slip_filter
         self.yaw_pd = sc.controller.yaw.feedback == "pd"
         # ADRC+ current observer (only with the LOS reference).
         self.current = self.los and sc.controller.current_gain > 0
@@ -96,15 +97,19 @@ def yaw_target(P, s, x, y, ref):
     r = yaw_ref(P, x, y, *ref, cur=cur)
     vx, vy = s[3] - cur[0], s[8] - cur[1]  # the X and Y ESOs' velocity, through the water
     if P.sideslip and vx * vx + vy * vy > 1e-6:
-        slip = wrap(math.atan2(vy, vx) - s[18])
-        r = wrap(r - min(max(slip, -0.3), 0.3))
+        slip = min(max(wrap(math.atan2(vy, vx) - s[18]), -0.3), 0.3)
+        if P.slip_filter > 0:  # quasi-steady slip -sway_time rr, corrected slowly
+            model = -P.sway_time * ref[7]
+            s[28] += P.h / (P.slip_filter + P.h) * (slip - model - s[28])
+            slip = min(max(model + s[28], -0.3), 0.3)
+        r = wrap(r - slip)
     return r
 
 
 def controller_reset(P, pose, ref):
     """Flat state: 3 x [v1, v2, z1, z2, z3], ref_last, ref_acc, psi_last, psi_acc, ux, uy, ur,
     rr_last (the path heading rate of the last step);
-    cx, cy, cx', cy', e_f (the current observer).
+    cx, cy, cx', cy', e_f (the current observer); the sideslip filter's correction.
 
     ``ref`` is ``(xr, yr, vxr, vyr, axr, ayr, psir, rr)``.
     """
@@ -114,7 +119,8 @@ def controller_reset(P, pose, ref):
     for m in (x, y, psi):
         s += [m, 0.0, m, 0.0, 0.0]
     # ... then the current estimate, its last change per second, the filtered innovation.
-    return s + [r, psi + wrap(r - psi), psi, psi, 0.0, 0.0, 0.0, ref[7], 0.0, 0.0, 0.0, 0.0, 0.0]
+    return s + [r, psi + wrap(r - psi), psi, psi, 0.0, 0.0, 0.0, ref[7], 0.0, 0.0, 0.0, 0.0, 0.0,
+                0.0]
 
 
 def _current(P, s, psi):

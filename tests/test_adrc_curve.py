@@ -123,6 +123,33 @@ def test_sideslip_rate_feedforward_removes_the_yaw_lag_on_a_held_out_sinusoid():
     assert median(True) < 0.5 * median(False)
 
 
+def test_sideslip_filter_blends_the_quasi_steady_slip_with_the_measured_one():
+    from bsrtrack.kernels import tracking as T
+    from bsrtrack.kernels.reference import N_REF, RR, VXR
+    # Robot on the reference, path along +x at 0.1 m/s turning at rr = 0.1 rad/s:
+    # the LOS course is 0.  ESO velocities (0.1, 0.01) m/s at heading 0: measured
+    # slip atan2(0.01, 0.1) = 0.0996687 rad; quasi-steady slip -0.5 * 0.1 = -0.05 rad.
+    ref = np.zeros((1, N_REF))
+    ref[0, VXR], ref[0, RR] = 0.1, 0.1
+
+    def targets(slip_filter, steps):
+        cp = ADRCPlusConfig(slip_filter=slip_filter, current_gain=0.0).as_array(0.02)
+        st = np.zeros(T.N_ADRC_STATE)
+        st[T.SX + T.Z2], st[T.SY + T.Z2] = 0.1, 0.01
+        return [T._yaw_target(st, cp, 0.0, 0.0, ref, 0) for _ in range(steps)]
+
+    meas, model = math.atan2(0.01, 0.1), -0.05
+    assert targets(0.0, 1)[0] == pytest.approx(-meas, abs=1e-15)  # measured slip as it is
+    # T = 1 s, h = 0.02 s: after one step the correction is h/(T+h) (meas - model)
+    # = 0.0029347 rad, so the slip is -0.0470653 rad and the target +0.0470653.
+    first = targets(1.0, 1)[0]
+    corr = 0.02 / 1.02 * (meas - model)
+    assert first == pytest.approx(-(model + corr), rel=1e-12)
+    assert first == pytest.approx(0.0470653, abs=1e-7)
+    # Held long enough (20 time constants) the correction reaches the measured slip.
+    assert targets(1.0, 1000)[-1] == pytest.approx(-meas, abs=1e-8)
+
+
 def test_validation():
     with pytest.raises(ConfigError, match="yaw_brake must be a share"):
         ADRCPlusConfig(yaw_brake=1.5)
@@ -133,6 +160,8 @@ def test_validation():
     ADRCPlusConfig(yaw=ChannelGains(feedback="fal", b0=0.25), yaw_brake=0.0)  # fine
     with pytest.raises(ConfigError, match="yaw_brake"):
         load_scenario("adrc-plus-circle", ["controller.yaw_brake=2"])
+    with pytest.raises(ConfigError, match="slip_filter must be a finite number >= 0"):
+        ADRCPlusConfig(slip_filter=-1.0)
 
 
 def _figure_eight():

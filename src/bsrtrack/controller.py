@@ -293,6 +293,14 @@ class ADRCConfig:
         ``r_r + sway_time r_r'`` [rad/s] (``r_r'`` the path heading's
         acceleration, as for ``yaw_accel_feedforward``); without the second
         term the PD lags it by ``kd/kp`` times that rate.
+    slip_filter : float
+        With ``sideslip``: time constant [s] of a complementary filter on
+        the sideslip (0: the measured slip as it is).  The slip is the
+        quasi-steady one of the path's turn, ``-sway_time r_r``, plus the
+        measured slip's deviation from it low-passed with this time
+        constant: the fast part comes from the reference, free of the
+        velocity estimate's noise (a noisy camera), and a mismatched
+        m11/d22 is corrected at this pace.
     """
 
     x: ChannelGains = field(default_factory=ChannelGains)
@@ -317,6 +325,7 @@ class ADRCConfig:
     sway_time: float = 0.5
     current_filter: float = 1.0
     slip_rate_feedforward: bool = False
+    slip_filter: float = 0.0
 
     compiled = True
 
@@ -338,7 +347,7 @@ class ADRCConfig:
         choice(self, "yaw_reference", tuple(YAW_MODES))
         choice(self, "td_init", tuple(_TD_INITS))
         nonnegative(self, "los_gain", "surge_gate", "speed_margin", "target_rate",
-                    "current_gain", "sway_time", "current_filter")
+                    "current_gain", "sway_time", "current_filter", "slip_filter")
         positive(self, "current_max")
         nonnegative(self, "yaw_brake")
         if self.yaw_brake > 1.0:
@@ -364,7 +373,8 @@ class ADRCConfig:
                   "yaw_accel_ff": float(self.yaw_accel_feedforward),
                   "current_gain": self.current_gain, "current_max": self.current_max,
                   "sway_time": self.sway_time, "current_filter": self.current_filter,
-                  "slip_rate_ff": float(self.slip_rate_feedforward)}
+                  "slip_rate_ff": float(self.slip_rate_feedforward),
+                  "slip_filter": self.slip_filter}
         for name in ("x", "y", "yaw"):
             for f, v in getattr(self, name).as_fields(period).items():
                 values[f"{name}_{f}"] = v
@@ -524,7 +534,8 @@ class ADRCPlusConfig(ADRCConfig):
     already faster than the reference (``speed_margin``); a yaw law
     aware of its 0.11 N m limit: the path heading's acceleration fed
     forward (``yaw_accel_feedforward``), the rate of the sideslip its
-    compensation steers by (``slip_rate_feedforward``) and large heading
+    compensation steers by (``slip_rate_feedforward``; the slip itself
+    low-passed around its quasi-steady value, ``slip_filter``) and large heading
     errors closed on a braking curve the propellers can follow
     (``yaw_brake``); and a current
     observer (``current_gain``) that steers the LOS course through the water
@@ -547,3 +558,4 @@ class ADRCPlusConfig(ADRCConfig):
     yaw_accel_feedforward: bool = True
     current_gain: float = 0.1
     slip_rate_feedforward: bool = True
+    slip_filter: float = 1.0

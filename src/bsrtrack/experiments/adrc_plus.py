@@ -46,6 +46,8 @@ ABLATION = (
      ["controller.yaw_accel_feedforward=false"]),
     ("without the sideslip-rate feed-forward", "adrc-plus-{p}",
      ["controller.slip_rate_feedforward=false"]),
+    ("without the sideslip filter (the measured slip as it is)", "adrc-plus-{p}",
+     ["controller.slip_filter=0"]),
     ("without the current observer (LOS over ground)", "adrc-plus-{p}",
      ["controller.current_gain=0"]),
     ("with yaw priority in the allocator instead of eq. 8's scaling", "adrc-plus-{p}",

@@ -56,7 +56,7 @@ __all__ = ["Budget", "SPACES", "RANDOMIZE", "COST", "search_space", "study_confi
 SPACES = {
     "adrc": ("xy.kp", "xy.kd", "xy.wo", "yaw.kp", "yaw.kd", "yaw.wo", "los_gain"),
     "adrc-plus": ("xy.kp", "xy.kd", "xy.wo", "yaw.kp", "yaw.kd", "yaw.wo", "los_gain",
-                  "surge_gate", "yaw_brake", "current_gain"),
+                  "surge_gate", "yaw_brake", "current_gain", "slip_filter"),
     "pid": ("xy.kp", "xy.ki", "xy.kd", "yaw.kp", "yaw.ki", "yaw.kd", "los_gain"),
     "smc": ("xy.lam", "xy.gain", "xy.phi", "yaw.lam", "yaw.gain", "yaw.phi", "los_gain"),
     "nmpc": ("q_vel", "r_force", "r_rate", "terminal_weight"),

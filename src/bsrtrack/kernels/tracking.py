@@ -59,6 +59,8 @@ ADRC_PARAMS = Layout("ADRC parameters", [
     "current_filter",  # [s] time constant of the low-pass on the observer's innovation
     "slip_rate_ff",  # 1: the yaw rate reference adds the quasi-steady sideslip's rate
                      # sway_time * rr' (the sideslip compensation turns the target by it)
+    "slip_filter",  # [s] > 0: sideslip = quasi-steady -sway_time rr plus the measured
+                    # slip's deviation from it, low-passed with this time constant
 ])
 CH_X, CH_Y, CH_YAW = ADRC_PARAMS.at("x y yaw")
 (G_H, G_ESO_METHOD, G_ESO_INPUT, G_YAW_MODE, G_LOS_GAIN, G_TD_INIT, G_FEEDFORWARD, G_SIDESLIP,
@@ -68,7 +70,8 @@ G_YAW_PRIORITY, G_SURGE_GATE, G_SPEED_MARGIN, G_TARGET_RATE = ADRC_PARAMS.at(
     "yaw_priority surge_gate speed_margin target_rate")
 G_YAW_BRAKE, G_YAW_ACCEL_FF = ADRC_PARAMS.at("yaw_brake yaw_accel_ff")
 G_CURRENT_GAIN, G_CURRENT_MAX, G_SWAY_TIME = ADRC_PARAMS.at("current_gain current_max sway_time")
-G_CURRENT_FILTER, G_SLIP_RATE_FF = ADRC_PARAMS.at("current_filter slip_rate_ff")
+G_CURRENT_FILTER, G_SLIP_RATE_FF, G_SLIP_FILTER = ADRC_PARAMS.at(
+    "current_filter slip_rate_ff slip_filter")
 N_ADRC_PARAMS = ADRC_PARAMS.size
 
 INPUT_APPLIED, INPUT_COMMANDED = 0, 1
@@ -88,6 +91,7 @@ ADRC_STATE = Layout("ADRC state", [
     "cur_x", "cur_y",  # current estimate [m/s], world frame
     "cur_dx", "cur_dy",  # its rate over the last step [m/s^2]
     "cur_e",  # the observer's filtered innovation [m/s]
+    "slip_corr",  # low-passed measured sideslip minus the quasi-steady one [rad]
 ])
 SX, SY, SYAW = ADRC_STATE.at("x y yaw")
 S_REF_LAST, S_REF_UNWRAP, S_PSI_LAST, S_PSI_UNWRAP = ADRC_STATE.at(
@@ -95,8 +99,8 @@ S_REF_LAST, S_REF_UNWRAP, S_PSI_LAST, S_PSI_UNWRAP = ADRC_STATE.at(
 S_UX, S_UY, S_UR = ADRC_STATE.at("ux uy ur")
 S_DEV_LAST, S_DEV_RATE = ADRC_STATE.at("dev_last dev_rate")
 S_RR_LAST, S_RR_ACC = ADRC_STATE.at("rr_last rr_acc")
-S_CUR_X, S_CUR_Y, S_CUR_DX, S_CUR_DY, S_CUR_E = ADRC_STATE.at(
-    "cur_x cur_y cur_dx cur_dy cur_e")
+S_CUR_X, S_CUR_Y, S_CUR_DX, S_CUR_DY, S_CUR_E, S_SLIP_CORR = ADRC_STATE.at(
+    "cur_x cur_y cur_dx cur_dy cur_e slip_corr")
 N_ADRC_STATE = ADRC_STATE.size
 
 # Where `adrc_diag` puts each channel's TD and ESO states among the internals.
@@ -141,8 +145,17 @@ def _yaw_target(st, cp, x, y, ref, k):
             vx, vy = vx - st[S_CUR_X], vy - st[S_CUR_Y]
         if vx * vx + vy * vy > 1e-6:
             # Only a physical sideslip: moving backwards is not a slip of pi.
-            slip = wrap_angle(math.atan2(vy, vx) - st[S_PSI_UNWRAP])
-            target = wrap_angle(target - min(max(slip, -MAX_SLIP), MAX_SLIP))
+            slip = min(max(wrap_angle(math.atan2(vy, vx) - st[S_PSI_UNWRAP]), -MAX_SLIP),
+                       MAX_SLIP)
+            if cp[G_SLIP_FILTER] > 0.0:
+                # Complementary filter: the quasi-steady slip of the path's turn (eq. 4,
+                # sway row, v' = 0) carries the fast part, free of the velocity
+                # estimate's noise; the measured slip corrects it slowly (mismatch).
+                model = -cp[G_SWAY_TIME] * ref[k, RR]
+                st[S_SLIP_CORR] += cp[G_H] / (cp[G_SLIP_FILTER] + cp[G_H]) * (
+                    slip - model - st[S_SLIP_CORR])
+                slip = min(max(model + st[S_SLIP_CORR], -MAX_SLIP), MAX_SLIP)
+            target = wrap_angle(target - slip)
     return target
 
 
