@@ -68,6 +68,7 @@ class Params:
         self.yaw_accel_ff = sc.controller.yaw_accel_feedforward
         self.slip_rate_ff = sc.controller.slip_rate_feedforward
         self.slip_filter = sc.controller.slip_filter
+        self.hold_radius = sc.controller.hold_radius
         self.yaw_pd = sc.controller.yaw.feedback == "pd"
         # ADRC+ current observer (only with the LOS reference).
         self.current = self.los and sc.controller.current_gain > 0
@@ -94,6 +95,10 @@ def yaw_ref(P, x, y, xr, yr, vxr, vyr, *_, cur=(0.0, 0.0)):
 
 def yaw_target(P, s, x, y, ref):
     cur = (s[23], s[24]) if P.current else (0.0, 0.0)
+    if P.hold_radius > 0 and math.hypot(ref[2], ref[3]) < 0.01:  # station keeping
+        kb = P.kb if P.los else 1.0
+        if math.hypot(kb * (ref[0] - x) - cur[0], kb * (ref[1] - y) - cur[1]) < kb * P.hold_radius:
+            return ref[6]
     r = yaw_ref(P, x, y, *ref, cur=cur)
     vx, vy = s[3] - cur[0], s[8] - cur[1]  # the X and Y ESOs' velocity, through the water
     if P.sideslip and vx * vx + vy * vy > 1e-6:

@@ -150,6 +150,32 @@ def test_sideslip_filter_blends_the_quasi_steady_slip_with_the_measured_one():
     assert targets(1.0, 1000)[-1] == pytest.approx(-meas, abs=1e-8)
 
 
+def test_station_keeping_holds_the_path_heading_near_a_reference_at_rest():
+    from bsrtrack.kernels import tracking as T
+    from bsrtrack.kernels.reference import N_REF, PSIR, XR
+    # Reference at rest at (0.01, 0) with last heading 2.0 rad.  Robot at (0, 0):
+    # 1 cm away.  Hold radius 1.5 cm: the target is 2.0; without it, the LOS
+    # course atan2(kb * 0, kb * 0.01) = 0.
+    ref = np.zeros((1, N_REF))
+    ref[0, XR], ref[0, PSIR] = 0.01, 2.0
+
+    def target(radius, current=(0.0, 0.0)):
+        # No sideslip compensation: with a current estimate the zero ESO velocity
+        # would be a slip through the water.
+        cp = ADRCPlusConfig(hold_radius=radius, sideslip=False).as_array(0.02)
+        st = np.zeros(T.N_ADRC_STATE)
+        st[T.S_CUR_X], st[T.S_CUR_Y] = current
+        return T._yaw_target(st, cp, 0.0, 0.0, ref, 0)
+
+    assert target(0.015) == 2.0
+    assert target(0.0) == 0.0
+    assert target(0.009) == 0.0  # 1 cm is outside 9 mm
+    # A 3 cm/s current estimate along +y: |kb e - v_c| = |(0.1 * 0.01, -0.03)| >
+    # 0.1 * 0.015, so the course through the water holds: atan2(-0.03, 0.001).
+    kb = ADRCPlusConfig().los_gain
+    assert target(0.015, (0.0, 0.03)) == pytest.approx(math.atan2(-0.03, kb * 0.01), rel=1e-12)
+
+
 def test_validation():
     with pytest.raises(ConfigError, match="yaw_brake must be a share"):
         ADRCPlusConfig(yaw_brake=1.5)
@@ -162,6 +188,8 @@ def test_validation():
         load_scenario("adrc-plus-circle", ["controller.yaw_brake=2"])
     with pytest.raises(ConfigError, match="slip_filter must be a finite number >= 0"):
         ADRCPlusConfig(slip_filter=-1.0)
+    with pytest.raises(ConfigError, match="hold_radius must be a finite number >= 0"):
+        ADRCPlusConfig(hold_radius=-0.01)
 
 
 def _figure_eight():
@@ -186,6 +214,23 @@ def test_kernels_match_plain_python_on_a_figure_eight():
     assert np.max(np.abs(states - res.trace[:, 1:7])) < 1e-9
     # The braking curve and the feed-forward were both active on this run.
     assert np.any(np.abs(res["tau_r_dem"]) > 0.11)
+
+
+def test_station_keeping_rule_on_a_closed_loop_run():
+    from bsrtrack.trajectories import Waypoints
+    sc = load_scenario("adrc-plus-circle", ["simulation.duration=60", "initial.pose=[0, 0, 0]",
+                                            "controller.current_gain=0"])
+    sc = dataclasses.replace(sc, trajectory=Waypoints(points=((0.0, 0.0), (0.4, 0.3)),
+                                                      speed=0.1, accel=0.01))
+    res = simulate(sc, seed=5)
+    # Table I's random forces keep the robot wandering about the end point.  At each
+    # step the target is the last heading exactly when the reference is at rest and
+    # the measured robot (perfect camera) is within the hold radius of it.
+    rest = np.hypot(res["vxr"], res["vyr"]) < 0.01
+    near = np.hypot(res["xr"] - res["x"], res["yr"] - res["y"]) < sc.controller.hold_radius
+    held = np.abs(np.angle(np.exp(1j * (res["psi_d"] - res["psi_r"])))) < 1e-12
+    assert (rest & near).sum() > 100  # the hold was exercised
+    np.testing.assert_array_equal(held[rest], near[rest])
 
 
 def _lost(path, n, **kw):

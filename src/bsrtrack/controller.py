@@ -301,6 +301,15 @@ class ADRCConfig:
         constant: the fast part comes from the reference, free of the
         velocity estimate's noise (a noisy camera), and a mismatched
         m11/d22 is corrected at this pace.
+    hold_radius : float
+        Station keeping [m] (0: off): while the reference is at rest (slower
+        than 0.01 m/s) and the LOS vector through the water
+        ``v_r + kb e - v_c`` is shorter than ``kb * hold_radius`` (with no
+        current: the robot is within ``hold_radius`` of the point), the yaw
+        target is the path's last heading instead of the direction to the
+        point, which swings round as the robot wanders millimetres about it.
+        In a current the vector stays long and the robot keeps facing
+        upstream.
     """
 
     x: ChannelGains = field(default_factory=ChannelGains)
@@ -326,6 +335,7 @@ class ADRCConfig:
     current_filter: float = 1.0
     slip_rate_feedforward: bool = False
     slip_filter: float = 0.0
+    hold_radius: float = 0.0
 
     compiled = True
 
@@ -347,7 +357,8 @@ class ADRCConfig:
         choice(self, "yaw_reference", tuple(YAW_MODES))
         choice(self, "td_init", tuple(_TD_INITS))
         nonnegative(self, "los_gain", "surge_gate", "speed_margin", "target_rate",
-                    "current_gain", "sway_time", "current_filter", "slip_filter")
+                    "current_gain", "sway_time", "current_filter", "slip_filter",
+                    "hold_radius")
         positive(self, "current_max")
         nonnegative(self, "yaw_brake")
         if self.yaw_brake > 1.0:
@@ -374,7 +385,7 @@ class ADRCConfig:
                   "current_gain": self.current_gain, "current_max": self.current_max,
                   "sway_time": self.sway_time, "current_filter": self.current_filter,
                   "slip_rate_ff": float(self.slip_rate_feedforward),
-                  "slip_filter": self.slip_filter}
+                  "slip_filter": self.slip_filter, "hold_radius": self.hold_radius}
         for name in ("x", "y", "yaw"):
             for f, v in getattr(self, name).as_fields(period).items():
                 values[f"{name}_{f}"] = v
@@ -535,7 +546,8 @@ class ADRCPlusConfig(ADRCConfig):
     aware of its 0.11 N m limit: the path heading's acceleration fed
     forward (``yaw_accel_feedforward``), the rate of the sideslip its
     compensation steers by (``slip_rate_feedforward``; the slip itself
-    low-passed around its quasi-steady value, ``slip_filter``) and large heading
+    low-passed around its quasi-steady value, ``slip_filter``), a fixed
+    heading while it holds a point (``hold_radius``) and large heading
     errors closed on a braking curve the propellers can follow
     (``yaw_brake``); and a current
     observer (``current_gain``) that steers the LOS course through the water
@@ -559,3 +571,4 @@ class ADRCPlusConfig(ADRCConfig):
     current_gain: float = 0.1
     slip_rate_feedforward: bool = True
     slip_filter: float = 1.0
+    hold_radius: float = 0.015

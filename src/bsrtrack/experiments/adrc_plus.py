@@ -48,6 +48,8 @@ ABLATION = (
      ["controller.slip_rate_feedforward=false"]),
     ("without the sideslip filter (the measured slip as it is)", "adrc-plus-{p}",
      ["controller.slip_filter=0"]),
+    ("without station keeping (hold_radius = 0)", "adrc-plus-{p}",
+     ["controller.hold_radius=0"]),
     ("without the current observer (LOS over ground)", "adrc-plus-{p}",
      ["controller.current_gain=0"]),
     ("with yaw priority in the allocator instead of eq. 8's scaling", "adrc-plus-{p}",

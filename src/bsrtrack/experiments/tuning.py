@@ -30,6 +30,10 @@ under mismatch it changed median and p99 by under 0.5 mm over 300 draws),
 which the mean cost cannot see; the
 search left it at 0.033 m/s, where catching up from a start facing away
 took the straight line's p99 to 27.8 mm.  It keeps its hand-set 0.1 m/s.
+Nor is ``hold_radius`` (station keeping at a reference at rest): no design
+path stops, so the cost does not depend on it; it keeps its hand-set
+0.015 m, chosen on two splines that are in neither set
+(``bench/adrc_hold_radius.py``).
 
 `tune_all` writes, per controller, the study folder of `tune` and the
 preset ``tuned-<name>.toml`` (the best trial, or the hand-set values where

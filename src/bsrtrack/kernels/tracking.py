@@ -61,6 +61,7 @@ ADRC_PARAMS = Layout("ADRC parameters", [
                      # sway_time * rr' (the sideslip compensation turns the target by it)
     "slip_filter",  # [s] > 0: sideslip = quasi-steady -sway_time rr plus the measured
                     # slip's deviation from it, low-passed with this time constant
+    "hold_radius",  # [m] > 0: within this of a reference at rest, hold the path heading
 ])
 CH_X, CH_Y, CH_YAW = ADRC_PARAMS.at("x y yaw")
 (G_H, G_ESO_METHOD, G_ESO_INPUT, G_YAW_MODE, G_LOS_GAIN, G_TD_INIT, G_FEEDFORWARD, G_SIDESLIP,
@@ -70,8 +71,8 @@ G_YAW_PRIORITY, G_SURGE_GATE, G_SPEED_MARGIN, G_TARGET_RATE = ADRC_PARAMS.at(
     "yaw_priority surge_gate speed_margin target_rate")
 G_YAW_BRAKE, G_YAW_ACCEL_FF = ADRC_PARAMS.at("yaw_brake yaw_accel_ff")
 G_CURRENT_GAIN, G_CURRENT_MAX, G_SWAY_TIME = ADRC_PARAMS.at("current_gain current_max sway_time")
-G_CURRENT_FILTER, G_SLIP_RATE_FF, G_SLIP_FILTER = ADRC_PARAMS.at(
-    "current_filter slip_rate_ff slip_filter")
+G_CURRENT_FILTER, G_SLIP_RATE_FF, G_SLIP_FILTER, G_HOLD_RADIUS = ADRC_PARAMS.at(
+    "current_filter slip_rate_ff slip_filter hold_radius")
 N_ADRC_PARAMS = ADRC_PARAMS.size
 
 INPUT_APPLIED, INPUT_COMMANDED = 0, 1
@@ -134,7 +135,24 @@ def _course(st, cp, x, y, ref, k):
 
 @njit(cache=True, error_model="numpy")
 def _yaw_target(st, cp, x, y, ref, k):
-    """Yaw reference [rad, wrapped]: the course (`_course`), as a course or a heading."""
+    """Yaw reference [rad, wrapped]: the course (`_course`), as a course or a heading.
+
+    Station keeping (``G_HOLD_RADIUS``): while the reference is at rest and the
+    course's direction is ill-defined, the target is the path's last heading,
+    not the direction to the point, which swings all the way round as the
+    robot wanders millimetres about it.  Ill-defined: the LOS vector through
+    the water, ``v_r + kb e - v_c``, is shorter than ``kb R`` (with no current,
+    the robot is within ``R`` of the point; in a current it is held by the
+    current and keeps facing upstream); with the azimuth, ``|e| < R``.
+    """
+    if cp[G_HOLD_RADIUS] > 0.0 and (ref[k, VXR] ** 2 + ref[k, VYR] ** 2
+                                    < BRAKE_MIN_SPEED ** 2):
+        kb = cp[G_LOS_GAIN] if cp[G_YAW_MODE] == YAW_LOS else 1.0
+        wx, wy = kb * (ref[k, XR] - x), kb * (ref[k, YR] - y)
+        if _current_on(cp):
+            wx, wy = wx - st[S_CUR_X], wy - st[S_CUR_Y]
+        if wx * wx + wy * wy < (kb * cp[G_HOLD_RADIUS]) ** 2:
+            return ref[k, PSIR]
     target = _course(st, cp, x, y, ref, k)
     if cp[G_SIDESLIP] == 1.0:
         # Steer the course: heading = desired course - sideslip, with the
