@@ -226,9 +226,9 @@ def controller_step(P, s, pose, ref):
     margin = min(P.fmax - P.fs, P.fs - P.fmin)
     if P.yaw_ff:
         rate_ref = _yaw_rate_ref(P, s, ref)
-        if P.slip_rate_ff and P.sideslip:  # heading target = course + sway_time r
-            rate_ref += P.sway_time * (ref[7] - s[22]) / P.h
         authority = abs(P.channels[2][6]) * 4 * margin * P.a  # b0 * largest yaw moment
+        if P.slip_rate_ff and P.sideslip:  # heading target = course + sway_time r
+            rate_ref += P.sway_time * min(max((ref[7] - s[22]) / P.h, -authority), authority)
         acc = (ref[7] - s[22]) / P.h
         acc = min(max(acc, -authority), authority) if P.yaw_accel_ff else 0.0
         if P.yaw_brake > 0 and P.yaw_pd and math.hypot(ref[2], ref[3]) > 0.01:

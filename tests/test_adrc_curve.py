@@ -100,6 +100,11 @@ def test_sideslip_rate_feedforward_adds_sway_time_times_the_heading_acceleration
     for tau in (0.5, 2.0):
         on = _demanded_yaw(ADRCPlusConfig(**base, sway_time=tau), 0.0, 1e-4, rr_reset=0.0)
         assert on - off == pytest.approx(KD * tau * 0.005 / B0, rel=1e-9)
+    # A jump of 0.1 rad/s in one period (5 rad/s^2) counts as the authority,
+    # 0.0275 rad/s^2, as for the acceleration feed-forward.
+    jump = _demanded_yaw(ADRCPlusConfig(**base), 0.0, 0.1, rr_reset=0.0) - _demanded_yaw(
+        ADRCPlusConfig(**base, slip_rate_feedforward=False), 0.0, 0.1, rr_reset=0.0)
+    assert jump == pytest.approx(KD * 0.5 * AUTHORITY / B0, rel=1e-9)
     # Without the sideslip compensation there is no slip to follow: no term.
     plain = dict(base, sideslip=False)
     assert _demanded_yaw(ADRCPlusConfig(**plain), 0.0, 1e-4, rr_reset=0.0) == pytest.approx(

@@ -110,10 +110,8 @@ def test_without_surge_shaping_adrc_plus_loses_the_tight_circle():
 
 @pytest.mark.slow
 @pytest.mark.parametrize("path,condition,max_lost,max_p99", [
-    # straight/mismatch: the issue asks p99 <= 5 mm; the shipped all-condition tuning
-    # gives 27.8 mm (draws that start facing away from the line converge slowly), so
-    # this guards the measured value, not the target (docs/compare.md).
-    ("straight", "mismatch", 0.0, 0.03), ("circle", "mismatch", 0.0, 0.005),
+    # The issue's p99 <= 5 mm (measured: 2.2 mm on the line, 3.1 mm on the circle).
+    ("straight", "mismatch", 0.0, 0.005), ("circle", "mismatch", 0.0, 0.005),
     ("straight", "mismatch-paper-pose", 0.0, 0.005),
     ("circle", "mismatch-paper-pose", 0.0, 0.005), ("circle-0.5", "mismatch", 0.005, None)])
 def test_adrc_plus_targets_over_1000_draws(path, condition, max_lost, max_p99):

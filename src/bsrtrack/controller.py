@@ -291,7 +291,7 @@ class ADRCConfig:
         robot slips by ``beta = -sway_time r`` (eq. 4, sway row, ``v' = 0``),
         so the compensated heading target ``course - beta`` turns at
         ``r_r + sway_time r_r'`` [rad/s] (``r_r'`` the path heading's
-        acceleration, as for ``yaw_accel_feedforward``); without the second
+        acceleration, clipped as for ``yaw_accel_feedforward``); without the second
         term the PD lags it by ``kd/kp`` times that rate.
     slip_filter : float
         With ``sideslip``: time constant [s] of a complementary filter on

@@ -329,7 +329,7 @@ def _course_base(st, cp, x, y, ref, k):
 
 
 @njit(cache=True, error_model="numpy")
-def _target_rate(st, cp, target, x, y, ref, k):
+def _target_rate(st, cp, q, target, x, y, ref, k):
     """Rate reference of the yaw feed-forward [rad/s].
 
     The path heading rate ``r_r``, or with the current observer the rate of
@@ -342,8 +342,11 @@ def _target_rate(st, cp, target, x, y, ref, k):
     """
     rate = ref[k, RR]
     if cp[G_SLIP_RATE_FF] == 1.0 and cp[G_SIDESLIP] == 1.0:
-        # The compensation steers heading = course + sway_time r (slip -sway_time r).
-        rate += cp[G_SWAY_TIME] * st[S_RR_ACC]
+        # The compensation steers heading = course + sway_time r (slip -sway_time r);
+        # rr' clipped to the yaw authority like the acceleration feed-forward (a
+        # jump in rr would be one period's spike).
+        lim = _yaw_authority(cp, q)
+        rate += cp[G_SWAY_TIME] * min(max(st[S_RR_ACC], -lim), lim)
     if _current_on(cp):
         # What the current adds: exactly r_r with no estimate, whatever the row's r_r.
         rate += (water_course_rate(ref, k, st[S_CUR_X], st[S_CUR_Y], st[S_CUR_DX], st[S_CUR_DY])
@@ -433,7 +436,7 @@ def adrc_step(st, cp, q, x, y, psi, ref, k, out):
         tau_y = _control(st, SY, cp, CH_Y, ref[k, YR], 0.0, 0.0, False)
     if cp[G_YAW_FF] == 1.0:
         acc = _path_yaw_accel(st, cp, q, ref, k)
-        rate = _target_rate(st, cp, target, x, y, ref, k)
+        rate = _target_rate(st, cp, q, target, x, y, ref, k)
         tau_r = _yaw_control(st, cp, q, ref_c, rate, acc,
                              ref[k, VXR] ** 2 + ref[k, VYR] ** 2 > BRAKE_MIN_SPEED ** 2)
     else:
