@@ -62,3 +62,22 @@ def test_infeasible_circle_is_scaled_to_the_limit():
     assert traj.factor == pytest.approx(0.8 / (0.8 * 0.11 / 0.24), rel=1e-4)
     assert check_feasible(traj, 100.0 * traj.factor, P, T)[0]
     assert math.isclose(feasible_or_scaled(Circle(), 100.0, P, T)[0].radius, 1.0)
+
+
+def test_a_current_turns_the_course_through_the_water():
+    # Circle R = 1 m at w = 0.1 rad/s in a current c along x: the course of
+    # v - c turns at (R^2 w^3 + c R w^2 sin th) / |v - c|^2, fastest where the
+    # water speed is smallest (sin th = -1): R w^2 / (R w - c).
+    circle = Circle(radius=1.0, omega=0.1)
+    from bsrtrack.trajectories import _heading_profile
+    r, _ = _heading_profile(circle, 2 * math.pi / 0.1, 0.01, current=(0.05, 0.0))
+    assert np.abs(r).max() == pytest.approx(0.01 / 0.05, rel=1e-3)
+    assert np.abs(r).min() == pytest.approx(0.01 / 0.15, rel=1e-3)
+    assert check_feasible(circle, 100.0, P, T, current=(0.03, 0.0))[0]
+    # c = 0.09 m/s: 0.01 / 0.01 = 1 rad/s, above 0.8 x 0.458 rad/s.
+    ok, msg = check_feasible(circle, 100.0, P, T, current=(0.09, 0.0))
+    assert not ok and "current the course through the water turns at" in msg
+    assert float(msg.split("turns at ")[1].split()[0]) == pytest.approx(1.0, rel=2e-3)
+    # No current: the path heading's own rate, unchanged.
+    assert check_feasible(circle, 100.0, P, T, current=(0.0, 0.0)) == check_feasible(
+        circle, 100.0, P, T)

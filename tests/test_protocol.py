@@ -58,6 +58,28 @@ def test_cell_overrides():
     np.testing.assert_allclose(np.hypot(*cur["disturbance.current.velocity"].T), 0.03)
 
 
+def test_current_feasibility_per_draw():
+    # Figure-eight-1.0 moves at 0.035 m/s along +x at w t = pi/4: a 3 cm/s current
+    # along +x leaves 5 mm/s through the water there, and the course turns far
+    # faster than the yaw limits; the circle (water speed >= 7 cm/s) stays feasible.
+    d = {"current_dir": np.array([0.0, np.pi / 2, np.pi, -np.pi / 2])}
+    f = P.current_feasible({"circle": P.DESIGN["circle"], "straight": P.DESIGN["straight"],
+                            "figure-eight-1.0": P.HELD_OUT["figure-eight-1.0"]}, d, 4)
+    assert f["circle"].all() and f["straight"].all()
+    assert not f["figure-eight-1.0"][0]
+
+
+def test_current_split_by_hand():
+    ed = np.array([0.01, 0.2, 0.02, 0.3])
+    ok = np.array([True, True, True, False])
+    results = {("adrc-plus", "p", "current"): (ed, ok), ("adrc-plus", "p", "nominal"): (ed, ok)}
+    split = P.current_split(results, {"p": np.array([True, True, False, False])})
+    assert list(split) == ["adrc-plus|p"]
+    v = split["adrc-plus|p"]
+    assert v["n"] == 4 and v["infeasible"] == 0.5 and v["max_feasible"] == 0.2
+    assert v["lost_feasible"] == 0.5 and v["lost_infeasible"] == 0.5
+
+
 def test_short_protocol_run_in_two_parts(tmp_path, monkeypatch):
     monkeypatch.setattr(P, "DESIGN", {"straight": P.DESIGN["straight"]})
     monkeypatch.setattr(P, "HELD_OUT", {"figure-eight-1.0": P.HELD_OUT["figure-eight-1.0"]})
@@ -74,6 +96,11 @@ def test_short_protocol_run_in_two_parts(tmp_path, monkeypatch):
     assert "figure-eight-1.0|mismatch-paper-pose" not in " ".join(s["cells"])
     text = (tmp_path / "a" / "PROTOCOL.md").read_text()
     assert text.index("## Held-out paths pooled") < text.index("## Design paths pooled")
+    assert "## Where the current makes the path infeasible" in text
+    assert set(saved["current_split"]) == {"adrc-plus|straight", "adrc-plus|figure-eight-1.0",
+                                           "adrc|straight", "adrc|figure-eight-1.0",
+                                           "pid|straight", "pid|figure-eight-1.0",
+                                           "smc|straight", "smc|figure-eight-1.0"}
     assert (tmp_path / "a" / "ecdf-held-out.png").stat().st_size > 0
     with pytest.raises(ConfigError, match="different draw sets"):
         P.evaluate(tmp_path / "c", draws_n=4, nmpc=False, paths="held-out", progress=None)
@@ -110,7 +137,7 @@ def test_without_surge_shaping_adrc_plus_loses_the_tight_circle():
 
 @pytest.mark.slow
 @pytest.mark.parametrize("path,condition,max_lost,max_p99", [
-    # The issue's p99 <= 5 mm (measured: 2.2 mm on the line, 3.1 mm on the circle).
+    # The issue's p99 <= 5 mm (measured: 2.1 mm on the line, 2.7 mm on the circle).
     ("straight", "mismatch", 0.0, 0.005), ("circle", "mismatch", 0.0, 0.005),
     ("straight", "mismatch-paper-pose", 0.0, 0.005),
     ("circle", "mismatch-paper-pose", 0.0, 0.005), ("circle-0.5", "mismatch", 0.005, None)])
@@ -124,6 +151,17 @@ def test_adrc_plus_targets_over_1000_draws(path, condition, max_lost, max_p99):
     assert dist["lost"] <= max_lost
     if max_p99 is not None:
         assert dist["p99"] <= max_p99
+
+
+@pytest.mark.slow
+def test_adrc_plus_in_a_current_on_the_circle_over_1000_draws():
+    """The issue's 10 mm in a 3 cm/s current on the R = 1 m circle, every draw (measured:
+    max 5.4 mm)."""
+    d, idx = P.draws(1000), np.arange(1000)
+    sc = P.base_scenario("circle", P.DESIGN["circle"], "current", P.controllers()["adrc-plus"])
+    b = simulate_batch(sc, idx, P.cell_overrides(sc, "circle", "current", d, idx))
+    dist = P.distribution(b.metrics["ed_ss"], P.completed(b.status))
+    assert dist["lost"] == 0.0 and dist["max"] <= 0.010
 
 
 def test_cells_on_a_dask_scheduler_equal_the_local_run():

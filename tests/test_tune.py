@@ -28,6 +28,7 @@ from bsrtrack.experiments.tune import (  # noqa: E402
     evaluate,
     expand_params,
     load_tune_config,
+    polish_point,
     tune,
 )
 
@@ -191,6 +192,42 @@ def test_tune_is_reproducible_and_writes_a_runnable_scenario(tmp_path, client, s
     assert sc.controller.x.kp == a.best_params["controller.x.kp"]
     assert tomllib.loads(path.read_text())["name"] == "paper-circle-los-tuned"
     assert main(["run", str(path), "--out", str(tmp_path / "run"), "--no-figures"]) in (0, 1, 3)
+
+
+def test_polish_point_steps_one_parameter_from_the_best_by_hand():
+    params = (Param("a", 0.1, 10.0, log=True), Param("b", 0.0, 8.0))
+    done = [(0, 0.5, {"a": 1.0, "b": 4.0}), (1, 0.2, {"a": 2.0, "b": 7.5}),
+            (2, 0.2, {"a": 3.0, "b": 1.0})]  # a tie: the earlier trial is the best
+    # Cycle 0: a x 2, a / 2, b + 8/8, b - 8/8 (b + 1 = 8.5 is cut to the bound 8).
+    assert polish_point(params, done, 0) == {"a": 4.0, "b": 7.5}
+    assert polish_point(params, done, 1) == {"a": 1.0, "b": 7.5}
+    assert polish_point(params, done, 2) == {"a": 2.0, "b": 8.0}
+    assert polish_point(params, done, 3) == {"a": 2.0, "b": 6.5}
+    # Cycle 1: the steps halve (x 2^(1/2) in log terms, 0.5 linear).
+    assert polish_point(params, done, 4)["a"] == pytest.approx(2.0 * math.sqrt(2.0), rel=1e-15)
+    assert polish_point(params, done, 7) == {"a": 2.0, "b": 7.0}
+    with pytest.raises(ConfigError, match="polish"):
+        polish_point(params, [], 0)
+
+
+def test_polish_trials_are_coordinate_steps_from_the_best_and_reproducible(tmp_path, client):
+    s = spec(tmp_path, trials=3)
+    s.write_text(s.read_text().replace("trials = 3\n", "trials = 3\npolish = 6\n"))
+    cfg = load_tune_config(s)
+    assert cfg.polish == 6
+    a = tune(s, tmp_path / "a", client=client, progress=False, plots=False)
+    b = tune(s, tmp_path / "b", client=client, progress=False, plots=False)
+    rows = _trials(tmp_path / "a")
+    assert rows == _trials(tmp_path / "b") and a.trials == 9 and b.best_params == a.best_params
+    names = [p.name for p in cfg.params]
+    for g in (3, 6):  # each polish generation (batch 3) steps from the best before it
+        done = [(int(r["number"]), float(r["value"]), {n: float(r[n]) for n in names})
+                for r in rows[:g]]
+        for j in range(g, g + 3):
+            want = polish_point(cfg.params, done, j - 3)
+            assert {n: float(rows[j][n]) for n in names} == pytest.approx(want, rel=1e-12)
+    assert a.best_value == min(float(r["value"]) for r in rows)
+    assert "then 6 of coordinate polish" in (tmp_path / "a" / "summary.md").read_text()
 
 
 def _complete(db):

@@ -359,13 +359,24 @@ class TimeScaled(_Trajectory):
         return tab
 
 
-def _heading_profile(traj, duration, h):
+def _heading_profile(traj, duration, h, current=(0.0, 0.0)):
+    """Rate and acceleration of the heading the path asks for [rad/s, rad/s^2].
+
+    In still water the path heading's (``RR``); in a constant ``current``
+    (world frame [m/s]) the course through the water, of ``v_ref - current``,
+    which an underactuated robot must point along (its sway is small).
+    """
     t = np.arange(0.0, duration + h / 2, h)
-    r = traj.table(t)[:, RR]
+    tab = traj.table(t)
+    if current[0] == 0.0 and current[1] == 0.0:
+        r = tab[:, RR]
+    else:
+        course = np.unwrap(np.arctan2(tab[:, VYR] - current[1], tab[:, VXR] - current[0]))
+        r = np.gradient(course, h)
     return r, np.gradient(r, h)
 
 
-def check_feasible(traj, duration, plant, thrusters, margin=0.8, h=0.05):
+def check_feasible(traj, duration, plant, thrusters, margin=0.8, h=0.05, current=(0.0, 0.0)):
     """Whether the path heading's rate and acceleration stay within the yaw limits.
 
     Parameters
@@ -378,6 +389,12 @@ def check_feasible(traj, duration, plant, thrusters, margin=0.8, h=0.05):
     margin : float
         Fraction of each limit the path may use (the rest is left for
         feedback and disturbances).
+    h : float
+        Sampling step of the check [s].
+    current : (float, float)
+        A constant current [m/s], world frame: the heading to follow is then
+        the course through the water (of the path velocity minus the
+        current), which turns fast where the two nearly cancel.
 
     Returns
     -------
@@ -386,13 +403,15 @@ def check_feasible(traj, duration, plant, thrusters, margin=0.8, h=0.05):
         value and the time.
     """
     r_lim, a_lim = yaw_limits(plant, thrusters)
-    r, rdot = _heading_profile(traj, duration, h)
+    r, rdot = _heading_profile(traj, duration, h, current)
     i, j = int(np.argmax(np.abs(r))), int(np.argmax(np.abs(rdot)))
+    who = ("the path" if current[0] == 0.0 and current[1] == 0.0 else
+           f"in a ({current[0]:g}, {current[1]:g}) m/s current the course through the water")
     if abs(r[i]) > margin * r_lim:
-        return False, (f"the path turns at {abs(r[i]):.3f} rad/s at t = {i * h:.1f} s, above "
+        return False, (f"{who} turns at {abs(r[i]):.3f} rad/s at t = {i * h:.1f} s, above "
                        f"{margin:g} x the yaw-rate limit {r_lim:.3f} rad/s (tau_r max / d33)")
     if abs(rdot[j]) > margin * a_lim:
-        return False, (f"the path's turn rate changes at {abs(rdot[j]):.4f} rad/s^2 at t = "
+        return False, (f"{who}: its turn rate changes at {abs(rdot[j]):.4f} rad/s^2 at t = "
                        f"{j * h:.1f} s, above {margin:g} x the yaw-acceleration limit "
                        f"{a_lim:.4f} rad/s^2 (tau_r max / m33)")
     return True, ""

@@ -166,7 +166,7 @@ def cell_overrides(sc, path, condition, d, idx):
         for j, f in enumerate(PLANT_FIELDS):
             over[f"plant.{f}"] = getattr(nominal, f) * d["factors"][idx, j]
     if condition == "current":
-        over["disturbance.current.velocity"] = 0.03 * np.c_[np.cos(d["current_dir"][idx]),
+        over["disturbance.current.velocity"] = CURRENT_SPEED * np.c_[np.cos(d["current_dir"][idx]),
                                                             np.sin(d["current_dir"][idx])]
     if condition != "mismatch-paper-pose":
         row = sc.trajectory.table(np.array([0.0]))[0]
@@ -174,6 +174,44 @@ def cell_overrides(sc, path, condition, d, idx):
         over["initial.pose"] = np.c_[row[0] + off * np.cos(b), row[1] + off * np.sin(b),
                                      row[6] + d["heading"][idx]]
     return over
+
+
+CURRENT_SPEED = 0.03  # [m/s] the current condition's current
+
+
+def current_feasible(paths, d, n):
+    """Per path, which of draws ``0 .. n-1`` the current condition leaves feasible.
+
+    In draw ``i``'s current (``CURRENT_SPEED`` towards ``d["current_dir"][i]``)
+    the robot must point along the path's course through the water, which
+    turns fast where the path's velocity nearly cancels the current;
+    `check_feasible` with that current says whether it stays within the yaw
+    limits.  Returns ``{path: bool array of n}``.
+    """
+    sc = load_scenario("adrc-plus-straight")
+    cur = CURRENT_SPEED * np.c_[np.cos(d["current_dir"][:n]), np.sin(d["current_dir"][:n])]
+    return {name: np.array([check_feasible(traj, DURATION, sc.plant, sc.thrusters,
+                                           current=(float(cx), float(cy)))[0]
+                            for cx, cy in cur])
+            for name, traj in paths.items()}
+
+
+def current_split(results, feasible):
+    """Per current cell, the fraction of draws the current makes infeasible and the
+    fraction lost among the feasible and among the infeasible draws."""
+    out = {}
+    for (c, p, cond), (ed, ok) in results.items():
+        if cond != "current" or p not in feasible:
+            continue
+        f = feasible[p][:len(ed)]
+        lost = ~np.asarray(ok, dtype=bool) | ~(np.asarray(ed, dtype=float) <= LOST)
+        out[f"{c}|{p}"] = {"n": int(len(ed)), "infeasible": float((~f).mean()),
+                           "lost_feasible": float(lost[f].mean()) if f.any() else float("nan"),
+                           "lost_infeasible": float(lost[~f].mean()) if (~f).any()
+                           else float("nan"),
+                           "max_feasible": float(np.max(np.asarray(ed, float)[f & ok]))
+                           if (f & ok).any() else float("nan")}
+    return out
 
 
 def completed(status):
@@ -364,6 +402,9 @@ def merge(out, other, progress=print):
              if p in summary["design"] + summary["held_out"]}
     summary["cells"] = {"|".join(k): distribution(*v) for k, v in results.items()}
     summary["pooled"] = pool(results, paths)
+    summary["current_split"] = current_split(
+        results, current_feasible(paths, draws(summary["draws"], summary.get(
+            "draw_seed", DRAW_SEED)), summary["draws"]))
     summary["nmpc_solve"].update(extra["nmpc_solve"])
     summary.setdefault("cost", {}).update(extra.get("cost", {}))
     summary["nmpc_draws"] = max(summary["nmpc_draws"], extra["nmpc_draws"])
@@ -408,11 +449,12 @@ def evaluate(out, draws_n=1000, nmpc_draws=100, nmpc=True, paths="all", overwrit
     elapsed = time.perf_counter() - t_start
     table = {"|".join(k): distribution(*v) for k, v in results.items()}
     pooled = pool(results, paths)
+    split = current_split(results, current_feasible(paths, d, draws_n))
     summary = {"draws": draws_n, "draw_seed": draw_seed, "nmpc_draws": nmpc_n,
                "lost_threshold_m": LOST,
                "duration_s": DURATION, "window_s": WINDOW, "elapsed_s": elapsed,
                "compiled_s": t_compiled, "design": list(DESIGN), "held_out": list(HELD_OUT),
-               "cells": table, "pooled": pooled, "cost": cost,
+               "cells": table, "pooled": pooled, "current_split": split, "cost": cost,
                "nmpc_solve": {"|".join(k): v for k, v in solve.items()}}
     write_run(out, summary, results, paths, overwrite)
     if progress:
@@ -479,6 +521,7 @@ def render(s):
                          f"| {_fmt(v['p99'])} | {_fmt(v['max'])} | {100 * v['lost']:.1f}% | "
                          f"{100 * v['diverged']:.1f}% |")
         lines.append("")
+    lines += _render_split(s.get("current_split", {}))
     if s.get("cost"):
         lines += ["## Cost of the runs", "",
                   "| controller | runs | wall time [s] | per 150 s run [ms] | failed solves |",
@@ -495,6 +538,28 @@ def render(s):
             lines.append(f"| {key} | {v['p50_ms']:.1f} | {v['p95_ms']:.1f} | {v['max_ms']:.1f} | "
                          f"{v['failures']} of {v['solves']} |")
     return "\n".join(lines) + "\n"
+
+
+def _pct(v):
+    return "n/a" if v != v else f"{100 * v:.1f}%"
+
+
+def _render_split(split):
+    """Lines of the current cells split by whether the current leaves the path feasible."""
+    if not split:
+        return []
+    rows = [f"| {k.split('|')[1]} | {k.split('|')[0]} | {v['n']} | {_pct(v['infeasible'])} | "
+            f"{_pct(v['lost_feasible'])} | {_fmt(v['max_feasible'])} | "
+            f"{_pct(v['lost_infeasible'])} |"
+            for k, v in sorted(split.items(), key=lambda kv: kv[0].split("|")[::-1])]
+    return ["## Where the current makes the path infeasible", "",
+            f"In a {100 * CURRENT_SPEED:g} cm/s current the robot must point along the path's "
+            "course through the water; where the path's velocity nearly cancels the current that "
+            "course turns faster than the yaw limits allow (`check_feasible` with the draw's "
+            "current). Lost runs split by it:", "",
+            "| path | controller | n | draws infeasible | lost, feasible draws | "
+            "max e_d, feasible draws [mm] | lost, infeasible draws |",
+            "|---|---|---|---|---|---|---|", *rows, ""]
 
 
 def _versus(s, a, b):
@@ -647,7 +712,10 @@ def add_arguments(parser):
     parser.add_argument("--tune", action="store_true",
                         help="instead: tune every controller with one budget on the design "
                              "paths (bsrtrack.experiments.tuning) and write tuned-*.toml to --out")
-    parser.add_argument("--trials", type=int, default=48, help="--tune: trials per controller")
+    parser.add_argument("--trials", type=int, default=48,
+                        help="--tune: sampler trials per controller")
+    parser.add_argument("--polish", type=int, default=24,
+                        help="--tune: coordinate-search trials after them, per controller")
     parser.add_argument("--tune-draws", type=int, default=24,
                         help="--tune: runs per design path and trial")
     parser.add_argument("--controllers", nargs="+", metavar="NAME",
@@ -676,11 +744,12 @@ def run_from_args(args, progress=print, notice=None):
         notice()
     if args.tune:
         from .tuning import Budget, tune_all
-        for name in ("trials", "tune_draws"):
-            if getattr(args, name) < 1:
-                raise ConfigError(f"--{name.replace('_', '-')} must be >= 1, "
+        for name, least in (("trials", 1), ("tune_draws", 1), ("polish", 0)):
+            if getattr(args, name) < least:
+                raise ConfigError(f"--{name.replace('_', '-')} must be >= {least}, "
                                   f"got {getattr(args, name)}")
-        budget = Budget(trials=args.trials, seeds=args.tune_draws, heldout_seeds=args.tune_draws)
+        budget = Budget(trials=args.trials, polish=args.polish, seeds=args.tune_draws,
+                        heldout_seeds=args.tune_draws)
         tune_all(args.out, budget, args.controllers, args.scheduler, args.workers, progress=progress)
         return 0
     if args.merge:

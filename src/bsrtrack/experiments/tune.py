@@ -151,7 +151,11 @@ class TuneConfig:
         Held-out runs per scenario (seeds that training never sees).
     sampler : {"tpe", "cmaes"}
     trials : int
-        Trials in the study (all generations).
+        Trials the sampler proposes (all generations).
+    polish : int
+        Trials after those, spent on a coordinate search from the best trial
+        so far (`polish_point`): the sampler's global search can stall
+        short of a one-parameter improvement.
     batch : int
         Trials per generation, evaluated in parallel.
     seed : int
@@ -174,6 +178,7 @@ class TuneConfig:
     heldout_first_seed: int = 1_000_000
     sampler: str = "tpe"
     trials: int = 48
+    polish: int = 0
     batch: int = 4
     seed: int = 0
     wo_ratio: float = 4.0
@@ -186,7 +191,8 @@ class TuneConfig:
             raise ConfigError(f"tune.sampler must be one of {', '.join(SAMPLERS)}, "
                               f"got {self.sampler!r}")
         for name, lo in (("seeds", 1), ("first_seed", 0), ("heldout_seeds", 1),
-                         ("heldout_first_seed", 0), ("trials", 1), ("batch", 1), ("seed", 0),
+                         ("heldout_first_seed", 0), ("trials", 1), ("polish", 0), ("batch", 1),
+                         ("seed", 0),
                          ("threads", 1)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < lo:
@@ -572,7 +578,8 @@ def tune(cfg, out, *, scheduler=None, workers=None, client=None, resume=False, p
         study = optuna.create_study(study_name="bsrtrack-tune", storage=storage,
                                     direction="minimize", load_if_exists=True)
         done = _completed(study)
-        bar = tqdm(total=cfg.trials, initial=min(done, cfg.trials), unit="trial",
+        total = cfg.trials + cfg.polish
+        bar = tqdm(total=total, initial=min(done, total), unit="trial",
                    disable=not progress, file=sys.stderr, desc="tune")
         try:
             while True:
@@ -605,7 +612,9 @@ def _fill_generation(cfg, study, storage, dists):
 
     Generation ``g`` is trials ``g * batch ..``; each trial is asked of a sampler seeded
     from ``(seed, trial number)``, with the same trials complete and pending as in an
-    uninterrupted run, so a resumed study proposes the same points.
+    uninterrupted run, so a resumed study proposes the same points.  Trials from
+    ``cfg.trials`` on are the polish's (`polish_point`, from the trials before the
+    generation), enqueued with their parameters fixed.
     """
     import optuna
     for t in study.get_trials(deepcopy=False):
@@ -617,21 +626,51 @@ def _fill_generation(cfg, study, storage, dists):
             storage.set_trial_state_values(t._trial_id, optuna.trial.TrialState.FAIL)
     trials = study.get_trials(deepcopy=False)
     n = len(trials)
+    total = cfg.trials + cfg.polish
     running = [t for t in trials if t.state == optuna.trial.TrialState.RUNNING]
     if n % cfg.batch:  # killed while asking: finish the generation's asks
-        target = min(cfg.trials, n + cfg.batch - n % cfg.batch)
+        target = min(total, n + cfg.batch - n % cfg.batch)
     elif running:  # killed before every result was told
         target = n
     else:
-        target = min(cfg.trials, n + cfg.batch)
+        target = min(total, n + cfg.batch)
+    first = n - n % cfg.batch  # the generation's first trial
+    done = [(t.number, t.value, t.params) for t in trials
+            if t.state == optuna.trial.TrialState.COMPLETE and t.number < first]
     for number in range(n, target):
         study = optuna.load_study(study_name="bsrtrack-tune", storage=storage,
                                   sampler=_sampler(cfg, number))
+        if number >= cfg.trials:
+            study.enqueue_trial(polish_point(cfg.params, done, number - cfg.trials))
         study.ask(dists)
     todo = [t for t in study.get_trials(deepcopy=False)
             if t.state == optuna.trial.TrialState.RUNNING]
     todo.sort(key=lambda t: t.number)
     return study, [t.number for t in todo], [t.params for t in todo]
+
+
+def polish_point(params, done, j):
+    """Polish trial ``j``'s parameters: one coordinate step from the best trial.
+
+    Trials ``2i, 2i + 1`` of each cycle of ``2 len(params)`` move parameter
+    ``i`` up and down from the best of ``done`` (``(number, cost, params)``
+    of the completed trials; ties go to the earlier trial), by a factor of
+    ``2^(1/2^c)`` on a log scale or ``(high - low) / 8 / 2^c`` on a linear
+    one in cycle ``c``, within ``[low, high]``: a pattern search whose step
+    halves every cycle (in log terms for a log parameter).
+    """
+    if not done:
+        raise ConfigError("tune.polish: needs at least one completed trial before it")
+    _, _, best = min(done, key=lambda d: (d[1], d[0]))
+    cycle, step = divmod(j, 2 * len(params))
+    p = params[step // 2]
+    sign = 1.0 if step % 2 == 0 else -1.0
+    v = float(best[p.name])
+    if p.log:
+        v *= 2.0 ** (sign / 2.0 ** cycle)
+    else:
+        v += sign * (p.high - p.low) / 8.0 / 2.0 ** cycle
+    return {**best, p.name: min(max(v, p.low), p.high)}
 
 
 def _heldout_task(cfg, values):
@@ -676,8 +715,9 @@ def _write_outputs(out, cfg, study, res, plots, elapsed):
         "heldout": res.heldout, "baseline_heldout": res.baseline_heldout,
         "trials": res.trials, "best_scenarios": [p.name for p in res.best_scenarios]})
     md = [f"# Tuning: {', '.join(s if isinstance(s, str) else s.name for s in cfg.scenarios)}",
-          "", f"{res.trials} trials ({cfg.sampler}, seed {cfg.seed}, {cfg.batch} per "
-          f"generation), {cfg.seeds} training seeds per scenario; cost: {cfg.cost.statistic}"
+          "", f"{res.trials} trials ({cfg.sampler}"
+          + (f" then {cfg.polish} of coordinate polish" if cfg.polish else "")
+          + f", seed {cfg.seed}, {cfg.batch} per generation), {cfg.seeds} training seeds per scenario; cost: {cfg.cost.statistic}"
           + (f" (level {cfg.cost.level})" if cfg.cost.statistic != "mean" else "")
           + (", geometric mean over scenarios" if cfg.cost.across == "geometric" else "")
           + f" of {cfg.cost.metric}, lost runs count {cfg.cost.lost_value}, + {cfg.cost.lost} x "
@@ -730,7 +770,7 @@ def _plot_convergence(path, trials):
 
 # --- the spec file --------------------------------------------------------------
 
-_TUNE_KEYS = {"scenarios", "set", "seeds", "first_seed", "heldout_seeds", "heldout_first_seed",
+_TUNE_KEYS = {"scenarios", "set", "polish", "seeds", "first_seed", "heldout_seeds", "heldout_first_seed",
               "sampler", "trials", "batch", "seed", "wo_ratio", "threads", "params", "randomize",
               "cost"}
 

@@ -1,9 +1,10 @@
 """Equal tuning effort for the protocol's controllers: one `tune` study each, one budget.
 
 Every compared controller (ADRC, ADRC+, PID, SMC and the NMPC) is tuned by
-the same procedure, `bsrtrack.experiments.tune` (Optuna's TPE, the study in
-SQLite, trials run as Dask tasks), with the same `Budget`: the same number
-of trials, each over the same random runs on every design path
+the same procedure, `bsrtrack.experiments.tune` (Optuna's TPE, then a
+coordinate polish from the best trial; the study in SQLite, trials run as
+Dask tasks), with the same `Budget`: the same number of trials, each over
+the same random runs on every design path
 (`protocol.DESIGN`: nothing held out is ever tuned on):
 
 - plant mismatch: every parameter of eq. (3-4) scaled by its own factor
@@ -34,6 +35,12 @@ Nor is ``hold_radius`` (station keeping at a reference at rest): no design
 path stops, so the cost does not depend on it; it keeps its hand-set
 0.015 m, chosen on two splines that are in neither set
 (``bench/adrc_hold_radius.py``).
+
+The polish (24 trials after TPE's 48, `bsrtrack.experiments.tune.polish_point`)
+is there because TPE stalls in ADRC+'s 11 dimensions: 96 TPE trials ended on
+the same best trial as 48, while doubling that trial's ``current_gain`` alone
+lowered the training cost from 0.0067 to 0.0055 m and the validation cost
+from 0.0094 to 0.0060 m.  Every controller gets the same 24 polish trials.
 
 `tune_all` writes, per controller, the study folder of `tune` and the
 preset ``tuned-<name>.toml`` (the best trial, or the hand-set values where
@@ -88,6 +95,9 @@ class Budget:
     ----------
     trials : int
         Optuna trials (the first ones random, then TPE).
+    polish : int
+        Trials after those, each one coordinate step from the best so far
+        (`bsrtrack.experiments.tune.polish_point`).
     seeds : int
         Runs per design path and trial (each its own mismatch and pose draw).
     heldout_seeds : int
@@ -99,6 +109,7 @@ class Budget:
     """
 
     trials: int = 48
+    polish: int = 24
     seeds: int = 24
     heldout_seeds: int = 24
     batch: int = 4
@@ -133,7 +144,8 @@ def study_config(name, cfg, budget=Budget()):
     scenarios = tuple(P.base_scenario(p, P.DESIGN[p], "mismatch", cfg) for p in P.DESIGN)
     return TuneConfig(scenarios=scenarios, params=search_space(name, cfg), randomize=RANDOMIZE,
                       seeds=budget.seeds, heldout_seeds=budget.heldout_seeds,
-                      sampler="tpe", trials=budget.trials, batch=budget.batch,
+                      sampler="tpe", trials=budget.trials, polish=budget.polish,
+                      batch=budget.batch,
                       seed=budget.seed, cost=COST)
 
 
@@ -165,7 +177,7 @@ def write_preset(out, name, budget=Budget()):
     out = Path(out)
     res = json.loads((out / name / "result.json").read_text(encoding="utf-8"))
     use_hand = res["baseline_heldout_cost"] <= res["heldout_cost"]
-    note = (f"{budget.trials} trials x {budget.seeds} draws x {len(P.DESIGN)} paths; "
+    note = (f"{budget.trials} + {budget.polish} polish trials x {budget.seeds} draws x {len(P.DESIGN)} paths; "
             f"validation cost {res['heldout_cost']:.4f} m, hand-set {res['baseline_heldout_cost']:.4f} m"
             + ("; ships the hand-set values" if use_hand else ""))
     sc = preset_scenario(name, {} if use_hand else res["best_overrides"], note)
