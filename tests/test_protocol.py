@@ -137,7 +137,7 @@ def test_without_surge_shaping_adrc_plus_loses_the_tight_circle():
 
 @pytest.mark.slow
 @pytest.mark.parametrize("path,condition,max_lost,max_p99", [
-    # The issue's p99 <= 5 mm (measured: 2.1 mm on the line, 2.7 mm on the circle).
+    # The issue's p99 <= 5 mm (measured: 2.0 mm on the line, 2.5 mm on the circle).
     ("straight", "mismatch", 0.0, 0.005), ("circle", "mismatch", 0.0, 0.005),
     ("straight", "mismatch-paper-pose", 0.0, 0.005),
     ("circle", "mismatch-paper-pose", 0.0, 0.005), ("circle-0.5", "mismatch", 0.005, None)])
@@ -156,7 +156,7 @@ def test_adrc_plus_targets_over_1000_draws(path, condition, max_lost, max_p99):
 @pytest.mark.slow
 def test_adrc_plus_in_a_current_on_the_circle_over_1000_draws():
     """The issue's 10 mm in a 3 cm/s current on the R = 1 m circle, every draw (measured:
-    max 5.4 mm)."""
+    max 7.8 mm)."""
     d, idx = P.draws(1000), np.arange(1000)
     sc = P.base_scenario("circle", P.DESIGN["circle"], "current", P.controllers()["adrc-plus"])
     b = simulate_batch(sc, idx, P.cell_overrides(sc, "circle", "current", d, idx))

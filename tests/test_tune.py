@@ -206,6 +206,11 @@ def test_polish_point_steps_one_parameter_from_the_best_by_hand():
     # Cycle 1: the steps halve (x 2^(1/2) in log terms, 0.5 linear).
     assert polish_point(params, done, 4)["a"] == pytest.approx(2.0 * math.sqrt(2.0), rel=1e-15)
     assert polish_point(params, done, 7) == {"a": 2.0, "b": 7.0}
+    # At a bound the move out of the box is skipped: b = 8 only steps down.
+    at_bound = [(0, 0.1, {"a": 2.0, "b": 8.0})]
+    assert polish_point(params, at_bound, 2) == {"a": 2.0, "b": 7.0}
+    assert polish_point(params, at_bound, 3)["a"] == pytest.approx(2.0 * math.sqrt(2.0))
+    assert polish_point(params, at_bound, 5) == {"a": 2.0, "b": 7.5}
     with pytest.raises(ConfigError, match="polish"):
         polish_point(params, [], 0)
 

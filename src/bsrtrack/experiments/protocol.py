@@ -553,10 +553,12 @@ def _render_split(split):
             f"{_pct(v['lost_infeasible'])} |"
             for k, v in sorted(split.items(), key=lambda kv: kv[0].split("|")[::-1])]
     return ["## Where the current makes the path infeasible", "",
-            f"In a {100 * CURRENT_SPEED:g} cm/s current the robot must point along the path's "
-            "course through the water; where the path's velocity nearly cancels the current that "
-            "course turns faster than the yaw limits allow (`check_feasible` with the draw's "
-            "current). Lost runs split by it:", "",
+            f"In a {100 * CURRENT_SPEED:g} cm/s current a robot pointing along its course must "
+            "point along the path's course through the water; where the path's velocity nearly "
+            "cancels the current that course turns faster than the yaw limits allow, and "
+            "`check_feasible` with the draw's current, over the whole run (starts and stops "
+            "included), labels the draw infeasible. A label, not a verdict: such a draw can "
+            "still be tracked, late or by planning ahead. Lost runs split by it:", "",
             "| path | controller | n | draws infeasible | lost, feasible draws | "
             "max e_d, feasible draws [mm] | lost, infeasible draws |",
             "|---|---|---|---|---|---|---|", *rows, ""]

@@ -652,25 +652,31 @@ def _fill_generation(cfg, study, storage, dists):
 def polish_point(params, done, j):
     """Polish trial ``j``'s parameters: one coordinate step from the best trial.
 
-    Trials ``2i, 2i + 1`` of each cycle of ``2 len(params)`` move parameter
-    ``i`` up and down from the best of ``done`` (``(number, cost, params)``
-    of the completed trials; ties go to the earlier trial), by a factor of
+    The moves from the best of ``done`` (``(number, cost, params)`` of the
+    completed trials; ties go to the earlier trial) come in cycles of
+    ``2 len(params)``: parameter ``i`` up, then down, by a factor of
     ``2^(1/2^c)`` on a log scale or ``(high - low) / 8 / 2^c`` on a linear
     one in cycle ``c``, within ``[low, high]``: a pattern search whose step
-    halves every cycle (in log terms for a log parameter).
+    halves every cycle (in log terms for a log parameter).  A move that the
+    bounds cut to no move at all is skipped; trial ``j`` takes the ``j``-th
+    move that changes the point.
     """
     if not done:
         raise ConfigError("tune.polish: needs at least one completed trial before it")
     _, _, best = min(done, key=lambda d: (d[1], d[0]))
-    cycle, step = divmod(j, 2 * len(params))
-    p = params[step // 2]
-    sign = 1.0 if step % 2 == 0 else -1.0
-    v = float(best[p.name])
-    if p.log:
-        v *= 2.0 ** (sign / 2.0 ** cycle)
-    else:
-        v += sign * (p.high - p.low) / 8.0 / 2.0 ** cycle
-    return {**best, p.name: min(max(v, p.low), p.high)}
+    found, move = -1, 0
+    while True:
+        cycle, step = divmod(move, 2 * len(params))
+        p = params[step // 2]
+        sign = 1.0 if step % 2 == 0 else -1.0
+        v0 = float(best[p.name])
+        v = v0 * 2.0 ** (sign / 2.0 ** cycle) if p.log else (
+            v0 + sign * (p.high - p.low) / 8.0 / 2.0 ** cycle)
+        v = min(max(v, p.low), p.high)
+        found += v != v0  # each parameter moves at least one way (low < high)
+        if found == j:
+            return {**best, p.name: v}
+        move += 1
 
 
 def _heldout_task(cfg, values):

@@ -14,7 +14,9 @@ the same random runs on every design path
   of U[0, 3] mm in x and y and U[0, 5] mrad in heading (the protocol's
   ``current`` and ``camera`` conditions, without the camera's latency);
 - the draws come from the study's own seed, not the protocol's draw seed,
-  so no reported number comes from a draw that was tuned on.
+  and the runs' simulation seeds (Table I's random forces) from 2,000,000
+  (training) and 1,000,000 (validation), not the protocol's 0.., so no
+  reported number comes from a run that was tuned on.
 
 The cost is the mean final-window e_d over the runs of all design paths
 pooled, a lost run (status not ``tracking``: e_d above 0.15 m, diverged or
@@ -37,7 +39,8 @@ path stops, so the cost does not depend on it; it keeps its hand-set
 (``bench/adrc_hold_radius.py``).
 
 The polish (24 trials after TPE's 48, `bsrtrack.experiments.tune.polish_point`)
-is there because TPE stalls in ADRC+'s 11 dimensions: 96 TPE trials ended on
+is there because TPE stalls in ADRC+'s 11 dimensions: with training seeds
+0..23 (before `TRAIN_FIRST_SEED`), 96 TPE trials ended on
 the same best trial as 48, while doubling that trial's ``current_gain`` alone
 lowered the training cost from 0.0067 to 0.0055 m and the validation cost
 from 0.0094 to 0.0060 m.  Every controller gets the same 24 polish trials.
@@ -85,6 +88,9 @@ RANDOMIZE = {**{f"plant.{f}": {"scale": [0.5, 1.5]} for f in P.PLANT_FIELDS},
              "disturbance.current.velocity": {"offset": [[-0.021, -0.021], [0.021, 0.021]]},
              "camera.noise": {"low": [0.0, 0.0, 0.0], "high": [0.003, 0.003, 0.005]}}
 COST = Cost(statistic="mean", metric="ed_ss", lost_value=2 * P.LOST)
+#: Training runs' simulation seeds start here (validation: tune's 1,000,000 on): the
+#: protocol's draw i runs with seed i, so seeds 0.. would repeat its random forces.
+TRAIN_FIRST_SEED = 2_000_000
 
 
 @dataclasses.dataclass(frozen=True)
@@ -143,7 +149,8 @@ def study_config(name, cfg, budget=Budget()):
     """The `TuneConfig` of controller ``name`` (hand-set ``cfg``) on the design paths."""
     scenarios = tuple(P.base_scenario(p, P.DESIGN[p], "mismatch", cfg) for p in P.DESIGN)
     return TuneConfig(scenarios=scenarios, params=search_space(name, cfg), randomize=RANDOMIZE,
-                      seeds=budget.seeds, heldout_seeds=budget.heldout_seeds,
+                      seeds=budget.seeds, first_seed=TRAIN_FIRST_SEED,
+                      heldout_seeds=budget.heldout_seeds,
                       sampler="tpe", trials=budget.trials, polish=budget.polish,
                       batch=budget.batch,
                       seed=budget.seed, cost=COST)
