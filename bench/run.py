@@ -24,9 +24,8 @@ from pathlib import Path
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE))
 
-import baseline  # noqa: E402
+import baseline  # noqa: E402  (this folder: Python puts a script's own folder first on the path)
 
 import bsrtrack as bt  # noqa: E402
 from bsrtrack.io import atomic_write_text  # noqa: E402

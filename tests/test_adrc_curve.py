@@ -7,8 +7,6 @@ where ADRC+ without them lost draws under random mismatch.
 
 import dataclasses
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -211,8 +209,7 @@ def test_python_driven_adrc_plus_equals_compiled_on_a_figure_eight():
 
 
 def test_kernels_match_plain_python_on_a_figure_eight():
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
-    import baseline
+    import baseline  # bench/baseline.py (pytest's pythonpath)
     sc = _figure_eight()
     res = simulate(sc, seed=4)
     states = np.array(baseline.simulate(sc, seed=4))

@@ -1,16 +1,12 @@
 """The kernels against an independent plain-Python implementation (bench/baseline.py)."""
 
-import sys
-from pathlib import Path
 
+import baseline  # bench/baseline.py, on pytest's pythonpath (pyproject.toml)
 import numpy as np
 import pytest
 
 from bsrtrack import list_scenarios, load_scenario, simulate
 from bsrtrack.controller import ADRCConfig
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
-import baseline  # noqa: E402
 
 
 @pytest.mark.parametrize("name", list_scenarios())

@@ -186,7 +186,7 @@ def test_textbook_eso_law_uses_the_previous_estimate_then_advances_with_this_inp
     assert not np.array_equal(f1["euler"], f1["textbook"])
 
 
-# Final-window e_d [m] of paper-straight-los, seed 0, from `python bench/eso_timing.py`
+# Final-window e_d [m] of paper-straight-los, seed 0, from `python studies/eso_timing.py`
 # (docs/paper-notes.md): the textbook order equals ZOH here to 1e-4 m, Euler lags 3 mm.
 @pytest.mark.parametrize("eso, ed_ss", [("zoh", 0.0870), ("euler", 0.0900), ("textbook", 0.0870)])
 def test_each_eso_timing_on_the_straight_line(eso, ed_ss):

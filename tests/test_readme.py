@@ -1,4 +1,5 @@
-"""The README stays true: its example scenario loads and converges, its Quick start has two commands."""
+"""The README and docs stay true: the example scenario of docs/scenarios.md loads and converges,
+the README's Quick start has two commands and the README is a front door (at most 200 lines)."""
 
 import re
 from pathlib import Path
@@ -6,10 +7,15 @@ from pathlib import Path
 from bsrtrack import load_scenario, simulate
 
 README = Path(__file__).resolve().parents[1] / "README.md"
+SCENARIOS = README.parent / "docs" / "scenarios.md"
 
 
-def test_readme_example_scenario_runs(tmp_path):
-    text = README.read_text(encoding="utf-8")
+def test_readme_is_a_front_door():
+    assert len(README.read_text(encoding="utf-8").splitlines()) <= 200
+
+
+def test_example_scenario_runs(tmp_path):
+    text = SCENARIOS.read_text(encoding="utf-8")
     block = re.search(r"```toml\n(name = \"my-robot\".*?)```", text, re.S).group(1)
     path = tmp_path / "my-robot.toml"
     path.write_text(block)

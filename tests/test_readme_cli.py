@@ -1,5 +1,5 @@
-"""The README's commands work as written: the Quick start twice in a row, and the
-Command line block top to bottom."""
+"""The documented commands work as written: the Quick start twice in a row, and the
+Command line block of docs/getting-started.md top to bottom."""
 
 import json
 import re
@@ -16,13 +16,14 @@ from bsrtrack.cli import build_parser
 from bsrtrack.experiments.reproduce import PRESETS
 
 README = Path(__file__).resolve().parents[1] / "README.md"
+GUIDE = README.parent / "docs" / "getting-started.md"
 #: Commands of the block that take more than a few seconds: parsed in the default
 #: suite, run as written under ``-m slow``.
 LONG = ("reproduce", "compare", "adrc-plus", "animate", "sweep", "tune", "protocol")
 
 
 def _cli_block():
-    text = README.read_text(encoding="utf-8")
+    text = GUIDE.read_text(encoding="utf-8")
     section = text.split("## Command line", 1)[1].split("\n## ", 1)[0]
     block = re.search(r"```bash\n(.*?)```", section, re.S).group(1)
     return [shlex.split(ln, comments=True) for ln in block.splitlines() if ln.strip()]

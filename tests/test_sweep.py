@@ -289,7 +289,7 @@ def test_readme_and_example_specs_load():
     root = Path(__file__).resolve().parents[1]
     example = plan_sweep(load_sweep_spec(root / "docs/examples/sweep-current-mass.toml"))
     assert (example.n_points, example.n_runs) == (42, 840)
-    text = (root / "README.md").read_text()
+    text = (root / "docs" / "sweeps-and-tuning.md").read_text()
     block = re.search(r"```toml\n(\[sweep\].*?)```", text, re.S).group(1)
     readme = plan_sweep(load_sweep_spec(tomllib.loads(block)))
     for k in example.values:

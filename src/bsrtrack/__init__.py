@@ -6,6 +6,7 @@ allocator (eq. 5-8), the three-ADRC tracking framework (eq. 9-18) and the
 closed-loop simulations of Section IV, on numba-compiled kernels.
 """
 
+from ._version import __version__
 from .baselines import PIDConfig, SMCConfig
 from .batch import BatchResult, simulate_batch
 from .checks import check_controller
@@ -16,8 +17,6 @@ from .results import ExperimentResults, load_results
 from .scenario import Scenario, list_scenarios, load_scenario
 from .simulation import SimulationResult, simulate
 from .thrusters import ThrusterParams
-
-__version__ = "0.1.0"
 
 __all__ = [
     "ADRCConfig", "ADRCController", "BatchResult", "PIDConfig", "SMCConfig", "check_controller", "BSRParams", "BsrtrackError", "ChannelGains",

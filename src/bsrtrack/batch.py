@@ -22,6 +22,7 @@ from .simulation import (
     run_status,
     scenario_vectors,
 )
+from .status import RunStatus
 
 __all__ = ["simulate_batch", "BatchResult", "KEEP"]
 
@@ -109,7 +110,7 @@ class BatchResult:
         self.metrics = metrics
         self.status = status
         self.message = message
-        self.success = status == "tracking"
+        self.success = status == RunStatus.TRACKING
         self.outcomes = outcomes
         self.traces = traces
         self.record_every = record_every
@@ -235,9 +236,9 @@ def simulate_batch(scenario, seeds, overrides=None, keep="metrics", *, decimate=
     metrics = {name: mets[:, j].copy() for j, name in enumerate(M.METRIC_NAMES)}
     # Same status and derived metrics as a single run (simulation.simulate).
     outcome = [run_status(outcomes[i], mets[i], scenario.simulation) for i in range(n)]
-    status = np.array([o[0] for o in outcome])
+    status = np.array([str(o[0]) for o in outcome])
     message = np.array([o[1] for o in outcome], dtype=object)
-    metrics["converged"] = status == "tracking"
+    metrics["converged"] = status == RunStatus.TRACKING
     metrics["duration"] = mets[:, M.M_STEPS_DONE] * scenario.simulation.period
     return BatchResult(scenario, seeds, metrics, status, message, recs if n_rec else None,
                        record_every, scenarios, outcomes)

@@ -16,6 +16,7 @@ import numpy as np
 from .errors import BsrtrackError
 from .scenario import Scenario, load_scenario
 from .simulation import simulate
+from .status import Outcome, RunStatus
 
 __all__ = ["check_controller", "controller_step_time", "ControllerCheckError"]
 
@@ -67,9 +68,9 @@ def check_controller(controller, scenario="paper-circle-los", duration=20.0, see
         raise ControllerCheckError(
             f"forces leave [{thr.f_min}, {thr.f_max}] N: range [{forces.min():.4g}, "
             f"{forces.max():.4g}] N")
-    if a.outcome == "controller_error":
+    if a.outcome == Outcome.CONTROLLER_ERROR.label:
         raise ControllerCheckError(f"the controller raised an error: {a.message}")
-    if a.status == "diverged":
+    if a.status == RunStatus.DIVERGED:
         raise ControllerCheckError(f"the closed loop diverged: {a.message}")
     if a.trace.shape != b.trace.shape or not np.array_equal(
             np.nan_to_num(a.trace, nan=1e300), np.nan_to_num(b.trace, nan=1e300)):

@@ -2,7 +2,7 @@
 sweep-report | tune | analyze | serve | sitl | log-report | replay``.
 
 Exit status: 0 when the run tracks, 3 when it finished but lost the path, 1
-when it diverged or failed (`EXIT_STATUS`), 2 for a user error (unknown
+when it diverged or failed (`bsrtrack.status.RunStatus.exit_code`), 2 for a user error (unknown
 scenario, malformed file, bad value, existing results), which prints one
 line and no traceback.
 """
@@ -14,11 +14,9 @@ import sys
 import time
 
 from .errors import BsrtrackError
+from .status import EXIT_USAGE, exit_code
 
-EXIT_USAGE = 2
 FORMATS = ("png", "pdf", "svg")  # bsrtrack.plots.FORMATS, without importing matplotlib
-#: Exit status of ``bsrtrack run`` by the run's status.
-EXIT_STATUS = {"tracking": 0, "lost": 3, "diverged": 1, "failed": 1}
 
 
 class _Parser(argparse.ArgumentParser):
@@ -78,7 +76,7 @@ def cmd_run(args):
     for k, v in res.summary().items():
         print(f"  {k:20s} {v}")
     print(f"wrote {_written(args.out, scenario.name)}")
-    return EXIT_STATUS[summary["status"]]
+    return exit_code(summary["status"])
 
 
 def _written(out, label):
@@ -122,7 +120,7 @@ def cmd_adrc_plus(args):
 
 
 def cmd_protocol(args):
-    from .experiments.protocol import run_from_args
+    from .experiments.protocol_cli import run_from_args
     return run_from_args(args, _progress, _compile_notice)
 
 
@@ -154,7 +152,7 @@ def cmd_analyze(args):
 def build_parser():
     p = _Parser(prog="bsrtrack", description="ADRC trajectory tracking for a biomimetic "
                                              "spherical underwater robot.")
-    from . import __version__
+    from ._version import __version__
     p.add_argument("--version", action="version", version=f"bsrtrack {__version__}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
@@ -195,7 +193,7 @@ def build_parser():
     s.set_defaults(fn=cmd_adrc_plus)
 
     s = sub.add_parser("protocol", help="distributions over random draws, design and held-out paths")
-    from .experiments.protocol import add_arguments
+    from .experiments.protocol_cli import add_arguments
     add_arguments(s)
     s.set_defaults(fn=cmd_protocol)
 

@@ -338,7 +338,7 @@ def provenance(kind, status, seeds=None, **extra):
     import numba
     import numpy
 
-    from . import __version__
+    from ._version import __version__
     return {
         "kind": kind,
         "status": status,

@@ -130,7 +130,15 @@ class SimulationConfig:
 
 @dataclass(frozen=True)
 class InitialState:
-    """Initial pose ``(x, y, psi)`` [m, m, rad] and body velocity ``(u, v, r)``."""
+    """Initial pose ``(x, y, psi)`` [m, m, rad] and body velocity ``(u, v, r)``.
+
+    Attributes
+    ----------
+    pose : tuple
+        ``(x, y, psi)`` at t = 0 [m, m, rad] (Section IV's start pose by default).
+    velocity : tuple
+        ``(u, v, r)`` at t = 0 [m/s, m/s, rad/s].
+    """
 
     pose: tuple = (-1.0, -2.0, math.pi / 4)
     velocity: tuple = (0.0, 0.0, 0.0)
@@ -150,6 +158,15 @@ class Scenario:
 
     ``model`` is what model-based controllers (SMC, NMPC) assume; None means
     the true ``plant``.  Set it to study model mismatch.
+
+    Attributes
+    ----------
+    name : str
+        A label for titles and default results folders (never a path).
+    description : str
+        One line shown by ``bsrtrack list``.
+    reading : str
+        Which reading of the paper the scenario uses, for reports.
     """
 
     name: str = "custom"

@@ -9,6 +9,7 @@ from .errors import ConfigError
 from .kernels import loop as L
 from .kernels import metrics as M
 from .scenario import Scenario
+from .status import RunStatus
 
 __all__ = ["simulate", "SimulationResult", "SUMMARY_KEYS", "STATUSES", "scenario_vectors",
            "run_status"]
@@ -20,7 +21,7 @@ SUMMARY_KEYS = ("ed_ss", "etheta_ss_mean", "etheta_ss_max", "surge_ss", "v_ref",
 #: What became of a run: finished within ``simulation.lost_distance`` of the
 #: reference over the steady window, finished farther, diverged (non-finite
 #: or absurd state), or failed (a controller or solver error).
-STATUSES = ("tracking", "lost", "diverged", "failed")
+STATUSES = tuple(RunStatus)
 
 
 def run_status(outcome, met, sim, error=None):
@@ -44,21 +45,21 @@ def run_status(outcome, met, sim, error=None):
         tol, window = sim.lost_distance, min(sim.steady_window, sim.duration)
         ed = met[M.M_ED_SS_MAX]
         if ed <= tol:
-            return "tracking", (f"tracking: e_d <= {ed:.4g} m over the final {window:g} s "
+            return RunStatus.TRACKING, (f"tracking: e_d <= {ed:.4g} m over the final {window:g} s "
                                 f"(lost_distance {tol:g} m)")
         shown = f"{ed:.4g}"
         if float(shown) <= tol:  # enough digits to show it is beyond lost_distance
             shown = f"{ed:.17g}"
-        return "lost", (f"lost: e_d up to {shown} m over the final {window:g} s "
+        return RunStatus.LOST, (f"lost: e_d up to {shown} m over the final {window:g} s "
                         f"(lost_distance {tol:g} m)")
     if outcome == L.OUTCOME_NONFINITE:
-        return "diverged", f"diverged at t = {t_end:.2f} s (non-finite state)"
+        return RunStatus.DIVERGED, f"diverged at t = {t_end:.2f} s (non-finite state)"
     if outcome == L.OUTCOME_OUT_OF_BOUNDS:
-        return "diverged", (f"diverged at t = {t_end:.2f} s (beyond simulation.diverge_distance"
+        return RunStatus.DIVERGED, (f"diverged at t = {t_end:.2f} s (beyond simulation.diverge_distance"
                             f" = {sim.diverge_distance:g} m from the reference or faster than "
                             f"simulation.diverge_speed = {sim.diverge_speed:g} m/s or rad/s)")
     step = int(met[M.M_STEPS_DONE])  # the failing step is the one after the last done
-    return "failed", f"controller failed at step {step}: {error or 'unknown controller type code'}"
+    return RunStatus.FAILED, f"controller failed at step {step}: {error or 'unknown controller type code'}"
 
 
 #: Peak memory of building the reference table (`reference_for`), per control
@@ -153,7 +154,7 @@ def metrics_dict(met, scenario, status):
     """Named metrics from the kernel's metric vector."""
     # Non-finite values (no steady window, no divergence) become None (JSON null).
     out = {name: float(v) if math.isfinite(v) else None for name, v in zip(M.METRIC_NAMES, met, strict=False)}
-    out["converged"] = status == "tracking"
+    out["converged"] = status == RunStatus.TRACKING
     out["duration"] = out["steps_done"] * scenario.simulation.period
     return out
 
@@ -198,7 +199,8 @@ class SimulationResult:
 
     def __init__(self, scenario, trace, metrics, status, message, outcome=None):
         if status not in STATUSES:
-            raise ValueError(f"status must be one of {STATUSES}, got {status!r}")
+            raise ValueError(f"status must be one of {', '.join(STATUSES)}, got {status!r}")
+        status = RunStatus(status)
         self.scenario = scenario
         self.trace = trace
         self.metrics = metrics
@@ -210,7 +212,7 @@ class SimulationResult:
     @property
     def success(self):
         """True when the run finished tracking (``status == "tracking"``)."""
-        return self.status == "tracking"
+        return self.status == RunStatus.TRACKING
 
     def __getitem__(self, name):
         try:

@@ -130,7 +130,8 @@ class Circle(_Trajectory):
 @dataclass(frozen=True)
 class FigureEight(_Trajectory):
     """Figure-eight (lemniscate of Gerono): ``x = cx + a sin(w t)``,
-    ``y = cy + (a/2) sin(2 w t)``; ``size`` is ``a`` [m], ``omega`` is ``w`` [rad/s]."""
+    ``y = cy + (a/2) sin(2 w t)``; ``center`` is ``(cx, cy)`` [m], ``size`` is ``a`` [m],
+    ``omega`` is ``w`` [rad/s]."""
 
     center: tuple = (0.0, 0.0)
     size: float = 1.5
@@ -189,7 +190,7 @@ def _spline(x, y, what):
 
 @dataclass(frozen=True)
 class Waypoints(_Trajectory):
-    """A smooth (C2 cubic spline) path through ``points`` [[x, y], ...] [m],
+    """A smooth (C2 cubic spline) path through ``points`` ``[[x, y], ...]`` [m],
     travelled at ``speed`` [m/s] with acceleration ``accel`` [m/s^2] at the
     start and the end (trapezoidal speed profile), then held at the last point.
 

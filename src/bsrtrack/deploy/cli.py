@@ -4,6 +4,7 @@ import json
 import sys
 
 from ..errors import BsrtrackError
+from ..status import StopReason, exit_code
 
 __all__ = ["add_commands"]
 
@@ -58,9 +59,7 @@ def cmd_serve(args):
                     time_scale=args.time_scale,
                     idle_stop=args.idle_stop, progress=_print, overwrite=args.overwrite)
     _write_json(args.summary, summary)
-    ok = summary["stopped"] in ("completed", "interrupted") or summary["stopped"].startswith(
-        "no pose for")
-    return 0 if ok else 1
+    return 0 if StopReason(summary["stopped"]).ok else 1
 
 
 def cmd_sitl(args):
@@ -86,8 +85,7 @@ def cmd_sitl(args):
     _write_json(args.summary, result)
     for k in ("ed_ss", "etheta_ss_mean", "surge_ss"):
         _print(f"  {k:20s} {result['metrics'][k]}")
-    from ..cli import EXIT_STATUS
-    return EXIT_STATUS[result["status"]]
+    return exit_code(result["status"])
 
 
 def cmd_log_report(args):

@@ -141,7 +141,7 @@ class LogWriter:
 
     def __init__(self, path, topics, overwrite=False):
         mcap = _import_mcap()
-        from .. import __version__
+        from .._version import __version__
         self.path = Path(path)
         if self.path.exists() and not overwrite:
             raise BsrtrackError(f"log {self.path} exists; pass --overwrite or choose another "

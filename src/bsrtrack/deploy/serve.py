@@ -8,6 +8,7 @@ at 1 Hz.  Every event and every reply goes to the MCAP log with its timing.
 
 import math
 
+from ..status import StopReason
 from .clock import Clock
 from .failsafe import FailsafeConfig, Supervisor
 from .link import (
@@ -77,7 +78,7 @@ def serve(scenario, link, *, log=None, config=None, start_on_command=False, star
         Summary: why it stopped, counts, deadline misses, compute and pose
         age percentiles [s], failsafe transitions.
     """
-    from .. import __version__
+    from .._version import __version__
     config = config or FailsafeConfig()
     _warm_up(scenario, config)
     clock = Clock(time_scale)
@@ -97,7 +98,7 @@ def serve(scenario, link, *, log=None, config=None, start_on_command=False, star
     rec = _Recorder(sup, writer)
     h = sup.h
     computes, ages = [], []
-    stop = "completed"
+    stop, stop_detail = StopReason.COMPLETED, ""
     try:
         conn = open_link(link, SERVE_ID)
         if progress:
@@ -131,14 +132,14 @@ def serve(scenario, link, *, log=None, config=None, start_on_command=False, star
                 expiry = sup.expiry()
             if (idle_stop is not None and sup.last_stamp is not None
                     and clock.wall(now - last_pose) > idle_stop):
-                stop = f"no pose for {idle_stop:g} s"
+                stop, stop_detail = StopReason.IDLE, f"no pose for {idle_stop:g} s"
                 break
             wake = min(next_tick, next_hb, expiry + 1e-6)
             wait_readable(conn, clock.wall(wake - clock.now()))
         for _ in range(3):  # the SITL stops at this; three in case of packet loss
             send_statustext(conn, DONE_TEXT, 6)
     except KeyboardInterrupt:
-        stop = "interrupted"
+        stop = StopReason.INTERRUPTED
     finally:
         if conn is not None:
             _report(conn, sup, writer, progress)
@@ -149,6 +150,7 @@ def serve(scenario, link, *, log=None, config=None, start_on_command=False, star
         if writer is not None:
             writer.close()
     summary = _summary(sup, stop, computes, ages)
+    summary["stopped_detail"] = stop_detail
     if progress:
         progress(f"serve: {stop}; {summary['replies']} replies, "
                  f"{summary['deadline_misses']} late ({summary['deadline_miss_rate']:.3%})")

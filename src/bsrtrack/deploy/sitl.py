@@ -33,6 +33,7 @@ from ..kernels.loop import OUTCOME_COMPLETED, RUNNING, advance_period, check_sta
 from ..kernels.outputs import N_CTRL_OUT, O_SCALE
 from ..kernels.thrust import F_STATIC
 from ..simulation import run_status, scenario_vectors
+from ..status import RunStatus
 from .clock import Clock
 from .link import (
     ROBOT_ID,
@@ -182,7 +183,7 @@ def run_sitl(scenario, link, *, faults=None, time_scale=1.0, reply_wait=0.005, l
         tracked), the run's metrics (those of ``simulate``, ``e_d`` against
         the reference started at the first pose delivered) and link statistics.
     """
-    from .. import __version__
+    from .._version import __version__
     faults = faults or Faults()
     if pose_message not in ("ATT_POS_MOCAP", "VISION_POSITION_ESTIMATE"):
         raise ConfigError(f"--pose-message must be ATT_POS_MOCAP or VISION_POSITION_ESTIMATE, "
@@ -340,7 +341,7 @@ def run_sitl(scenario, link, *, faults=None, time_scale=1.0, reply_wait=0.005, l
             writer.close()
     Km.metrics_finalize(acc, met, k_done, ss_start, h)
     if outcome == OUTCOME_COMPLETED and k_done < n_steps:
-        status, message = "failed", f"only {k_done} of {n_steps} periods tracked"
+        status, message = RunStatus.FAILED, f"only {k_done} of {n_steps} periods tracked"
     else:
         status, message = run_status(outcome, met, sim)
     metrics = {name: (float(val) if math.isfinite(val) else None)

@@ -20,6 +20,7 @@ from ..checks import controller_step_time
 from ..io import atomic_write_json, atomic_write_text, provenance, results_dir
 from ..model import BSRParams
 from ..scenario import load_scenario
+from ..status import finished
 
 PATHS = ("straight", "circle")
 LOST = 0.15  # [m] final-window e_d above which a run has lost the path
@@ -88,7 +89,7 @@ def run_ablation(seeds, progress=None, ticker=None):
             sc = load_scenario(base.format(p=p), overrides)
             row[p] = _summary(simulate_batch(sc, seeds, progress=None).metrics)
             mis = simulate_batch(sc, seeds, over, progress=None)
-            done = (mis.status == "tracking") | (mis.status == "lost")
+            done = finished(mis.status)
             lost = ~done | ~(mis.metrics["ed_ss"] <= LOST)
             row[p]["mismatch_lost"] = float(lost.mean())
             row[p]["mismatch_ed_max"] = float(np.nanmax(mis.metrics["ed_ss"]))

@@ -37,6 +37,7 @@ from ..scenario import (
     load_scenario,
 )
 from ..simulation import simulate
+from ..status import RunStatus, finished
 
 #: Metrics reported for every cell (names of SimulationResult.metrics).
 METRICS = ("ed_ss", "ed_ss_max", "ed_rmse", "iae", "itae", "etheta_max", "etheta_ss_max",
@@ -241,10 +242,10 @@ def _write_runs(out, cfg, results):
 def _rows(cfg, results):
     rows = []
     for (cname, tname, kname), (met, _, status) in results.items():
-        ok = ~np.isin(status, ("diverged", "failed"))  # the runs that finished
+        ok = finished(status)
         row = {"controller": cname, "scenario": tname, "condition": kname,
                "n_seeds": len(ok), "n_diverged": int((~ok).sum()),
-               "n_lost": int((np.asarray(status) == "lost").sum())}
+               "n_lost": int((np.asarray(status) == RunStatus.LOST).sum())}
         for m in METRICS:
             v = np.asarray(met.get(m, np.full(len(ok), np.nan)), dtype=float)
             v = v[~np.isnan(v)]

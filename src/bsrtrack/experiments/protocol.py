@@ -42,6 +42,7 @@ from ..errors import ConfigError
 from ..io import atomic_savefig, atomic_write_json, atomic_write_text, provenance, results_dir
 from ..model import BSRParams
 from ..scenario import load_scenario
+from ..status import finished
 from ..trajectories import Circle, FigureEight, Sinusoid, Straight, Waypoints, check_feasible
 
 LOST = 0.15  # [m] final-window mean e_d above which a run has lost the path
@@ -90,7 +91,7 @@ def controllers(tuned=True, nmpc=False, presets=None):
     """The compared controllers (name -> config).
 
     ``tuned``: the ``tuned-<name>`` presets of the equal-budget search
-    (`bsrtrack.experiments.tuning`) where they ship, or where ``presets``
+    (`bsrtrack.experiments.equal_budget`) where they ship, or where ``presets``
     (a folder of ``tuned-<name>.toml``) has them; else the hand-set values
     (the paper's framework in its LOS reading, ADRC+, the baselines' and the
     NMPC's defaults).  ``nmpc``: include the NMPC.
@@ -128,7 +129,7 @@ def check_paths(paths, duration=DURATION):
             raise ConfigError(f"path {name!r}: {msg}")
 
 
-DRAW_SEED = 12345  # the protocol's draws; tuning draws its own runs (experiments.tuning)
+DRAW_SEED = 12345  # the protocol's draws; tuning draws its own runs (experiments.equal_budget)
 
 
 def draws(n, seed=DRAW_SEED, lo=0.5, hi=1.5):
@@ -216,8 +217,7 @@ def current_split(results, feasible):
 
 def completed(status):
     """Runs that ended normally (status "tracking" or "lost"), not diverged or failed."""
-    status = np.asarray(status)
-    return (status == "tracking") | (status == "lost")
+    return finished(status)
 
 
 def distribution(ed, ok):
@@ -689,79 +689,3 @@ def _write_ablation(out, rows, paths, n):
                          f"{_fmt(v['max'])} | {100 * v['lost']:.0f}% | {_ms(v)} | "
                          f"{v['failures']}{of} |")
     atomic_write_text(out / "NMPC_ABLATION.md", "\n".join(lines) + "\n")
-
-
-def add_arguments(parser):
-    """Options of ``bsrtrack protocol``."""
-    parser.add_argument("--out", default="bsrtrack-results/protocol", help="output folder")
-    parser.add_argument("--draws", type=int, default=1000,
-                        help="draws per cell for the compiled controllers (default 1000)")
-    parser.add_argument("--nmpc-draws", type=int, default=100,
-                        help="NMPC draws on its target cells (30%% of them on held-out cells)")
-    parser.add_argument("--no-nmpc", action="store_true", help="skip the NMPC (no CasADi)")
-    group = parser.add_mutually_exclusive_group()
-    group.add_argument("--held-out-only", action="store_true", help="only the held-out paths")
-    group.add_argument("--design-only", action="store_true", help="only the design paths")
-    parser.add_argument("--nmpc-ablation", action="store_true",
-                        help="instead: the NMPC ingredients' ablation (--nmpc-draws per path)")
-    parser.add_argument("--nmpc-only", action="store_true",
-                        help="only the NMPC cells (to --merge into a run of the others)")
-    parser.add_argument("--merge", metavar="DIR",
-                        help="instead: add the cells of the run in DIR to the run in --out")
-    parser.add_argument("--seed", type=int, default=DRAW_SEED,
-                        help=f"seed of the draws (default {DRAW_SEED}; others re-check a result "
-                             "on draws nobody looked at)")
-    parser.add_argument("--tune", action="store_true",
-                        help="instead: tune every controller with one budget on the design "
-                             "paths (bsrtrack.experiments.tuning) and write tuned-*.toml to --out")
-    parser.add_argument("--trials", type=int, default=48,
-                        help="--tune: sampler trials per controller")
-    parser.add_argument("--polish", type=int, default=24,
-                        help="--tune: coordinate-search trials after them, per controller")
-    parser.add_argument("--tune-draws", type=int, default=24,
-                        help="--tune: runs per design path and trial")
-    parser.add_argument("--controllers", nargs="+", metavar="NAME",
-                        help="--tune: only these controllers (default: all)")
-    parser.add_argument("--presets", metavar="DIR",
-                        help="compare the tuned-<name>.toml presets in DIR (a --tune output) "
-                             "instead of the shipped ones")
-    parser.add_argument("--scheduler", metavar="ADDRESS",
-                        help="run on this Dask scheduler: the compiled cells, or with --tune the "
-                             "trials (default: this process; --tune: a local cluster)")
-    parser.add_argument("--workers", type=int, default=2, help="worker processes")
-    parser.add_argument("--overwrite", action="store_true", help="replace earlier results in --out")
-
-
-def run_from_args(args, progress=print, notice=None):
-    """``bsrtrack protocol``: validate the options, run, return the exit status."""
-    for name in ("draws", "workers"):
-        if getattr(args, name) < 1:
-            raise ConfigError(f"--{name} must be >= 1, got {getattr(args, name)}")
-    if args.nmpc_draws < 0:
-        raise ConfigError(f"--nmpc-draws must be >= 0, got {args.nmpc_draws}")
-    if args.presets and not Path(args.presets).is_dir():
-        raise ConfigError(f"--presets {args.presets}: no such folder (a bsrtrack protocol --tune "
-                          "output)")
-    if notice:
-        notice()
-    if args.tune:
-        from .tuning import Budget, tune_all
-        for name, least in (("trials", 1), ("tune_draws", 1), ("polish", 0)):
-            if getattr(args, name) < least:
-                raise ConfigError(f"--{name.replace('_', '-')} must be >= {least}, "
-                                  f"got {getattr(args, name)}")
-        budget = Budget(trials=args.trials, polish=args.polish, seeds=args.tune_draws,
-                        heldout_seeds=args.tune_draws)
-        tune_all(args.out, budget, args.controllers, args.scheduler, args.workers, progress=progress)
-        return 0
-    if args.merge:
-        merge(args.out, args.merge, progress)
-        return 0
-    if args.nmpc_ablation:
-        nmpc_ablation(args.out, max(args.nmpc_draws, 1), args.workers, progress, args.overwrite)
-        return 0
-    paths = "held-out" if args.held_out_only else ("design" if args.design_only else "all")
-    evaluate(args.out, args.draws, args.nmpc_draws, not args.no_nmpc, paths, args.overwrite,
-             progress, args.workers, compiled=not args.nmpc_only, presets=args.presets,
-             scheduler=args.scheduler, draw_seed=args.seed)
-    return 0

@@ -13,9 +13,9 @@ import statistics
 import time
 from datetime import UTC, datetime
 
-from .. import __version__
 from .._procs import process_pool
 from .._progress import bar, compile_notice, note
+from .._version import __version__
 from ..io import atomic_write_json, atomic_write_text, provenance, results_dir
 from ..results import write_run
 from ..scenario import load_scenario

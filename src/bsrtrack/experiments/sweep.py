@@ -541,7 +541,7 @@ def run_sweep(spec, out, *, scheduler=None, workers=None, client=None, resume=Fa
         _execute(out, plan, todo, runs_done, (scheduler, workers, dashboard, client), threads,
                  progress, existing)
     elapsed = time.perf_counter() - t0
-    print(f"sweep: {plan.n_runs} runs in {out / 'runs'} ({elapsed:.1f} s this session)",
+    print(f"sweep: {plan.n_runs} runs in {out / 'runs'} ({elapsed:.1f} s in this invocation)",
           file=sys.stderr, flush=True)
     if report:
         from .sweep_report import sweep_report

@@ -17,6 +17,7 @@ import numpy as np
 
 from ..errors import BsrtrackError
 from ..io import atomic_savefig, atomic_write_text
+from ..status import RunStatus
 
 __all__ = ["sweep_report", "load_runs", "lost_mask"]
 
@@ -38,7 +39,7 @@ def load_runs(out):
 def lost_mask(df):
     """True for runs that are not tracking the path."""
     if "status" in df:
-        return (df["status"] != "tracking").to_numpy()
+        return (df["status"] != RunStatus.TRACKING).to_numpy()
     return ~(df["success"].to_numpy(bool) & df["converged"].to_numpy(bool))
 
 

@@ -44,6 +44,7 @@ import numpy as np
 
 from ..errors import BsrtrackError, ConfigError
 from ..scenario import Scenario, _read_toml, load_scenario
+from ..status import RunStatus
 
 __all__ = ["Param", "Cost", "TuneConfig", "TuneResult", "tune", "evaluate", "load_tune_config",
            "bandwidth_gains", "expand_params", "cost_of", "SAMPLERS", "STATISTICS", "ACROSS"]
@@ -317,7 +318,7 @@ def _run_set(cfg, which):
 def _lost(batch):
     status = getattr(batch, "status", None)
     if status is not None:
-        return np.asarray(status) != "tracking"
+        return np.asarray(status) != RunStatus.TRACKING
     return ~(np.asarray(batch.success, bool) & np.asarray(batch.metrics["converged"], bool))
 
 
@@ -728,7 +729,7 @@ def _write_outputs(out, cfg, study, res, plots, elapsed):
           + (", geometric mean over scenarios" if cfg.cost.across == "geometric" else "")
           + f" of {cfg.cost.metric}, lost runs count {cfg.cost.lost_value}, + {cfg.cost.lost} x "
           f"fraction lost, + {cfg.cost.effort} x effort, + {cfg.cost.saturation} x saturated "
-          f"fraction. {elapsed:.0f} s this session.", "",
+          f"fraction. {elapsed:.0f} s in this invocation.", "",
           "| parameter | best |", "|---|---|"]
     md += [f"| {k} | {v:.6g} |" for k, v in res.best_params.items()]
     md += ["", f"Held-out ({cfg.heldout_seeds} seeds per scenario from "

@@ -15,6 +15,7 @@ from ..kernels.envstep import OBS_NAMES
 from ..kernels.loop import SP_SS_START
 from ..scenario import Scenario, load_scenario
 from ..simulation import metrics_dict, run_status, scenario_vectors
+from ..status import RunStatus
 
 __all__ = ["TrackEnv", "OBS_NAMES", "ACTIONS"]
 
@@ -215,7 +216,7 @@ class TrackEnv(gymnasium.Env):
                                 int(self._s.v.sim[SP_SS_START]), self._h)
             code = int(W[0, KE.E_CODE])
             if code == KE.OUTCOME_LOST:
-                status, message = "lost", (f"lost: farther than lost_distance = "
+                status, message = RunStatus.LOST, (f"lost: farther than lost_distance = "
                                            f"{self._s.ep[KE.EP_LOST]:g} m at t = {k * self._h:.2f} s")
             else:
                 if term:

@@ -1,4 +1,4 @@
-"""The README's Gymnasium and python-control snippets run and say what they compute."""
+"""The Gymnasium and python-control snippets of docs/interop.md run and say what they compute."""
 
 import re
 from pathlib import Path
@@ -10,8 +10,7 @@ README = Path(__file__).resolve().parents[1] / "README.md"
 
 
 def _blocks():
-    text = README.read_text(encoding="utf-8")
-    section = text.split("## Gymnasium, python-control and loop analysis", 1)[1].split("\n## ", 1)[0]
+    section = (README.parent / "docs" / "interop.md").read_text(encoding="utf-8")
     return re.findall(r"```python\n(.*?)```", section, re.S)
 
 

@@ -36,7 +36,7 @@ took the straight line's p99 to 27.8 mm.  It keeps its hand-set 0.1 m/s.
 Nor is ``hold_radius`` (station keeping at a reference at rest): no design
 path stops, so the cost does not depend on it; it keeps its hand-set
 0.015 m, chosen on two splines that are in neither set
-(``bench/adrc_hold_radius.py``).
+(``studies/adrc_hold_radius.py``).
 
 The polish (24 trials after TPE's 48, `bsrtrack.experiments.tune.polish_point`)
 is there because TPE stalls in ADRC+'s 11 dimensions: with training seeds
@@ -167,7 +167,7 @@ def preset_scenario(name, overrides, note):
     data["name"] = f"tuned-{name}"
     data["description"] = f"{name}, tuned by the equal-budget search on the design paths ({note})."
     data["reading"] = ("as-printed plant and thrusters; controller from "
-                       "bsrtrack.experiments.tuning (bsrtrack protocol --tune)")
+                       "bsrtrack.experiments.equal_budget (bsrtrack protocol --tune)")
     return scenario_from_dict(data)
 
 

@@ -7,7 +7,7 @@ protocol's draws (``P.draws(n)``, seed 12345), three times: with
 with the acceleration feed-forward only, and with the shipped defaults
 (both), and prints one Markdown table: median / p99 / max [mm]
 and the fraction of draws lost.  Usage:
-``python bench/adrc_curve_table.py [n_draws]`` (1000: about 12 minutes on 2 cores).
+``python studies/adrc_curve_table.py [n_draws]`` (1000: about 12 minutes on 2 cores).
 """
 
 import dataclasses

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from bsrtrack.errors import ConfigError
+from bsrtrack.experiments import equal_budget as T
 from bsrtrack.experiments import protocol as P
-from bsrtrack.experiments import tuning as T
 from bsrtrack.experiments.tune import _draws, expand_params, load_tune_config
 from bsrtrack.scenario import load_scenario
 

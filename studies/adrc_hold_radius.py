@@ -1,6 +1,6 @@
 """ADRC+ station keeping: the hold radius on splines that are in neither protocol set.
 
-    python bench/adrc_hold_radius.py [N] [R ...]
+    python studies/adrc_hold_radius.py [N] [R ...]
 
 The protocol's splines end after about a minute, so their final window is
 station keeping at the last waypoint.  This runs two other splines (random

@@ -1,6 +1,6 @@
 """The three ESO timings on the paper presets: final-window e_d and surge speed.
 
-    python bench/eso_timing.py
+    python studies/eso_timing.py
 
 For each shipped paper preset (seed 0, 150 s) and each ``controller.eso``
 ("zoh", "euler", "textbook"), prints the mean distance error over the final

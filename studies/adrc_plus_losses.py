@@ -7,7 +7,7 @@ lost draws, the quantities of the mechanism over the final 60 s: allocator
 saturation, yaw moment asked and delivered, the Munk moment -(m22 - m11) u v,
 surge speed against the reference, yaw rate against the rate the circle needs,
 and the yaw ESO's disturbance estimate.  Then the same draws with the shaping
-on.  Usage: ``python bench/adrc_plus_losses.py [n_draws]``.
+on.  Usage: ``python studies/adrc_plus_losses.py [n_draws]``.
 """
 
 import sys

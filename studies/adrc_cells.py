@@ -1,6 +1,6 @@
 """ADRC+ (tuned preset) on every design and held-out cell of the protocol.
 
-    python bench/adrc_cells.py [N] [field=value ...]
+    python studies/adrc_cells.py [N] [field=value ...]
 
 N draws (default 200; seed 12345, the protocol's ``draws(N)``) per cell, for
 every condition of the protocol (``protocol.cells``); ``field=value``

@@ -15,7 +15,7 @@ before them), then prints
   time the allocator saturates, the surge speed, the yaw ESO's disturbance;
 
 and the same draws with the shipped defaults.  Usage:
-``python bench/adrc_curve_losses.py [path] [n_draws]``.
+``python studies/adrc_curve_losses.py [path] [n_draws]``.
 """
 
 import dataclasses

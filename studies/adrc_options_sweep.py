@@ -1,6 +1,6 @@
 """ADRC+ option variants on chosen protocol cells: median / p99 [mm] and lost.
 
-``python bench/adrc_options_sweep.py N VARIANTS [PATHS] [CONDITIONS]``: the
+``python studies/adrc_options_sweep.py N VARIANTS [PATHS] [CONDITIONS]``: the
 protocol's ADRC+ (tuned preset) with each variant's fields replaced (a JSON
 list of objects, e.g. ``'[{"yaw_brake": 0.2}, {"yaw_brake": 0.3}]'``) on
 the paths (comma-separated, default the design set's curved paths) and
