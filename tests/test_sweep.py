@@ -114,10 +114,12 @@ def test_sampled_points_are_deterministic_from_the_spec_seed(sampler):
     ({"vary": {"plant.m11": [-1.0, 4.0]}}, 'sweep.vary."plant.m11": '),
     ({"vary": {"plant.m11": {"low": 1.0, "high": 2.0}}}, "needs num = N"),
     ({"vary": {"simulation.duration": [10.0, 20.0]}}, 'sweep.vary."simulation.duration": '),
-    ({"sampler": "halton"}, "sweep.sampler: must be one of grid, random, sobol, latin"),
+    ({"sampler": "halton"}, "sweep.sampler must be one of 'grid', 'random', 'sobol', 'latin'"),
     ({"points": 10}, "sweep.points: applies to random"),
-    ({"seeds": 0}, "sweep.seeds: must be an integer >= 1"),
-    ({"colour": 1}, "sweep.colour: unknown key"),
+    ({"seeds": 0}, "sweep.seeds must be an integer from 1 to"),
+    ({"seeds": 2.5}, "sweep.seeds must be an integer, got 2.5"),
+    ({"colour": 1}, "unknown key sweep.colour; valid keys of sweep: chunk, first_seed,"),
+    ({"set": "plant.m11=2"}, "sweep.set must be a list of strings"),
     ({"vary": {"initial.pose": [[0.0, 0.0]]}}, "each value must be a list of 3 numbers"),
 ])
 def test_spec_mistakes_are_one_line_naming_the_key(sweep, message):
@@ -130,7 +132,7 @@ def test_cli_spec_mistake_exits_2(tmp_path, capsys):
     spec = write_spec(tmp_path / "s.toml", seeds=-1)
     assert main(["sweep", str(spec), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err.strip()
-    assert err.count("\n") == 0 and "sweep.seeds: must be an integer >= 1" in err
+    assert err.count("\n") == 0 and "sweep.seeds must be an integer from 1 to" in err
 
 
 # --- running on a local cluster ------------------------------------------------------

@@ -141,7 +141,10 @@ def test_geometric_cost_is_the_geometric_mean_of_the_scenarios_costs(tmp_path):
     ("trials = 4", "trials = 0", "tune.trials must be an integer >= 1"),
     ("seed = 5", "seed = 5\nheldout_first_seed = 1",
      "held-out seeds 1..4 overlap the training seeds 0..2"),
-    ("seed = 5", "seed = 5\ncolour = 3", "tune.colour: unknown key"),
+    ("seed = 5", "seed = 5\ncolour = 3", "unknown key tune.colour; valid keys of tune: batch,"),
+    ("trials = 4", "trials = 4.5", "tune.trials must be an integer, got 4.5"),
+    ("level = 0.75", "level = 0.75\nbogus = 1", "unknown key tune.cost.bogus; valid keys of "
+     "tune.cost: across,"),
     ("level = 0.75", "level = 1.5", "tune.cost.level must be in (0, 1)"),
     ('"plant.m11" = { scale = [0.8, 1.2] }', '"plant.m11" = { scale = 2 }',
      "tune.randomize.plant.m11 must be"),

@@ -14,12 +14,18 @@ __all__ = ["bar", "callback", "note"]
 DELAY = 2.0  # [s]: show a bar only for work that takes longer
 
 
-def bar(total=None, desc="", unit="it", iterable=None, leave=True):
-    """A tqdm bar on stderr, shown once the work has lasted ``DELAY`` s."""
+def bar(total=None, desc="", unit="it", iterable=None, leave=True, initial=0, quiet=False):
+    """A tqdm bar on stderr, shown once the work has lasted ``DELAY`` s.
+
+    ``quiet`` turns it off; otherwise tqdm's own settings apply
+    (``TQDM_DISABLE=1`` hides it): ``disable`` is never passed as False.
+    """
     from tqdm import tqdm
     tty = hasattr(sys.stderr, "isatty") and sys.stderr.isatty()
+    extra = {"disable": True} if quiet else {}
     return tqdm(iterable, total=total, desc=desc, unit=unit, file=sys.stderr, delay=DELAY,
-                mininterval=0.5 if tty else 10.0, leave=leave, dynamic_ncols=True)
+                mininterval=0.5 if tty else 10.0, leave=leave, dynamic_ncols=True,
+                initial=initial, **extra)
 
 
 @contextlib.contextmanager

@@ -11,7 +11,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ._validate import choice, nonnegative, positive
-from .controller import YAW_MODES, CompiledController
+from .contract import CompiledController
+from .controller import YAW_MODES
 from .kernels import controllers as KC
 from .kernels import pid as P
 from .kernels import smc as S

@@ -151,6 +151,29 @@ class _Lock:
             self.fd = None
 
 
+@contextlib.contextmanager
+def writer_lock(folder):
+    """Hold the writer's lock of a folder written in place (a resumable sweep or tune).
+
+    The same lock as `results_dir` (``.NAME.lock`` beside the folder, released
+    when the holder dies): a second writer is refused with one line naming the
+    holder's pid, instead of both running to the end and removing each other's
+    temporary files.
+    """
+    target = Path(folder).absolute()
+    with _user_os_errors(target):
+        target.parent.mkdir(parents=True, exist_ok=True)
+        lock = _Lock(target)
+        holder = lock.acquire()
+    if holder is not None:
+        raise BsrtrackError(f"another bsrtrack process (pid {holder}) is writing {folder}; "
+                            "wait for it to finish or choose another --out")
+    try:
+        yield target
+    finally:
+        lock.release()
+
+
 def _check_target(target, overwrite):
     if target.exists() and not target.is_dir():
         raise BsrtrackError(f"--out {target} is a file; give a folder")

@@ -48,7 +48,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._validate import choice, fail, integer, nonnegative, positive
-from .controller import CompiledController
+from .contract import CompiledController
 from .errors import BsrtrackError, ConfigError, InputError
 from .kernels import controllers as KC
 from .kernels import nmpc as KN
@@ -485,7 +485,7 @@ class CompiledNMPC(CompiledController):
     `step` is the time of the reference).  Attributes: ``solves``,
     ``failed_solves``, ``status`` (QP status of the last solve,
     ``bsrtrack.kernels.qp.QP_STATUS_NAMES``; -1 for a non-finite plan), and
-    those of `bsrtrack.controller.CompiledController`.
+    those of `bsrtrack.contract.CompiledController`.
     """
 
     def __init__(self, config, thrusters=None, period=0.02, model=None, trajectory=None):

@@ -12,9 +12,7 @@ keys and bad values raise `ConfigError` naming the key.
 
 import copy
 import dataclasses
-import functools
 import math
-import tomllib
 import typing
 from dataclasses import dataclass, field
 from importlib import resources
@@ -25,6 +23,7 @@ import numpy as np
 from ._validate import fail, finite, integer, length, positive, show
 from .baselines import PIDConfig, SMCConfig
 from .camera import Camera, check_camera_rate
+from .config import MAX_SEED, build, coerce, parse_value, read_toml, schema
 from .controller import ADRCConfig, ADRCPlusConfig
 from .disturbances import Disturbance, ForceEvent
 from .errors import ConfigError
@@ -50,7 +49,6 @@ __all__ = ["Scenario", "SimulationConfig", "InitialState", "load_scenario",
 #: and int64 arithmetic (and a run's work finite).
 MAX_SUBSTEPS = 10_000
 MAX_STEPS = 2**31 - 1
-MAX_SEED = 2**63 - 1
 #: Longest scenario name (a label in titles and default folder names).
 MAX_NAME = 100
 
@@ -228,110 +226,27 @@ def _plain(obj):
 
 # --- building dataclasses from dicts, with errors that name the key ---------
 
-def _number(value, path, what):
-    try:
-        return float(value)
-    except OverflowError:
-        raise ConfigError(f"{path} must be {what} within +-1.8e308, got {show(value)}") from None
+# The validator itself is `bsrtrack.config`; scenarios add their tagged tables.
+_coerce, _schema = coerce, schema
 
 
-def _coerce(value, tp, path):
-    """``value`` as type ``tp`` for key ``path``, or ConfigError naming the key.
-
-    The one place where TOML values, ``--set`` overrides and
-    `simulate_batch` overrides (numpy scalars and rows included) are given
-    their type: ``"false"`` is not a boolean, 2.7 is not an integer.  An
-    integer field takes an integral float (``2.0``); nothing else is rounded.
-    """
-    if isinstance(value, np.ndarray):
-        value = value.tolist()
-    elif isinstance(value, np.generic):
-        value = value.item()
-    args = () if tp in (float, int, str, bool, tuple) else typing.get_args(tp)
-    if type(None) in args:  # ``float | None``: None means "derived" (documented per field)
-        if value is None:
-            return None
-        tp = next(a for a in args if a is not type(None))
-    if tp is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"{path} must be a number, got {show(value)}")
-        return _number(value, path, "a number")
-    if tp is int:
-        if isinstance(value, float) and value.is_integer():
-            value = int(value)
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{path} must be an integer, got {show(value)}")
-        return value
-    if tp is str:
-        if not isinstance(value, str):
-            raise ConfigError(f"{path} must be a string, got {show(value)}")
-        return value
-    if tp is bool:
-        if not isinstance(value, bool):
-            raise ConfigError(f"{path} must be true or false, got {show(value)}")
-        return value
-    if tp is tuple:
-        def numbers(v):
-            if isinstance(v, (np.ndarray, np.generic)):  # numpy inside a list (batch rows)
-                v = v.tolist()
-            if isinstance(v, (list, tuple)):
-                return tuple(numbers(x) for x in v)
-            if isinstance(v, bool) or not isinstance(v, (int, float)):
-                raise ConfigError(f"{path} must be a list of numbers, got {show(value)}")
-            return _number(v, path, "a list of numbers")
-        if not isinstance(value, (list, tuple)):
-            raise ConfigError(f"{path} must be a list of numbers, got {show(value)}")
-        return numbers(value)
-    raise TypeError(tp)
-
-
-@functools.cache
-def _schema(cls):
-    """Type hints and public init fields of a dataclass (cached: batches build many)."""
-    fields = {f.name for f in dataclasses.fields(cls) if f.init and not f.name.startswith("_")}
-    return typing.get_type_hints(cls), fields
+def _special(cls, name, value, key):
+    """The scenario's fields that need more than their type (`bsrtrack.config.build`)."""
+    if cls is Scenario and name == "trajectory":
+        return _build_trajectory(value, key)
+    if cls is Scenario and name == "controller":
+        return _build_controller(value, key)
+    if cls is Scenario and name == "model":
+        return _build(BSRParams, value, key)
+    if cls is Disturbance and name == "events":
+        if not isinstance(value, list):
+            raise ConfigError(f"{key} must be an array of tables ([[{key}]])")
+        return tuple(_build(ForceEvent, v, f"{key}[{i}]") for i, v in enumerate(value))
+    return NotImplemented
 
 
 def _build(cls, data, path):
-    if type(data) is cls:
-        return data  # already built and validated (`ScenarioEditor`)
-    if not isinstance(data, dict):
-        raise ConfigError(f"{path or 'scenario'} must be a table, got {show(data)}")
-    hints, fields = _schema(cls)
-    unknown = sorted(set(data) - fields, key=str)
-    if unknown:
-        raise ConfigError(
-            f"unknown key {(path + '.' if path else '') + str(unknown[0])}; "
-            f"valid keys{' of ' + path if path else ''}: {', '.join(sorted(fields))}")
-    kwargs = {}
-    for name, value in data.items():
-        key = f"{path}.{name}" if path else name
-        tp = hints[name]
-        if dataclasses.is_dataclass(value) and not isinstance(value, type):
-            kwargs[name] = value  # an already validated section (`with_values`)
-        elif cls is Scenario and name == "trajectory":
-            kwargs[name] = _build_trajectory(value, key)
-        elif cls is Scenario and name == "controller":
-            kwargs[name] = _build_controller(value, key)
-        elif cls is Scenario and name == "model":
-            kwargs[name] = _build(BSRParams, value, key)
-        elif cls is Disturbance and name == "events":
-            if not isinstance(value, list):
-                raise ConfigError(f"{key} must be an array of tables ([[{key}]])")
-            kwargs[name] = tuple(_build(ForceEvent, v, f"{key}[{i}]") for i, v in enumerate(value))
-        elif dataclasses.is_dataclass(tp):
-            kwargs[name] = _build(tp, value, key)
-        else:
-            kwargs[name] = _coerce(value, tp, key)
-    try:
-        return cls(**kwargs)
-    except ConfigError as exc:
-        # Name the section as it is spelt in the file.
-        msg = str(exc)
-        prefix = cls.__name__ + "."
-        if path and msg.startswith(prefix):
-            msg = f"{path}.{msg[len(prefix):]}"
-        raise ConfigError(msg) from None
+    return build(cls, data, path, _special)
 
 
 def _build_tagged(data, path, tag, registry, default):
@@ -375,20 +290,7 @@ def list_scenarios():
     return sorted(p.name[:-5] for p in _builtin_dir().iterdir() if p.name.endswith(".toml"))
 
 
-def _read_toml(text, source):
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{source}: malformed TOML: {exc}") from None
-
-
-def _parse_value(text):
-    """An override value: TOML syntax (numbers, strings, lists, booleans),
-    or a bare word taken as a string."""
-    try:
-        return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
-        return text
+_read_toml, _parse_value = read_toml, parse_value
 
 
 def _set_key(data, key, value, copy_path=False):

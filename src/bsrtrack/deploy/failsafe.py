@@ -54,9 +54,8 @@ import numpy as np
 
 from .._validate import choice, nonnegative, positive
 from ..errors import ConfigError
-from ..kernels.controllers import TYPE_ADRC, controller_diag
+from ..kernels.controllers import controller_diag
 from ..kernels.outputs import DIAG_NAMES, O_DIAG, O_PSI_D
-from ..kernels.tracking import SX, SY, SYAW, V2, Z2
 
 __all__ = ["CAUSES", "FailsafeConfig", "Supervisor", "Reply", "Transition"]
 
@@ -436,20 +435,16 @@ class Supervisor:
         return tuple(float(tc @ (c - c.mean()) / den) for c in (a[:, 1], a[:, 2], psi))
 
     def _seed_rates(self):
-        """Start the ADRC's ESO and TD rates at the robot's velocity (bumpless recovery).
+        """Start the controller's observer rates at the robot's velocity (bumpless recovery).
 
-        The ESOs' rate estimates are the world-frame velocity and the yaw
-        rate; the X/Y TDs start at the pose (``td_init = "measured"``) with
-        the same rate.  Other controllers keep their own reset.
+        `bsrtrack.contract.CompiledController.seed_rates`: the ADRC's ESOs and
+        X/Y TDs (``td_init = "measured"``) take the fitted world-frame velocity
+        and yaw rate; other controllers keep their own reset.
         """
-        ctrl = self.controller
-        params = getattr(ctrl, "params", None)
-        if params is None or int(params[0]) != TYPE_ADRC or not self.started:
+        seed = getattr(self.controller, "seed_rates", None)
+        if seed is None or not self.started:
             return
-        vx, vy, r = self.velocity()
-        st = ctrl.state
-        st[SX + Z2], st[SY + Z2], st[SYAW + Z2] = vx, vy, r
-        st[SX + V2], st[SY + V2] = vx, vy
+        seed(*self.velocity())
 
     def _internals(self):
         ctrl = self.controller

@@ -26,13 +26,14 @@ import numpy as np
 
 from .._procs import process_pool
 from .._progress import bar, compile_notice, note
+from .._validate import integer, positive
 from ..checks import controller_step_time
+from ..config import build, read_toml, read_toml_file
 from ..errors import ConfigError
 from ..io import atomic_savefig, atomic_write_json, atomic_write_text, provenance, results_dir
 from ..scenario import (
     _build_controller,
     _build_trajectory,
-    _read_toml,
     apply_overrides,
     load_scenario,
 )
@@ -43,7 +44,58 @@ from ..status import RunStatus, finished
 METRICS = ("ed_ss", "ed_ss_max", "ed_rmse", "iae", "itae", "etheta_max", "etheta_ss_max",
            "settling_time", "effort", "smoothness", "saturated_fraction", "compute_us_per_step")
 
-_ALLOWED = {"compare", "controllers", "trajectories", "conditions"}
+
+
+@dataclasses.dataclass(frozen=True)
+class CompareTable:
+    """The ``[compare]`` table of a comparison file.
+
+    Attributes
+    ----------
+    base : str
+        The scenario every cell starts from (plant, thrusters, camera, ...).
+    seeds : int
+        Seeds per cell.
+    duration : float
+        Simulated time of every run [s].
+    steady_window : float
+        Final part of a run the ``*_ss`` metrics average over [s].
+    decimate : int
+        Trace rows kept: every ``decimate``-th period.
+    """
+
+    base: str = "paper-straight-los"
+    seeds: int = 20
+    duration: float = 80.0
+    steady_window: float = 20.0
+    decimate: int = 10
+
+    def __post_init__(self):
+        integer(self, "seeds", 1, 10**9)
+        integer(self, "decimate", 1, 10**9)
+        positive(self, "duration", "steady_window")
+
+
+@dataclasses.dataclass(frozen=True)
+class CompareFile:
+    """A comparison file: ``[compare]`` and the named ``[controllers.NAME]``,
+    ``[trajectories.NAME]`` and ``[conditions.NAME]`` tables.
+
+    Attributes
+    ----------
+    compare : CompareTable
+    controllers : dict
+        Name -> a ``[controller]`` table of a scenario (with ``type``).
+    trajectories : dict
+        Name -> a ``[trajectory]`` table (with ``kind``), optionally ``initial`` (a pose).
+    conditions : dict
+        Name -> ``{ set = ["KEY=VALUE", ...] }``.
+    """
+
+    compare: CompareTable = dataclasses.field(default_factory=CompareTable)
+    controllers: dict = dataclasses.field(default_factory=dict)
+    trajectories: dict = dataclasses.field(default_factory=dict)
+    conditions: dict = dataclasses.field(default_factory=dict)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -69,28 +121,17 @@ def default_config_path():
 def load_compare_config(path=None):
     """Parse and validate a comparison TOML file (the default if None)."""
     source = str(path) if path else "compare_default.toml"
-    if path and not Path(path).is_file():
-        raise ConfigError(f"comparison file {str(path)!r} does not exist")
-    try:
-        text = (Path(path) if path else default_config_path()).read_text(encoding="utf-8")
-    except UnicodeDecodeError as exc:
-        raise ConfigError(f"comparison file {source!r} is not UTF-8 text (byte {exc.start})") \
-            from None
-    data = _read_toml(text, source)
-    unknown = set(data) - _ALLOWED
-    if unknown:
-        raise ConfigError(f"{source}: unknown section {sorted(unknown)[0]!r}; "
-                          f"valid: {', '.join(sorted(_ALLOWED))}")
-    c = data.get("compare", {})
+    if path:
+        data = read_toml_file(path, "comparison file")
+        text = Path(path).read_text(encoding="utf-8-sig")
+    else:
+        text = default_config_path().read_text(encoding="utf-8")
+        data = read_toml(text, source)
+    spec = build(CompareFile, data, "")
     for key in ("controllers", "trajectories", "conditions"):
-        if not data.get(key):
+        if not getattr(spec, key):
             raise ConfigError(f"{source}: needs at least one entry in [{key}.NAME]")
-    extra = set(c) - {"base", "seeds", "duration", "steady_window", "decimate"}
-    if extra:
-        raise ConfigError(f"{source}: unknown key compare.{sorted(extra)[0]}")
-    seeds = c.get("seeds", 20)
-    if not isinstance(seeds, int) or seeds < 1:
-        raise ConfigError(f"compare.seeds must be an integer >= 1, got {seeds!r}")
+    c = spec.compare
     controllers = {}
     for name, table in data["controllers"].items():
         controllers[name] = _build_controller(table, f"controllers.{name}")
@@ -106,10 +147,9 @@ def load_compare_config(path=None):
         if not isinstance(sets, list) or not all(isinstance(s, str) for s in sets):
             raise ConfigError(f"conditions.{name}.set must be a list of 'KEY=VALUE' strings")
         conditions[name] = sets
-    cfg = CompareConfig(base=c.get("base", "paper-straight-los"), seeds=seeds,
-                        duration=float(c.get("duration", 80.0)),
-                        steady_window=float(c.get("steady_window", 20.0)),
-                        decimate=int(c.get("decimate", 10)), controllers=controllers,
+    cfg = CompareConfig(base=c.base, seeds=c.seeds, duration=c.duration,
+                        steady_window=c.steady_window, decimate=c.decimate,
+                        controllers=controllers,
                         trajectories=trajectories, conditions=conditions, source=text)
     for tname in trajectories:  # every cell must build
         for cond in conditions:

@@ -40,15 +40,16 @@ from pathlib import Path
 
 import numpy as np
 
+from .._validate import choice, integer
+from ..config import MAX_SEED, build, read_toml_file
 from ..errors import BsrtrackError, ConfigError
-from ..scenario import _read_toml, load_scenario
+from ..io import writer_lock
+from ..scenario import load_scenario
 
 __all__ = ["SweepSpec", "VaryKey", "Plan", "load_sweep_spec", "plan_sweep", "run_sweep",
            "SAMPLERS"]
 
 SAMPLERS = ("grid", "random", "sobol", "latin")
-_SPEC_KEYS = {"scenario", "set", "seeds", "first_seed", "sampler", "points", "seed", "chunk",
-              "vary", "metric"}
 _FORMAT = 1  # version of the files in DIR
 
 
@@ -99,15 +100,57 @@ class SweepSpec:
         return load_scenario(self.scenario, list(self.set))
 
 
+@dataclasses.dataclass(frozen=True)
+class SweepTable:
+    """The ``[sweep]`` table of a spec file, as written (see the module docstring).
+
+    Attributes
+    ----------
+    scenario : str
+        The base scenario: a shipped name or a ``.toml`` path (relative to the spec).
+    set : tuple of str
+        Fixed ``KEY=VALUE`` overrides of the base scenario.
+    seeds, first_seed : int
+        Runs per point, with seeds ``first_seed ..``.
+    sampler : {"grid", "random", "sobol", "latin"}
+    points : int or None
+        Points drawn by a random, Sobol or Latin-hypercube sampler (not a grid).
+    seed : int
+        Seed of the sampler.
+    chunk : int or None
+        Runs per task (default: chosen from the cluster).
+    vary : dict
+        Key -> list of values, or ``{ low, high }`` range (``log``, ``num``).
+    metric : str
+        The metric the report maps.
+    """
+
+    scenario: str = ""
+    set: tuple[str, ...] = ()
+    seeds: int = 1
+    first_seed: int = 0
+    sampler: str = "grid"
+    points: int | None = None
+    seed: int = 0
+    chunk: int | None = None
+    vary: dict = dataclasses.field(default_factory=dict)
+    metric: str = "ed_ss"
+
+    def __post_init__(self):
+        if not self.scenario:
+            raise ConfigError("SweepTable.scenario must name a shipped scenario or a .toml path")
+        choice(self, "sampler", SAMPLERS)
+        integer(self, "seeds", 1, MAX_SEED)
+        for name in ("first_seed", "seed"):
+            integer(self, name, 0, MAX_SEED)
+        if self.chunk is not None:
+            integer(self, "chunk", 1, MAX_SEED)
+        if self.points is not None:
+            integer(self, "points", 1, MAX_SEED)
+
+
 def _err(source, key, msg):
     return ConfigError(f"{source}: {key}: {msg}")
-
-
-def _int(source, table, key, default, lo):
-    v = table.get(key, default)
-    if isinstance(v, bool) or not isinstance(v, int) or v < lo:
-        raise _err(source, f"sweep.{key}", f"must be an integer >= {lo}, got {v!r}")
-    return v
 
 
 def _numbers(source, key, v, size):
@@ -199,52 +242,41 @@ def load_sweep_spec(path_or_dict, source=None):
         source = source or "spec"
     else:
         path = Path(path_or_dict)
-        if not path.is_file():
-            raise ConfigError(f"sweep spec {str(path)!r} does not exist")
         source = source or str(path)
-        data = _read_toml(path.read_text(encoding="utf-8"), source)
+        data = read_toml_file(path, "sweep spec")
         base_dir = path.resolve().parent
     if set(data) != {"sweep"}:
         extra = sorted(set(data) - {"sweep"})
         raise ConfigError(f"{source}: a sweep spec has one table [sweep]"
                           + (f"; unknown {extra[0]!r}" if extra else ""))
     t = data["sweep"]
-    unknown = sorted(set(t) - _SPEC_KEYS)
-    if unknown:
-        raise _err(source, f"sweep.{unknown[0]}", f"unknown key; valid: {', '.join(sorted(_SPEC_KEYS))}")
-    scen = t.get("scenario")
-    if not isinstance(scen, str) or not scen:
-        raise _err(source, "sweep.scenario", "must name a shipped scenario or a .toml path")
+    tab = build(SweepTable, t, "sweep")
+    scen = tab.scenario
     if scen.endswith(".toml") and not Path(scen).is_absolute():
         scen = str(base_dir / scen)
-    overrides = t.get("set", [])
-    if not isinstance(overrides, list) or not all(isinstance(s, str) for s in overrides):
-        raise _err(source, "sweep.set", 'must be a list of "KEY=VALUE" strings')
-    sampler = t.get("sampler", "grid")
-    if sampler not in SAMPLERS:
-        raise _err(source, "sweep.sampler", f"must be one of {', '.join(SAMPLERS)}, got {sampler!r}")
+    overrides = list(tab.set)
+    sampler = tab.sampler
     if sampler == "grid":
-        if "points" in t:
+        if tab.points is not None:
             raise _err(source, "sweep.points", "applies to random, sobol and latin; a grid has "
                        "the product of its levels")
         points = 0
     else:
-        points = _int(source, t, "points", None, 1)
-    metric = t.get("metric", "ed_ss")
-    if not isinstance(metric, str):
-        raise _err(source, "sweep.metric", f"must be a metric name, got {metric!r}")
-    vary = t.get("vary")
-    if not isinstance(vary, dict) or not vary:
+        if tab.points is None:
+            raise ConfigError("sweep.points is required for the random, sobol and latin samplers")
+        points = tab.points
+    metric = tab.metric
+    vary = tab.vary
+    if not vary:
         raise _err(source, "sweep.vary", "needs at least one key to vary")
     try:
         scenario = load_scenario(scen, overrides)
     except ConfigError as exc:
         raise ConfigError(f"{source}: sweep.scenario: {exc}") from None
     keys = tuple(_vary_key(source, k, v, scenario, sampler) for k, v in vary.items())
-    spec = SweepSpec(scenario=scen, set=tuple(overrides), seeds=_int(source, t, "seeds", 1, 1),
-                     first_seed=_int(source, t, "first_seed", 0, 0), sampler=sampler,
-                     points=points, seed=_int(source, t, "seed", 0, 0),
-                     chunk=_int(source, t, "chunk", 0, 1) if "chunk" in t else 0, vary=keys,
+    spec = SweepSpec(scenario=scen, set=tuple(overrides), seeds=tab.seeds,
+                     first_seed=tab.first_seed, sampler=sampler, points=points, seed=tab.seed,
+                     chunk=tab.chunk or 0, vary=keys,
                      metric=metric,
                      data=data, source=source)
     _check_values(spec, scenario)
@@ -529,30 +561,31 @@ def run_sweep(spec, out, *, scheduler=None, workers=None, client=None, resume=Fa
         spec = load_sweep_spec(spec)
     plan = plan_sweep(spec)
     out = Path(out)
-    existing = _check_out(out, plan, resume)
-    done = _done_chunks(out, plan) if existing else set()
-    todo = [c for c in range(plan.n_chunks) if c not in done]
-    runs_done = sum(np.subtract(*plan.chunk_runs(c)[::-1]) for c in done)
-    print(f"sweep: {plan.n_points} points x {len(plan.seeds)} seeds = {plan.n_runs} runs in "
-          f"{plan.n_chunks} chunks" + (f"; {len(done)} already done" if done else ""),
-          file=sys.stderr, flush=True)
-    t0 = time.perf_counter()
-    if todo:
-        _execute(out, plan, todo, runs_done, (scheduler, workers, dashboard, client), threads,
-                 progress, existing)
-    elapsed = time.perf_counter() - t0
-    print(f"sweep: {plan.n_runs} runs in {out / 'runs'} ({elapsed:.1f} s in this invocation)",
-          file=sys.stderr, flush=True)
-    if report:
-        from .sweep_report import sweep_report
-        sweep_report(out)
+    with writer_lock(out):  # one writer at a time (resumable folders are written in place)
+        existing = _check_out(out, plan, resume)
+        done = _done_chunks(out, plan) if existing else set()
+        todo = [c for c in range(plan.n_chunks) if c not in done]
+        runs_done = sum(np.subtract(*plan.chunk_runs(c)[::-1]) for c in done)
+        print(f"sweep: {plan.n_points} points x {len(plan.seeds)} seeds = {plan.n_runs} runs in "
+              f"{plan.n_chunks} chunks" + (f"; {len(done)} already done" if done else ""),
+              file=sys.stderr, flush=True)
+        t0 = time.perf_counter()
+        if todo:
+            _execute(out, plan, todo, runs_done, (scheduler, workers, dashboard, client), threads,
+                     progress, existing)
+        elapsed = time.perf_counter() - t0
+        print(f"sweep: {plan.n_runs} runs in {out / 'runs'} ({elapsed:.1f} s in this invocation)",
+              file=sys.stderr, flush=True)
+        if report:
+            from .sweep_report import sweep_report
+            sweep_report(out)
     return out
 
 
 def _execute(out, plan, todo, runs_done, where, threads, progress, existing):
     from distributed import KilledWorker, as_completed
-    from tqdm import tqdm
 
+    from .._progress import bar as progress_bar
     from .cluster import open_client, total_threads
     tag = _digest(_manifest(plan))[:10]
     scheduler, workers, dashboard, client = where
@@ -585,8 +618,8 @@ def _execute(out, plan, todo, runs_done, where, threads, progress, existing):
         submit()
         n_chunks = plan.n_chunks
         chunks_done = n_chunks - len(todo)
-        bar = tqdm(total=plan.n_runs, initial=runs_done, unit="run", disable=not progress,
-                   desc=f"chunks {chunks_done}/{n_chunks}", file=sys.stderr, smoothing=0.1)
+        bar = progress_bar(total=plan.n_runs, initial=runs_done, unit="run", quiet=not progress,
+                           desc=f"chunks {chunks_done}/{n_chunks}")
         try:
             for fut in ac:
                 c = futures.pop(fut.key)

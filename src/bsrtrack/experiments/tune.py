@@ -36,14 +36,15 @@ Python API::
 import dataclasses
 import json
 import math
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
+from .._validate import show
+from ..config import build, coerce, read_toml_file
 from ..errors import BsrtrackError, ConfigError
-from ..scenario import Scenario, _read_toml, load_scenario
+from ..scenario import Scenario, load_scenario
 from ..status import RunStatus
 
 __all__ = ["Param", "Cost", "TuneConfig", "TuneResult", "tune", "evaluate", "load_tune_config",
@@ -559,16 +560,21 @@ def tune(cfg, out, *, scheduler=None, workers=None, client=None, resume=False, p
     resume : bool
         Continue the study in ``out``.
     """
-    import optuna
     if not isinstance(cfg, TuneConfig):
         cfg = load_tune_config(cfg)
+    from ..io import writer_lock
+    with writer_lock(out):  # one writer at a time (the study is written in place)
+        return _tune(cfg, out, scheduler, workers, client, resume, progress, plots)
+
+
+def _tune(cfg, out, scheduler, workers, client, resume, progress, plots):
+    import optuna
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     scenarios, seeds, draws = _run_set(cfg, "train")
     _check_params(cfg, scenarios)
     out = _prepare(out, cfg, resume, write=False)
     dists = _distributions(cfg)
-    from tqdm import tqdm
-
+    from .._progress import bar as progress_bar
     from .cluster import open_client
     t0 = time.perf_counter()
     with open_client(scheduler, workers, quiet=client is not None, client=client) as cl:
@@ -580,8 +586,8 @@ def tune(cfg, out, *, scheduler=None, workers=None, client=None, resume=False, p
                                     direction="minimize", load_if_exists=True)
         done = _completed(study)
         total = cfg.trials + cfg.polish
-        bar = tqdm(total=total, initial=min(done, total), unit="trial",
-                   disable=not progress, file=sys.stderr, desc="tune")
+        bar = progress_bar(total=total, initial=min(done, total), unit="trial",
+                           quiet=not progress, desc="tune")
         try:
             while True:
                 study, numbers, params = _fill_generation(cfg, study, storage, dists)
@@ -777,61 +783,56 @@ def _plot_convergence(path, trials):
 
 # --- the spec file --------------------------------------------------------------
 
-_TUNE_KEYS = {"scenarios", "set", "polish", "seeds", "first_seed", "heldout_seeds", "heldout_first_seed",
-              "sampler", "trials", "batch", "seed", "wo_ratio", "threads", "params", "randomize",
-              "cost"}
-
-
 def load_tune_config(path):
     """Parse a tuning spec TOML (``[tune]``, ``[tune.params]``, ``[tune.randomize]``,
-    ``[tune.cost]``) into a `TuneConfig`; mistakes raise one-line `ConfigError`."""
+    ``[tune.cost]``) into a `TuneConfig`.
+
+    Read by `bsrtrack.config.build`, like a scenario: a wrong key or type
+    gives the same one-line `ConfigError` naming the full key.
+    """
     path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"tuning spec {str(path)!r} does not exist")
-    data = _read_toml(path.read_text(encoding="utf-8"), str(path))
-    src = str(path)
+    data = read_toml_file(path, "tuning spec")
     if set(data) != {"tune"}:
-        raise ConfigError(f"{src}: a tuning spec has one table [tune]")
-    t = dict(data["tune"])
-    unknown = sorted(set(t) - _TUNE_KEYS)
-    if unknown:
-        raise ConfigError(f"{src}: tune.{unknown[0]}: unknown key; valid: "
-                          f"{', '.join(sorted(_TUNE_KEYS))}")
-    scen = t.pop("scenarios", None)
-    if isinstance(scen, str):
-        scen = [scen]
-    if not isinstance(scen, list) or not scen or not all(isinstance(s, str) for s in scen):
-        raise ConfigError(f"{src}: tune.scenarios must be a list of scenario names or paths")
-    scen = [str(path.resolve().parent / s) if s.endswith(".toml") and not Path(s).is_absolute()
-            else s for s in scen]
-    params = []
-    for name, d in (t.pop("params", None) or {}).items():
-        if not isinstance(d, dict) or set(d) - {"low", "high", "log"} or not {"low", "high"} <= set(d):
-            raise ConfigError(f"{src}: tune.params.{name} must be {{ low = .., high = .. }} "
-                              "with optional log = true")
-        params.append(Param(name, d["low"], d["high"], bool(d.get("log", False))))
-    rand = t.pop("randomize", None) or {}
-    for key, d in rand.items():
-        ok = isinstance(d, dict) and (set(d) in ({"scale"}, {"offset"}, {"low", "high"}))
-        for form in ("scale", "offset"):
-            if ok and form in d:
-                ok = isinstance(d[form], list) and len(d[form]) == 2 and all(
-                    isinstance(x, (int, float, list)) and not isinstance(x, bool)
-                    for x in d[form])
-        if not ok:
-            raise ConfigError(f"{src}: tune.randomize.{key} must be {{ low = .., high = .. }}, "
-                              "{ scale = [a, b] } or { offset = [low, high] }")
-    cost = t.pop("cost", None) or {}
-    try:
-        cost = Cost(**cost)
-    except TypeError:
-        raise ConfigError(f"{src}: tune.cost: unknown key; valid: "
-                          f"{', '.join(f.name for f in dataclasses.fields(Cost))}") from None
-    overrides = t.pop("set", [])
-    if not isinstance(overrides, list) or not all(isinstance(s, str) for s in overrides):
-        raise ConfigError(f"{src}: tune.set must be a list of \"KEY=VALUE\" strings")
-    try:
-        return TuneConfig(scenarios=tuple(scen), params=tuple(params), randomize=rand, cost=cost,
-                          set=tuple(overrides), **t)
-    except ConfigError as exc:
-        raise ConfigError(f"{src}: {exc}") from None
+        raise ConfigError(f"{path}: a tuning spec has one table [tune]")
+    base = path.resolve().parent
+
+    def special(cls, name, value, key):
+        if cls is not TuneConfig:
+            return NotImplemented
+        if name == "scenarios":
+            scen = [value] if isinstance(value, str) else value
+            if not isinstance(scen, list) or not scen or not all(isinstance(x, str) for x in scen):
+                raise ConfigError(f"{key} must be a list of scenario names or paths, got "
+                                  f"{show(value)}")
+            return tuple(str(base / x) if x.endswith(".toml") and not Path(x).is_absolute()
+                         else x for x in scen)
+        if name == "params":
+            if not isinstance(value, dict):
+                raise ConfigError(f"{key} must be a table of {{ low = .., high = .. }}")
+            params = []
+            for pname, d in value.items():
+                if (not isinstance(d, dict) or set(d) - {"low", "high", "log"}
+                        or not {"low", "high"} <= set(d)):
+                    raise ConfigError(f"{key}.{pname} must be {{ low = .., high = .. }} "
+                                      "with optional log = true")
+                params.append(Param(pname, d["low"], d["high"], bool(d.get("log", False))))
+            return tuple(params)
+        if name == "randomize":
+            if not isinstance(value, dict):
+                raise ConfigError(f"{key} must be a table of draws by key")
+            for rkey, d in value.items():
+                ok = isinstance(d, dict) and (set(d) in ({"scale"}, {"offset"}, {"low", "high"}))
+                for form in ("scale", "offset"):
+                    if ok and form in d:
+                        ok = isinstance(d[form], list) and len(d[form]) == 2 and all(
+                            isinstance(x, (int, float, list)) and not isinstance(x, bool)
+                            for x in d[form])
+                if not ok:
+                    raise ConfigError(f"{key}.{rkey} must be {{ low = .., high = .. }}, "
+                                      "{ scale = [a, b] } or { offset = [low, high] }")
+            return value
+        if name == "set":
+            return coerce(value, tuple[str, ...], key)
+        return NotImplemented
+
+    return build(TuneConfig, data["tune"], "tune", special)

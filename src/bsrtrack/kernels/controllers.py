@@ -32,6 +32,11 @@ from .tracking import (
     ADRC_PARAMS,
     N_ADRC_PARAMS,
     N_ADRC_STATE,
+    SX,
+    SY,
+    SYAW,
+    V2,
+    Z2,
     adrc_diag,
     adrc_reset,
     adrc_step,
@@ -108,6 +113,24 @@ def controller_step(st, cp, q, x, y, psi, ref, k, out):
         nmpc_step(st, cp, q, x, y, psi, ref, k, out)
     else:
         return False
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def controller_seed_rates(st, cp, vx, vy, r):
+    """Start a controller's rate estimates at the robot's velocity (recovery from a failsafe).
+
+    ADRC (and ADRC+): the X/Y ESOs' second states ``z2`` and TDs' ``v2`` take
+    the world-frame velocity ``(vx, vy)`` [m/s], the yaw ESO's ``z2`` the yaw
+    rate ``r`` [rad/s].  Returns False for the other types (nothing changed).
+    """
+    if cp[CP_TYPE] != TYPE_ADRC:
+        return False
+    st[SX + Z2] = vx
+    st[SY + Z2] = vy
+    st[SYAW + Z2] = r
+    st[SX + V2] = vx
+    st[SY + V2] = vy
     return True
 
 

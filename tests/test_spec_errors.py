@@ -1,0 +1,80 @@
+"""Every spec file is read by one validator (`bsrtrack.config.build`) and refuses a wrong key
+or type with the scenario's one-line format."""
+
+import re
+
+import pytest
+
+from bsrtrack import load_scenario
+from bsrtrack.config import build, check_seed
+from bsrtrack.errors import ConfigError
+from bsrtrack.experiments.compare import load_compare_config
+from bsrtrack.experiments.sweep import load_sweep_spec
+from bsrtrack.experiments.tune import load_tune_config
+
+UNKNOWN = re.compile(r"^unknown key ([\w.\[\]]+); valid keys( of [\w.]+)?: [\w, ]+$")
+INTEGER = re.compile(r"^[\w.]+ must be an integer, got 2\.5$")
+
+SCENARIO = 'name = "s"\n[simulation]\nduration = 10.0\n'
+SWEEP = '[sweep]\nscenario = "paper-circle"\n[sweep.vary]\n"plant.m11" = [3.0, 4.0]\n'
+TUNE = ('[tune]\nscenarios = ["paper-circle-los"]\ntrials = 2\n'
+        '[tune.params]\n"controller.yaw.kp" = { low = 0.05, high = 0.2 }\n')
+COMPARE = ('[compare]\nseeds = 2\n[controllers.adrc]\ntype = "adrc"\n'
+           '[trajectories.line]\nkind = "straight"\n[conditions.nominal]\nset = []\n')
+
+
+def _loader(kind):
+    return {"scenario": load_scenario, "sweep": load_sweep_spec, "tune": load_tune_config,
+            "compare": load_compare_config}[kind]
+
+
+@pytest.mark.parametrize("kind, text, unknown, integer", [
+    ("scenario", SCENARIO, ("[simulation]\n", "[simulation]\ncolour = 1\n"),
+     ("duration = 10.0\n", "duration = 10.0\nsubsteps = 2.5\n")),
+    ("sweep", SWEEP, ("[sweep]\n", "[sweep]\ncolour = 1\n"),
+     ("[sweep]\n", "[sweep]\nseeds = 2.5\n")),
+    ("tune", TUNE, ("trials = 2\n", "trials = 2\ncolour = 1\n"),
+     ("trials = 2\n", "trials = 2.5\n")),
+    ("compare", COMPARE, ("[compare]\n", "[compare]\ncolour = 1\n"),
+     ("seeds = 2\n", "seeds = 2.5\n")),
+])
+def test_wrong_key_and_type_same_line_everywhere(tmp_path, kind, text, unknown, integer):
+    ok = tmp_path / "ok.toml"
+    ok.write_text(text)
+    _loader(kind)(ok)  # the spec itself is valid
+    for (old, new), pattern in ((unknown, UNKNOWN), (integer, INTEGER)):
+        bad = tmp_path / "bad.toml"
+        bad.write_text(text.replace(old, new, 1))
+        with pytest.raises(ConfigError) as exc:
+            _loader(kind)(bad)
+        assert pattern.match(str(exc.value)), f"{kind}: {exc.value}"
+
+
+@pytest.mark.parametrize("kind, text", [("sweep", SWEEP), ("tune", TUNE), ("compare", COMPARE)])
+def test_a_byte_order_mark_is_read_and_a_folder_refused(tmp_path, kind, text):
+    p = tmp_path / "bom.toml"
+    p.write_bytes(b"\xef\xbb\xbf" + text.encode())
+    _loader(kind)(p)
+    with pytest.raises(ConfigError, match="not a regular file|does not exist"):
+        _loader(kind)(tmp_path)
+
+
+def test_build_requires_fields_without_defaults():
+    import dataclasses
+
+    @dataclasses.dataclass(frozen=True)
+    class Needs:
+        a: int
+        b: float = 1.0
+
+    with pytest.raises(ConfigError, match=r"^x\.a is required$"):
+        build(Needs, {"b": 2.0}, "x")
+    assert build(Needs, {"a": 2}, "x") == Needs(2, 1.0)
+
+
+def test_seeds_are_checked_once():
+    assert check_seed(5) == 5
+    for bad in (-1, 2**63, 2.5, True, "3"):
+        with pytest.raises(ConfigError, match=r"^seed must be an integer from 0 to "
+                                              r"9223372036854775807, got "):
+            check_seed(bad)
