@@ -122,6 +122,11 @@ def test_compare_folder_plots_are_labelled_and_load_back(tmp_path):
     rows = run_compare(cfg, out, progress=False)
     loaded = bsrtrack.load_results(out)
     assert loaded.kind == "compare" and loaded.status == "completed"
+    from strict_json_check import assert_strict_json
+    assert assert_strict_json(out) == 1
+    counts = [(r["n_seeds"], r["n_diverged"], r["n_lost"]) for r in loaded.table]
+    assert all(type(v) is int for c in counts for v in c) and counts[0][0] == 2
+    assert loaded.to_pandas()["seed"].tolist() == [0, 1, 0, 1]  # the per-run table
     assert [r["controller"] for r in loaded.table] == [r["controller"] for r in rows]
     assert loaded.table[0]["ed_ss_mean"] == pytest.approx(rows[0]["ed_ss_mean"], rel=1e-15)
     assert (out / "compare.toml").read_text() == cfg_path.read_text()

@@ -229,6 +229,13 @@ def test_analyze_command_writes_report_and_figures(tmp_path):
     import json
     data = json.loads((out / "analysis.json").read_text())
     assert data["channels"]["yaw"]["stable"] is False
+    from strict_json_check import assert_strict_json
+    assert assert_strict_json(out) == 2
+    back = bt.load_results(out)  # an unstable loop's lower gain margin is -inf dB
+    assert back.kind == "analyze" and back.status == "unstable"
+    assert back.summary["presets"]["paper-straight-as-printed"]["yaw"]["gm_lower_db"] == \
+        -float("inf")
+    assert "/presets/paper-straight-as-printed/yaw/gm_lower_db=-Infinity" in data["nonfinite"]
     assert "lies below the lower gain margin" in data["explanations"]["yaw"]
     from bsrtrack.controller import ADRCConfig
     adrc_presets = {p for p in bt.list_scenarios()

@@ -1,14 +1,15 @@
 """The evaluation protocol: draws, cells, distributions, a short run, and ADRC+'s targets
 on a small draw set (the full 1,000-draw version: bench or `bsrtrack protocol`)."""
 
-import json
-
 import numpy as np
 import pytest
+from strict_json_check import assert_strict_json
 
+import bsrtrack
 from bsrtrack import simulate_batch
 from bsrtrack.errors import ConfigError
 from bsrtrack.experiments import protocol as P
+from bsrtrack.io import read_json
 from bsrtrack.trajectories import Circle
 
 
@@ -89,8 +90,24 @@ def test_short_protocol_run_in_two_parts(tmp_path, monkeypatch):
     b = P.evaluate(tmp_path / "b", draws_n=8, nmpc=False, paths="held-out", progress=None)
     s = P.merge(tmp_path / "a", tmp_path / "b", progress=None)
     assert s["cells"] == {**a["cells"], **b["cells"]}
-    saved = json.loads((tmp_path / "a" / "protocol.json").read_text())
+    saved = read_json(tmp_path / "a" / "protocol.json")
     assert saved["cells"] == s["cells"] and "held-out|adrc-plus|camera" in saved["pooled"]
+    assert assert_strict_json(tmp_path) == 4  # protocol.json and provenance.json of a and b
+    # Read back: the summary, a row per cell and a row per run, which make the cells again.
+    res = bsrtrack.load_results(tmp_path / "a")
+    assert res.kind == "protocol" and res.status == "completed" and res.summary == saved
+    runs = res.to_pandas()
+    assert len(runs) == 8 * len(s["cells"]) and set(runs["set"]) == {"design", "held-out"}
+    assert runs["draw"].dtype == "int64" and runs["failed_solves"].isna().all()
+    for (c, p, k), g in runs.groupby(["controller", "path", "condition"]):
+        assert list(g["draw"]) == list(range(8)) == list(g["seed"])
+        dist = P.distribution(g["ed_ss"].to_numpy(), g["completed"].to_numpy())
+        assert dist == pytest.approx(s["cells"][f"{c}|{p}|{k}"], nan_ok=True)
+        lost = (g["outcome"] != "tracking").mean()
+        assert lost == pytest.approx(s["cells"][f"{c}|{p}|{k}"]["lost"])
+    cell = next(r for r in res.table if r["controller"] == "pid" and r["path"] == "straight"
+                and r["condition"] == "camera")
+    assert cell["n"] == 8 and cell["median"] == s["cells"]["pid|straight|camera"]["median"]
     assert "adrc-plus|figure-eight-1.0|camera" in s["cells"]
     assert "adrc-plus|straight|mismatch-paper-pose" in s["cells"]
     assert "figure-eight-1.0|mismatch-paper-pose" not in " ".join(s["cells"])
@@ -186,5 +203,8 @@ def test_nmpc_ablation_varies_the_shipped_nmpc(tmp_path, monkeypatch):
     assert [r["options"] for r in rows] == [{}, {"r_rate_scale": 0.1}]
     base, scaled = (r["straight"]["median"] for r in rows)
     assert np.isfinite(base) and np.isfinite(scaled) and base != scaled
+    assert assert_strict_json(tmp_path / "abl") == 2
+    assert bsrtrack.load_results(tmp_path / "abl").summary["variants"][1]["options"] == \
+        {"r_rate_scale": 0.1}
     text = (tmp_path / "abl" / "NMPC_ABLATION.md").read_text()
     assert "force-change weight / 10" in text and "compiled: bench/nmpc_speed.py" in text

@@ -311,3 +311,5 @@ def test_a_lost_run_exits_3_and_records_its_status_everywhere(tmp_path, capsys):
     assert summary["status"] == prov["status"] == "lost"
     assert summary["message"].startswith("lost:")
     assert bsrtrack.load_results(out).status == "lost"
+    from strict_json_check import assert_strict_json
+    assert assert_strict_json(out) == 2

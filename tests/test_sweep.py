@@ -15,6 +15,9 @@ import pytest
 pd = pytest.importorskip("pandas")
 pytest.importorskip("distributed")
 
+from strict_json_check import assert_strict_json  # noqa: E402
+
+import bsrtrack  # noqa: E402
 from bsrtrack import ConfigError, simulate_batch  # noqa: E402
 from bsrtrack.cli import main  # noqa: E402
 from bsrtrack.experiments.sweep import load_sweep_spec, plan_sweep, run_sweep  # noqa: E402
@@ -141,12 +144,19 @@ def test_sweep_equals_simulate_batch_row_for_row_and_resumes_missing_chunks(tmp_
     plan = plan_sweep(spec)
     df = load_runs(out)
     assert_same_rows(df, plan)
+    res = bsrtrack.load_results(out)
+    assert res.kind == "sweep" and res.status == "completed" and res.summary["n_runs"] == plan.n_runs
+    pd.testing.assert_frame_equal(res.to_pandas(), df, check_exact=True)
+    assert assert_strict_json(out) == 1
     assert (out / "summary.md").is_file()
     assert len(list((out / "figures").glob("heatmap-lost-*.png"))) == 3
     # Chunks 1 and 3 lost: resume runs only those and the dataset is the same again.
     stamps = {p.name: p.stat().st_mtime_ns for p in (out / "runs").iterdir()}
     (out / "runs" / "chunk-000001.parquet").unlink()
     (out / "runs" / "chunk-000003.parquet").unlink()
+    partial = bsrtrack.load_results(out)
+    lost = sum(hi - lo for lo, hi in (plan.chunk_runs(1), plan.chunk_runs(3)))
+    assert partial.status == "partial" and partial.runs_table.num_rows == plan.n_runs - lost
     run_sweep(spec, out, client=client, resume=True, progress=False, report=False)
     after = {p.name: p.stat().st_mtime_ns for p in (out / "runs").iterdir()}
     assert after["chunk-000000.parquet"] == stamps["chunk-000000.parquet"]

@@ -17,6 +17,9 @@ import pytest
 pytest.importorskip("optuna")
 pytest.importorskip("distributed")
 
+from strict_json_check import assert_strict_json  # noqa: E402
+
+import bsrtrack  # noqa: E402
 from bsrtrack import ConfigError, load_scenario, simulate  # noqa: E402
 from bsrtrack.cli import main  # noqa: E402
 from bsrtrack.experiments.tune import (  # noqa: E402
@@ -183,6 +186,10 @@ def test_tune_is_reproducible_and_writes_a_runnable_scenario(tmp_path, client, s
     vals = [float(r["value"]) for r in _trials(tmp_path / "a")]
     assert a.best_value == min(vals)
     assert (tmp_path / "a" / "convergence.png").is_file()
+    assert assert_strict_json(tmp_path / "a") == 2
+    res = bsrtrack.load_results(tmp_path / "a")
+    assert res.kind == "tune" and res.summary["result"]["best_value"] == a.best_value
+    assert [r["value"] for r in res.table] == vals and type(res.table[0]["number"]) is int
     # The best scenario loads, carries the expanded bandwidth gains and runs.
     path = tmp_path / "a" / "best-paper-circle-los.toml"
     sc = load_scenario(path)

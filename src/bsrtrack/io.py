@@ -17,6 +17,7 @@ links to the newest one.
 import contextlib
 import errno
 import json
+import math
 import os
 import re
 import shutil
@@ -28,7 +29,8 @@ from pathlib import Path
 from .errors import BsrtrackError
 
 __all__ = ["atomic_write_text", "atomic_write_json", "atomic_savefig", "atomic_write_parquet",
-           "results_dir",
+           "results_dir", "strict_json", "json_dumps", "json_loads", "read_json", "restore_nonfinite",
+           "NONFINITE_KEY",
            "folder_label", "provenance", "DEFAULT_ROOT", "RESULT_MARKERS"]
 
 #: Where results go without ``--out``.
@@ -67,9 +69,119 @@ def atomic_write_text(path, text):
     _atomic(path, lambda fh: fh.write(text.encode("utf-8")))
 
 
-def atomic_write_json(path, obj):
-    """Write ``obj`` as indented JSON to ``path`` atomically."""
-    atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=False) + "\n")
+#: Key of the list that says which values of a JSON document are not finite.
+NONFINITE_KEY = "nonfinite"
+_NONFINITE_TEXT = {"NaN": math.nan, "Infinity": math.inf, "-Infinity": -math.inf}
+
+
+def _pointer_token(key):
+    return str(key).replace("~", "~0").replace("/", "~1")
+
+
+def strict_json(obj, default=None):
+    """``obj`` as plain JSON values, with its non-finite numbers as ``null``.
+
+    JSON has no NaN or infinity (RFC 8259), and ``jq``, JavaScript's
+    ``JSON.parse`` and Foxglove reject Python's bare ``NaN``.  Every JSON file
+    and message bsrtrack writes therefore holds, in place of a non-finite
+    number, ``null``, and lists it in the top-level object under ``"nonfinite"``
+    as ``"POINTER=VALUE"``: an RFC 6901 JSON Pointer to the value and one of
+    ``NaN``, ``Infinity``, ``-Infinity``, e.g. ``"/metrics/ed_ss=NaN"``.
+    A ``null`` not listed there is a value that is absent (Python's None).
+    The key appears only when some value is not finite; a field keeps its one
+    JSON type (number), and `json_loads` restores the exact float.
+
+    numpy scalars and arrays become numbers, booleans and lists; tuples
+    become lists.  ``default`` (as in `json.dumps`) converts other objects.
+
+    Parameters
+    ----------
+    obj : dict
+        The document (its top level must be an object where any value is not
+        finite, so the list has a place).
+    default : callable or None
+
+    Returns
+    -------
+    dict or list or scalar
+    """
+    found = []
+
+    def walk(v, path):
+        if isinstance(v, bool) or v is None or isinstance(v, (str, int)):
+            return v
+        if isinstance(v, float):
+            if math.isfinite(v):
+                return v
+            text = "NaN" if math.isnan(v) else ("Infinity" if v > 0 else "-Infinity")
+            found.append(f"{path}={text}")
+            return None
+        if isinstance(v, dict):
+            return {str(k): walk(x, f"{path}/{_pointer_token(k)}") for k, x in v.items()}
+        if isinstance(v, (list, tuple)):
+            return [walk(x, f"{path}/{i}") for i, x in enumerate(v)]
+        if hasattr(v, "tolist"):  # numpy arrays and scalars
+            return walk(v.tolist(), path)
+        if default is not None:
+            return walk(default(v), path)
+        raise TypeError(f"{type(v).__name__} is not JSON serialisable (at {path or '/'})")
+
+    out = walk(obj, "")
+    if found:
+        if not isinstance(out, dict):
+            raise ValueError("a JSON document with non-finite values must be an object")
+        if NONFINITE_KEY in out:
+            raise ValueError(f"the document already has a {NONFINITE_KEY!r} key")
+        out[NONFINITE_KEY] = found
+    return out
+
+
+def json_dumps(obj, indent=2, default=None, separators=None):
+    """``obj`` as strict JSON text (see `strict_json`); never writes NaN or Infinity."""
+    return json.dumps(strict_json(obj, default), indent=indent, allow_nan=False,
+                      separators=separators)
+
+
+def restore_nonfinite(doc):
+    """Inverse of `strict_json`: put back the values its ``"nonfinite"`` list names."""
+    if not isinstance(doc, dict) or not isinstance(doc.get(NONFINITE_KEY), list):
+        return doc
+    for entry in doc.pop(NONFINITE_KEY):
+        pointer, _, text = str(entry).rpartition("=")
+        if text not in _NONFINITE_TEXT or not pointer.startswith("/"):
+            raise ValueError(f"malformed {NONFINITE_KEY!r} entry {entry!r}")
+        tokens = [t.replace("~1", "/").replace("~0", "~") for t in pointer[1:].split("/")]
+        node = doc
+        for t in tokens[:-1]:
+            node = node[int(t)] if isinstance(node, list) else node[t]
+        last = tokens[-1]
+        if isinstance(node, list):
+            node[int(last)] = _NONFINITE_TEXT[text]
+        else:
+            node[last] = _NONFINITE_TEXT[text]
+    return doc
+
+
+def json_loads(text):
+    """Read strict JSON written by `json_dumps`, restoring its non-finite values.
+
+    Bare ``NaN``/``Infinity`` of files from earlier versions are read as floats.
+    """
+    return restore_nonfinite(json.loads(text))
+
+
+def read_json(path):
+    """`json_loads` of a file; a missing or malformed file is one `BsrtrackError` line."""
+    path = Path(path)
+    try:
+        return json_loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError, LookupError, TypeError) as exc:
+        raise BsrtrackError(f"cannot read {path}: {exc}") from None
+
+
+def atomic_write_json(path, obj, default=None):
+    """Write ``obj`` as indented strict JSON (`json_dumps`) to ``path`` atomically."""
+    atomic_write_text(path, json_dumps(obj, indent=2, default=default) + "\n")
 
 
 def atomic_savefig(fig, path, **kwargs):

@@ -14,18 +14,19 @@ A run folder holds
   command line, seed and status;
 - the figures.
 
-`load_results` reads any of these folders back.
+`load_results` reads any of these folders back, and those of every other
+command (docs/results-files.md).
 """
 
-import json
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from .errors import BsrtrackError
-from .io import atomic_write_json, atomic_write_text, provenance
+from .io import atomic_write_json, atomic_write_text, provenance, read_json
 
 __all__ = ["load_results", "ExperimentResults", "write_run", "write_trace", "TRACE_FILE"]
 
@@ -97,21 +98,34 @@ def write_run(folder, res, *, seed, figures=True, fmt="png", dpi=None, csv=False
 
 @dataclass
 class ExperimentResults:
-    """A `reproduce` or `compare` folder read back.
+    """A results folder of a command other than `bsrtrack run`, read back.
 
     Attributes
     ----------
     kind : str
-        "reproduce", "compare" or "adrc-plus".
+        The command: "reproduce", "compare", "adrc-plus", "protocol",
+        "nmpc-ablation", "sweep", "tune", "log-report" or "analyze".
     path : pathlib.Path
     summary : dict
-        summary.json (reproduce), adrc_plus.json (adrc-plus) or {} (compare).
+        The folder's summary document: summary.json (reproduce, log-report),
+        adrc_plus.json, protocol.json, nmpc_ablation.json, sweep.json (sweep),
+        tune.json and result.json (tune: ``{"spec": ..., "result": ...}``),
+        analysis.json; {} for compare.  Non-finite values restored
+        (`bsrtrack.io.json_loads`).
     provenance : dict
-        provenance.json ({} for folders of earlier versions).
+        provenance.json ({} where the command writes none: sweep, tune,
+        log-report, and folders of earlier versions).
     runs : dict of str -> SimulationResult
         Reproduce: every preset's run, by scenario name.
     table : list of dict
-        Compare: one row per controller, trajectory and condition (compare.csv).
+        Compare: one row per controller, trajectory and condition (compare.csv;
+        counts as int).  Protocol: one row per cell (controller, path,
+        condition and the cell's distribution).  Tune: one row per completed
+        trial (trials.csv).  Sweep: none (see ``runs_table``).
+    runs_table : pyarrow.Table or None
+        One row per run: compare's and the protocol's runs.parquet, a sweep's
+        plan joined with every chunk written so far (a partial sweep has fewer
+        rows than ``summary["n_runs"]``).
     """
 
     kind: str
@@ -120,25 +134,29 @@ class ExperimentResults:
     provenance: dict = field(default_factory=dict)
     runs: dict = field(default_factory=dict)
     table: list = field(default_factory=list)
+    runs_table: object = None
 
     @property
     def status(self):
-        """The folder's status (provenance), e.g. "completed"."""
+        """The folder's status: provenance's (e.g. "completed"); a sweep is "completed" or
+        "partial" (chunks missing); None where the folder records none."""
+        if self.kind == "sweep" and self.runs_table is not None:
+            done = self.runs_table.num_rows == self.summary.get("n_runs")
+            return "completed" if done else "partial"
         return self.provenance.get("status")
 
     def to_pandas(self):
-        """Compare: the table as a DataFrame; reproduce: one row of metrics per run."""
+        """The runs table as a DataFrame where there is one (compare, protocol, sweep),
+        else the table (tune), else one row of metrics per run (reproduce)."""
         import pandas as pd
-        if self.kind == "compare":
+        if self.runs_table is not None:
+            return self.runs_table.to_pandas()
+        if self.table:
             return pd.DataFrame(self.table)
         return pd.DataFrame({n: r.metrics for n, r in self.runs.items()}).T
 
 
-def _read_json(path):
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError) as exc:
-        raise BsrtrackError(f"cannot read {path}: {exc}") from None
+_read_json = read_json
 
 
 def _load_run(folder):
@@ -162,22 +180,78 @@ def _load_run(folder):
     return res
 
 
-def _load_compare(folder):
+_INT = re.compile(r"-?[0-9]+")
+
+
+def _csv_rows(path, text_cols):
+    """A CSV's rows: ``text_cols`` as text, integers (no point, no exponent) as int, the
+    rest as float (``nan`` included)."""
     import csv
-    with (folder / "compare.csv").open(newline="", encoding="utf-8") as fh:
+    with path.open(newline="", encoding="utf-8") as fh:
         rows = list(csv.DictReader(fh))
-    text_cols = {"controller", "scenario", "condition"}
-    table = [{k: (v if k in text_cols else float(v)) for k, v in row.items()} for row in rows]
-    return table
+    return [{k: (v if k in text_cols else int(v) if _INT.fullmatch(v) else float(v))
+             for k, v in row.items()} for row in rows]
+
+
+def _read_parquet(path):
+    import pyarrow.parquet as pq
+    try:
+        return pq.read_table(path)
+    except (OSError, ValueError) as exc:
+        raise BsrtrackError(f"cannot read {path}: {exc}") from None
+
+
+def _load_compare(folder, prov):
+    runs = folder / "runs.parquet"
+    return ExperimentResults("compare", folder, {}, prov,
+                             table=_csv_rows(folder / "compare.csv",
+                                             {"controller", "scenario", "condition"}),
+                             runs_table=_read_parquet(runs) if runs.is_file() else None)
+
+
+def _load_protocol(folder, prov):
+    summary = _read_json(folder / "protocol.json")
+    table = [{"controller": c, "path": p, "condition": k, **dist}
+             for (c, p, k), dist in ((key.split("|"), v) for key, v in summary["cells"].items())]
+    runs = folder / "runs.parquet"
+    return ExperimentResults("protocol", folder, summary, prov, table=table,
+                             runs_table=_read_parquet(runs) if runs.is_file() else None)
+
+
+def _load_sweep(folder):
+    import pyarrow as pa
+    summary = _read_json(folder / "sweep.json")
+    chunks = sorted((folder / "runs").glob("chunk-*.parquet"))
+    if chunks:
+        runs = pa.concat_tables([_read_parquet(c) for c in chunks], promote_options="default")
+    else:
+        runs = _read_parquet(folder / "plan.parquet").slice(0, 0)
+    return ExperimentResults("sweep", folder, summary, {}, runs_table=runs)
+
+
+def _load_tune(folder):
+    spec = _read_json(folder / "tune.json")
+    result = _read_json(folder / "result.json") if (folder / "result.json").is_file() else None
+    trials = folder / "trials.csv"
+    table = _csv_rows(trials, set()) if trials.is_file() else []
+    return ExperimentResults("tune", folder, {"spec": spec, "result": result}, {}, table=table)
+
+
+#: File that identifies each kind of folder, in the order they are tried.
+_SINGLE = (("adrc_plus.json", "adrc-plus"), ("nmpc_ablation.json", "nmpc-ablation"),
+           ("analysis.json", "analyze"))
 
 
 def load_results(path):
-    """Read back a folder written by `bsrtrack run`, `reproduce`, `compare` or `adrc-plus`.
+    """Read back any folder bsrtrack writes.
 
     Parameters
     ----------
     path : path
-        The folder (or its ``latest`` link, e.g. ``bsrtrack-results/reproduce/latest``).
+        The folder (or its ``latest`` link, e.g. ``bsrtrack-results/reproduce/latest``)
+        of ``bsrtrack run``, ``reproduce``, ``compare``, ``protocol`` (also
+        ``--nmpc-ablation``), ``sweep``, ``tune``, ``log-report``, ``adrc-plus`` or
+        ``analyze``.
 
     Returns
     -------
@@ -185,7 +259,13 @@ def load_results(path):
         A run folder (also each preset folder inside a reproduce folder)
         gives a `SimulationResult` with its scenario, trace (named
         signals), metrics, ``status``, ``message`` and ``seed``; the other
-        folders give an `ExperimentResults`.
+        folders give an `ExperimentResults` (its ``kind`` names the command).
+
+    Raises
+    ------
+    BsrtrackError
+        One line: not a folder, no bsrtrack results in it, or a file in it that
+        cannot be read.
     """
     folder = Path(path)
     if not folder.is_dir():
@@ -195,13 +275,23 @@ def load_results(path):
     if (folder / TRACE_FILE).is_file() and (folder / "scenario.toml").is_file():
         return _load_run(folder)
     if (folder / "compare.csv").is_file():
-        return ExperimentResults("compare", folder, {}, prov, {}, _load_compare(folder))
-    if (folder / "adrc_plus.json").is_file():
-        return ExperimentResults("adrc-plus", folder, _read_json(folder / "adrc_plus.json"), prov)
+        return _load_compare(folder, prov)
+    if (folder / "protocol.json").is_file():
+        return _load_protocol(folder, prov)
+    if (folder / "sweep.json").is_file():
+        return _load_sweep(folder)
+    if (folder / "tune.json").is_file():
+        return _load_tune(folder)
+    for name, kind in _SINGLE:
+        if (folder / name).is_file():
+            return ExperimentResults(kind, folder, _read_json(folder / name), prov)
     if (folder / "REPORT.md").is_file() and (folder / "summary.json").is_file():
+        summary = _read_json(folder / "summary.json")
+        if prov.get("kind", "reproduce") != "reproduce" or "log" in summary:
+            return ExperimentResults("log-report", folder, summary, prov)
         runs = {sub.name: _load_run(sub) for sub in sorted(folder.iterdir())
                 if (sub / TRACE_FILE).is_file()}
-        return ExperimentResults("reproduce", folder, _read_json(folder / "summary.json"), prov,
-                                 runs)
-    raise BsrtrackError(f"{folder} holds no bsrtrack results (no {TRACE_FILE}, compare.csv, "
-                        "adrc_plus.json or REPORT.md)")
+        return ExperimentResults("reproduce", folder, summary, prov, runs)
+    raise BsrtrackError(f"{folder} holds no bsrtrack results (none of {TRACE_FILE}, "
+                        "compare.csv, protocol.json, sweep.json, tune.json, adrc_plus.json, "
+                        "nmpc_ablation.json, analysis.json, REPORT.md)")

@@ -4,7 +4,6 @@ Used by the tests and the soak benchmark: two processes, as on a robot,
 on one clock (``--time-scale``), with their logs and summaries in one folder.
 """
 
-import json
 import socket
 import subprocess
 import sys
@@ -86,5 +85,6 @@ def run_loopback(scenario, out, *, overrides=(), time_scale=1.0, sitl_args=(), s
               "serve_log": str(out / "serve.mcap"), "sitl_log": str(out / "sitl.mcap")}
     for name in ("serve", "sitl"):
         path = out / f"{name}.json"
-        result[name] = json.loads(path.read_text()) if path.exists() else None
+        from ..io import json_loads
+        result[name] = json_loads(path.read_text()) if path.exists() else None
     return result

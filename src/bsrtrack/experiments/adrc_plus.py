@@ -8,7 +8,6 @@ nominal (Table I) model.
 """
 
 import dataclasses
-import json
 import time
 
 import numpy as np
@@ -174,7 +173,7 @@ def evaluate(out=None, seeds=20, nmpc=True, overwrite=False, progress=True):
             if ticker is not None:
                 ticker.close()
         result["elapsed_s"] = time.perf_counter() - t0
-        atomic_write_text(staging / "adrc_plus.json", json.dumps(result, indent=2) + "\n")
+        atomic_write_json(staging / "adrc_plus.json", result)
         atomic_write_text(staging / "ADRC_PLUS.md", render(result))
         atomic_write_json(staging / "provenance.json",
                           provenance("adrc-plus", "completed", seeds=list(range(seeds))))

@@ -29,7 +29,6 @@ only on ``NMPC_CELLS``.
 """
 
 import dataclasses
-import json
 import math
 import time
 from pathlib import Path
@@ -39,7 +38,14 @@ import numpy as np
 from ..batch import simulate_batch
 from ..controller import ADRCConfig, ADRCPlusConfig, ChannelGains
 from ..errors import ConfigError
-from ..io import atomic_savefig, atomic_write_json, atomic_write_text, provenance, results_dir
+from ..io import (
+    atomic_savefig,
+    atomic_write_json,
+    atomic_write_text,
+    provenance,
+    read_json,
+    results_dir,
+)
 from ..model import BSRParams
 from ..scenario import load_scenario
 from ..trajectories import Circle, FigureEight, Sinusoid, Straight, Waypoints, check_feasible
@@ -245,19 +251,25 @@ def cells(paths):
 
 
 def _cell(cfg, p, traj, c, n, d):
-    """One cell's batch: ``(ed, ok, failed_solves, seconds)`` of draws ``0 .. n-1``."""
+    """One cell's batch: ``(ed, ok, failed_solves, seconds)`` of draws ``0 .. n-1``
+    (``failed_solves`` per draw: the NMPC's failed solves, NaN where the controller
+    counts none, or None)."""
     idx = np.arange(n)
     t0 = time.perf_counter()
     sc = base_scenario(p, traj, c, cfg)
     b = simulate_batch(sc, idx, cell_overrides(sc, p, c, d, idx), progress=False)
     failed = b.metrics.get("nmpc_failed_solves")
-    failed = int(np.nansum(failed)) if failed is not None else 0
+    failed = np.asarray(failed, dtype=float) if failed is not None else None
     return b.metrics["ed_ss"], completed(b.status), failed, time.perf_counter() - t0
 
 
-def run_compiled(paths, n, d, progress=None, presets=None, nmpc_n=0, scheduler=None):
+def run_compiled(paths, n, d, progress=None, presets=None, nmpc_n=0, scheduler=None,
+                 failures=None):
     """Every compiled controller on every cell; returns ``({(ctrl, path, cond): (ed, ok)},
     {ctrl: {"seconds", "runs", "failed_solves"}})``.
+
+    ``failures``: a dict that receives, per cell whose controller counts failed
+    solves (the NMPC), the failed solves of each draw.
 
     ``nmpc_n`` > 0 adds the NMPC when its configuration is compiled (``solver =
     "rti"``), on ``nmpc_n`` draws per cell.  ``scheduler``: run the cells as tasks
@@ -289,7 +301,10 @@ def run_compiled(paths, n, d, progress=None, presets=None, nmpc_n=0, scheduler=N
         k = cost.setdefault(cname, {"seconds": 0.0, "runs": 0, "failed_solves": 0})
         k["seconds"] += sec
         k["runs"] += m
-        k["failed_solves"] += failed
+        if failed is not None:
+            k["failed_solves"] += int(np.nansum(failed))
+            if failures is not None and np.isfinite(failed).any():
+                failures[(cname, p, c)] = failed
     return out, cost
 
 
@@ -354,11 +369,70 @@ def solve_stats(st):
             "failures": int(st[:, 3].sum()), "solves": int(st[:, 4].sum())}
 
 
-def write_run(out, summary, results, paths, overwrite=False, folder=None):
-    """protocol.json, provenance.json, draws.npz, PROTOCOL.md and the ECDF figures,
-    staged and moved into ``out`` (or written into ``folder`` as they are)."""
+RUNS_FILE = "runs.parquet"
+
+
+def runs_table(results, failures=None):
+    """One row per run of ``results`` (`evaluate`'s cells): a `pyarrow.Table`.
+
+    Columns: ``controller``, ``path``, ``set`` (``design`` or ``held-out``),
+    ``condition``, ``draw`` and ``seed`` (draw ``i`` runs on seed ``i``),
+    ``ed_ss`` [m] (final-window mean e_d; NaN where the run diverged),
+    ``completed`` (`completed`), ``outcome`` (``tracking``; ``lost``: final-window
+    mean above ``LOST``; ``diverged``: did not complete) and ``failed_solves``
+    (the NMPC's failed solves in the run; null for controllers that have none).
+    """
+    import pyarrow as pa
+    cols = {k: [] for k in ("controller", "path", "set", "condition", "draw", "seed", "ed_ss",
+                            "completed", "outcome", "failed_solves")}
+    for key, (ed, ok) in results.items():
+        cname, p, c = key
+        ed, ok = np.asarray(ed, dtype=float), np.asarray(ok, dtype=bool)
+        n = len(ed)
+        failed = (failures or {}).get(key)
+        cols["controller"] += [cname] * n
+        cols["path"] += [p] * n
+        cols["set"] += ["design" if p in DESIGN else "held-out"] * n
+        cols["condition"] += [c] * n
+        cols["draw"] += list(range(n))
+        cols["seed"] += list(range(n))
+        cols["ed_ss"] += ed.tolist()
+        cols["completed"] += ok.tolist()
+        cols["outcome"] += np.where(~ok, "diverged", np.where(ed <= LOST, "tracking", "lost")
+                                    ).tolist()
+        cols["failed_solves"] += [None] * n if failed is None else \
+            [int(v) if np.isfinite(v) else None for v in np.asarray(failed, dtype=float)]
+    types = {"draw": pa.int64(), "seed": pa.int64(), "ed_ss": pa.float64(),
+             "completed": pa.bool_(), "failed_solves": pa.int64()}
+    return pa.table({k: pa.array(v, type=types.get(k, pa.string())) for k, v in cols.items()},
+                    metadata={"bsrtrack.units": "ed_ss: m", "bsrtrack.lost_threshold_m": str(LOST)})
+
+
+def _failures_of(folder):
+    """Per cell, the failed solves per draw in ``folder``'s runs table (none: {})."""
+    import pyarrow.parquet as pq
+    path = Path(folder) / RUNS_FILE
+    if not path.is_file():
+        return {}
+    t = pq.read_table(path, columns=["controller", "path", "condition", "failed_solves"])
+    out = {}
+    for row in t.to_pylist():
+        v = row["failed_solves"]
+        out.setdefault((row["controller"], row["path"], row["condition"]), []).append(
+            np.nan if v is None else v)
+    return {k: np.asarray(v, dtype=float) for k, v in out.items()
+            if np.isfinite(np.asarray(v, dtype=float)).any()}
+
+
+def write_run(out, summary, results, paths, overwrite=False, folder=None, failures=None):
+    """protocol.json, provenance.json, runs.parquet (`runs_table`), draws.npz, PROTOCOL.md
+    and the ECDF figures, staged and moved into ``out`` (or written into ``folder``
+    as they are)."""
+    from ..io import atomic_write_parquet
+
     def write(dest):
-        atomic_write_text(dest / "protocol.json", json.dumps(summary, indent=1) + "\n")
+        atomic_write_json(dest / "protocol.json", summary)
+        atomic_write_parquet(dest / RUNS_FILE, runs_table(results, failures))
         atomic_write_json(dest / "provenance.json",
                           provenance("protocol", "completed", draws=summary["draws"],
                                      nmpc_draws=summary["nmpc_draws"]))
@@ -383,8 +457,8 @@ def merge(out, other, progress=print):
     for folder in (out, other):
         if not (folder / "protocol.json").is_file():
             raise ConfigError(f"{folder} holds no protocol run (no protocol.json)")
-    summary = json.loads((out / "protocol.json").read_text())
-    extra = json.loads((other / "protocol.json").read_text())
+    summary = read_json(out / "protocol.json")
+    extra = read_json(other / "protocol.json")
     if extra.get("draw_seed", DRAW_SEED) != summary.get("draw_seed", DRAW_SEED):
         raise ConfigError(f"{other} used draw seed {extra.get('draw_seed', DRAW_SEED)}, {out} "
                           f"{summary.get('draw_seed', DRAW_SEED)}: cells of different draw sets "
@@ -392,7 +466,7 @@ def merge(out, other, progress=print):
     if extra["draws"] != summary["draws"]:
         raise ConfigError(f"{other} used {extra['draws']} draws, {out} {summary['draws']}: "
                           "cells of different draw sets cannot be merged")
-    results = {}
+    results, failures = {}, {**_failures_of(out), **_failures_of(other)}
     for folder in (out, other):
         with np.load(folder / "draws.npz") as z:
             for k in z.files:
@@ -410,7 +484,7 @@ def merge(out, other, progress=print):
     summary["nmpc_draws"] = max(summary["nmpc_draws"], extra["nmpc_draws"])
     summary["elapsed_s"] += extra["elapsed_s"]
     summary["merged_from"] = str(other)
-    write_run(out, summary, results, paths, folder=out)
+    write_run(out, summary, results, paths, folder=out, failures=failures)
     if progress:
         progress(f"merged {other} into {out}")
     return summary
@@ -435,9 +509,10 @@ def evaluate(out, draws_n=1000, nmpc_draws=100, nmpc=True, paths="all", overwrit
     d = draws(draws_n, seed=draw_seed)
     nmpc_n = min(nmpc_draws, draws_n) if nmpc else 0
     nmpc_cfg = controllers(nmpc=True, presets=presets)["nmpc"] if nmpc_n else None
+    failures = {}
     results, cost = run_compiled(paths, draws_n if compiled else 0, d, progress, presets,
                                  nmpc_n if nmpc_cfg is not None and nmpc_cfg.compiled else 0,
-                                 scheduler)
+                                 scheduler, failures)
     results = {k: v for k, v in results.items() if compiled or k[0] == "nmpc"}
     t_compiled = time.perf_counter() - t_start
     solve = {}
@@ -446,6 +521,7 @@ def evaluate(out, draws_n=1000, nmpc_draws=100, nmpc=True, paths="all", overwrit
         for key, (ed, ok, st) in nres.items():
             results[key] = (ed, ok)
             solve[key] = solve_stats(st)
+            failures[key] = st[:, 3]
     elapsed = time.perf_counter() - t_start
     table = {"|".join(k): distribution(*v) for k, v in results.items()}
     pooled = pool(results, paths)
@@ -456,7 +532,7 @@ def evaluate(out, draws_n=1000, nmpc_draws=100, nmpc=True, paths="all", overwrit
                "compiled_s": t_compiled, "design": list(DESIGN), "held_out": list(HELD_OUT),
                "cells": table, "pooled": pooled, "current_split": split, "cost": cost,
                "nmpc_solve": {"|".join(k): v for k, v in solve.items()}}
-    write_run(out, summary, results, paths, overwrite)
+    write_run(out, summary, results, paths, overwrite, failures=failures)
     if progress:
         progress(f"wrote {out}/PROTOCOL.md in {elapsed:.0f} s")
     return summary
@@ -674,7 +750,7 @@ def _ms(v):
 
 def _write_ablation(out, rows, paths, n):
     atomic_write_json(out / "provenance.json", provenance("nmpc-ablation", "completed", draws=n))
-    atomic_write_text(out / "nmpc_ablation.json", json.dumps(rows, indent=1) + "\n")
+    atomic_write_json(out / "nmpc_ablation.json", {"draws": n, "variants": rows})
     lines = ["# NMPC ablation", "",
              f"Random mismatch (every plant parameter x U[0.5, 1.5]), drawn initial poses, {n} "
              "draws per path (design paths); e_d final-window mean; solve times per solve, the "

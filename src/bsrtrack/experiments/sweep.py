@@ -417,7 +417,8 @@ def chunk_path(out, c):
 
 
 def _check_same_sweep(out, manifest):
-    old = json.loads((out / "sweep.json").read_text(encoding="utf-8"))
+    from ..io import read_json
+    old = read_json(out / "sweep.json")
     old.pop("digest", None)
     for part in ("format", "spec", "scenario", "n_runs", "chunk"):
         d = _first_difference({part: old.get(part)}, {part: manifest[part]})

@@ -10,13 +10,12 @@ A run is lost when its status is not ``tracking`` (runs without a status:
 when it diverged or did not converge).
 """
 
-import json
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import BsrtrackError
-from ..io import atomic_savefig, atomic_write_text
+from ..io import atomic_savefig, atomic_write_text, read_json
 
 __all__ = ["sweep_report", "load_runs", "lost_mask"]
 
@@ -43,7 +42,7 @@ def lost_mask(df):
 
 
 def _varied(df, out):
-    meta = json.loads((Path(out) / "sweep.json").read_text(encoding="utf-8"))
+    meta = read_json(Path(out) / "sweep.json")
     keys = list(meta["spec"]["sweep"]["vary"])
     cols = [c for c in df.columns if c in keys or c.split("[")[0] in keys]
     return [c for c in cols if df[c].nunique() > 1], meta

@@ -34,7 +34,6 @@ Python API::
 """
 
 import dataclasses
-import json
 import math
 import sys
 import time
@@ -510,7 +509,8 @@ def _distributions(cfg):
 def _config_record(cfg):
     d = dataclasses.asdict(cfg)
     d["scenarios"] = [s.to_dict() if isinstance(s, Scenario) else s for s in cfg.scenarios]
-    return json.loads(json.dumps(d, default=str))
+    from ..io import json_dumps, json_loads
+    return json_loads(json_dumps(d, default=str))
 
 
 def _prepare(out, cfg, resume, write):
@@ -526,8 +526,9 @@ def _prepare(out, cfg, resume, write):
         if not resume:
             raise BsrtrackError(f"{out} already holds a tuning run; pass --resume to continue it "
                                 "or choose another --out")
+        from ..io import read_json
         from .sweep import _first_difference
-        old = json.loads(meta.read_text(encoding="utf-8"))
+        old = read_json(meta)
         d = _first_difference(old, record)
         if d:
             raise BsrtrackError(f"{out} holds a different tuning run (differs at {d[0]}: "

@@ -53,7 +53,6 @@ tuned controller) that ``bsrtrack protocol`` compares; the shipped presets in
 """
 
 import dataclasses
-import json
 import math
 import time
 from pathlib import Path
@@ -182,7 +181,8 @@ def write_preset(out, name, budget=Budget()):
     from .._toml import dumps
     from ..io import atomic_write_text
     out = Path(out)
-    res = json.loads((out / name / "result.json").read_text(encoding="utf-8"))
+    from ..io import read_json
+    res = read_json(out / name / "result.json")
     use_hand = res["baseline_heldout_cost"] <= res["heldout_cost"]
     note = (f"{budget.trials} + {budget.polish} polish trials x {budget.seeds} draws x {len(P.DESIGN)} paths; "
             f"validation cost {res['heldout_cost']:.4f} m, hand-set {res['baseline_heldout_cost']:.4f} m"

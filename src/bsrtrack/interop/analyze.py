@@ -146,10 +146,6 @@ def plot_nyquist(result, title):
     return fig
 
 
-def _json(m):
-    return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in m.items()}
-
-
 def analyze(scenario, out=None, *, overwrite=False, delay=None, figures=True, progress=print):
     """Write ``analysis.md``, ``analysis.json``, ``provenance.json`` and the Bode and Nyquist
     figures into ``out`` (default ``bsrtrack-results/analyze-NAME/<timestamp>``).
@@ -181,7 +177,7 @@ def analyze(scenario, out=None, *, overwrite=False, delay=None, figures=True, pr
         if not isinstance(sc.controller, ADRCConfig):
             continue  # the table covers the ADRC-family presets (tuned PID/SMC ship too)
         res = analyze_scenario(sc, delay)
-        table[preset] = {c: _json(m) for c, (_, m) in res.items()}
+        table[preset] = {c: dict(m) for c, (_, m) in res.items()}
         lines += [_row(preset, c, m) for c, (_, m) in res.items()]
     stable = all(m["stable"] for _, m in result.values())
     with results_dir(out, label=f"analyze-{name}", overwrite=overwrite) as staging:
@@ -194,7 +190,7 @@ def analyze(scenario, out=None, *, overwrite=False, delay=None, figures=True, pr
         atomic_write_text(staging / "analysis.md", "\n".join(lines) + "\n")
         atomic_write_json(staging / "analysis.json", {
             "scenario": name, "delay_periods": d,
-            "channels": {c: _json(m) for c, (_, m) in result.items()},
+            "channels": {c: dict(m) for c, (_, m) in result.items()},
             "explanations": {c: explain_unstable(ch, m) for c, (ch, m) in result.items()
                              if not m["stable"]},
             "presets": table})
