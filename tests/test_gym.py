@@ -26,9 +26,46 @@ def test_env_checker_passes_on_every_shipped_scenario(name):
     for action in ("wrench", "forces"):
         env = gym.make(ENV_ID, scenario=name, action=action)
         with warnings.catch_warnings():
-            # The checker recommends a [-1, 1] action box; ours is in newtons.
-            warnings.simplefilter("ignore", UserWarning)
+            warnings.simplefilter("error")  # no warning either
             check_env(env.unwrapped, skip_render_check=True)
+        assert env.action_space.dtype == np.float32 and (env.action_space.high == 1).all()
+        assert np.isfinite(env.observation_space.low).all()
+
+
+def test_env_checker_with_rendering_and_the_image():
+    from gymnasium.utils.env_checker import check_env
+    env = gym.make(ENV_ID, render_mode="rgb_array", action="forces")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(env.unwrapped)
+    env.reset(seed=0)
+    for _ in range(400):
+        *_, term, trunc, _ = env.step(np.array([-0.2, 0.2, 0.3, -0.2], dtype=np.float32))
+        if term or trunc:
+            break
+    img = env.render()
+    assert img.shape == (400, 400, 3) and img.dtype == np.uint8
+    # The drawing holds the path (grey), the track (blue) and the thrust arrows (vermilion).
+    px = img.reshape(-1, 3).astype(int)
+    for colour in ((153, 153, 153), (0, 114, 178), (213, 94, 0), (230, 159, 0)):
+        assert (np.abs(px - colour).max(axis=1) <= 12).sum() >= 10, colour
+    assert TrackEnv().render() is None
+
+
+def test_normalized_actions_map_linearly_onto_the_physical_box():
+    phys = TrackEnv("paper-circle", action="forces", action_scale="physical")
+    norm = TrackEnv("paper-circle", action="forces")
+    th = phys.scenario.thrusters
+    assert phys.action_space.low[0] == np.float32(th.f_min)
+    from bsrtrack.kernels.envstep import E_OUT
+    phys.reset(seed=3)
+    norm.reset(seed=3)
+    f = np.array([0.3, 1.7, 1.0, 0.0])
+    a = 2 * (f - th.f_min) / (th.f_max - th.f_min) - 1  # by hand
+    r1 = phys.step(f)
+    r2 = norm.step(a)
+    np.testing.assert_array_equal(r1[0], r2[0])
+    np.testing.assert_allclose(norm._a["W"][0, E_OUT:E_OUT + 4], f, atol=1e-15)
 
 
 def _rollout(env, seed, n, actions=None):
@@ -66,7 +103,7 @@ def test_same_seed_same_episode_other_seed_other_episode():
 ])
 def test_env_driven_by_adrc_equals_compiled_run(name, overrides):
     sc = bt.load_scenario(name, overrides + ["simulation.duration=60"])
-    env = TrackEnv(sc, action="forces")
+    env = TrackEnv(sc, action="forces", action_scale="physical")
     ctrl = bt.ADRCController(sc.controller, sc.thrusters, period=sc.simulation.period)
     obs, info = env.reset(seed=5)
     ctrl.reset(info["pose"], info["reference"])
@@ -93,7 +130,7 @@ def test_env_driven_by_adrc_equals_compiled_run(name, overrides):
 
 
 def test_wrench_actions_go_through_the_allocator():
-    env = TrackEnv("paper-circle-as-printed", action="wrench")  # Table I allocator
+    env = TrackEnv("paper-circle-as-printed", action="wrench", action_scale="physical")
     env.reset(seed=0)
     env.step(np.array([0.4, 0.011]))
     from bsrtrack.kernels.envstep import E_OUT
@@ -127,7 +164,8 @@ def test_vector_env_robot_equals_single_env_with_its_seed():
 
 def test_vector_env_autoreset_next_step():
     n = 4
-    venv = TrackVectorEnv(n, scenario="paper-circle", overrides=["simulation.duration=1.0"])
+    venv = TrackVectorEnv(n, scenario="paper-circle", overrides=["simulation.duration=1.0"],
+                          action_scale="physical")
     obs0, _ = venv.reset(seed=1)
     act = np.tile([0.2, 0.0], (n, 1))
     for k in range(50):
@@ -142,7 +180,8 @@ def test_vector_env_autoreset_next_step():
     obs, rew, term, trunc, info = venv.step(act)
     assert info["_e_d"].all() and (rew < 0).all()
     # A lost robot terminates; the others go on.
-    venv = TrackVectorEnv(2, scenario="paper-circle", lost_distance=1.05)
+    venv = TrackVectorEnv(2, scenario="paper-circle", lost_distance=1.05,
+                          action_scale="physical")
     venv.reset(seed=0)
     _, _, term, trunc, _ = venv.step(np.array([[-4.0, 0.0], [0.4, 0.0]]))
     for _ in range(50):
@@ -158,6 +197,10 @@ def test_bad_arguments_are_one_line_errors():
         TrackEnv("no-such-scenario")
     with pytest.raises(bt.ConfigError, match="action must be one of"):
         TrackEnv(action="thrust")
+    with pytest.raises(bt.ConfigError, match="action_scale must be one of"):
+        TrackEnv(action_scale="newtons")
+    with pytest.raises(bt.ConfigError, match="render_mode must be"):
+        TrackEnv(render_mode="human")
     env = TrackEnv()
     with pytest.raises(bt.ConfigError, match="reset"):
         env.step(np.zeros(2))

@@ -7,6 +7,12 @@ Importing this module registers:
   vectorization_mode="vector_entry_point")`` the compiled vector
   environment `TrackVectorEnv`, which steps N robots in one call.
 
+Stable-Baselines3 (``pip install "bsrtrack[rl]"``): ``make_vec_env("bsrtrack/Track-v0",
+n_envs=N)`` and ``check_env`` work as they are (actions in [-1, 1], float32,
+finite observation bounds, ``render_mode="rgb_array"``), and
+`bsrtrack.gym.sb3.TrackSB3VecEnv` is an SB3 ``VecEnv`` over the compiled
+vector environment.
+
 ``import bsrtrack`` does not import gymnasium.
 """
 

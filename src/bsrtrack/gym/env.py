@@ -16,18 +16,35 @@ from ..kernels.loop import SP_SS_START
 from ..scenario import Scenario, load_scenario
 from ..simulation import metrics_dict, run_status, scenario_vectors
 
-__all__ = ["TrackEnv", "OBS_NAMES", "ACTIONS"]
+__all__ = ["TrackEnv", "OBS_NAMES", "ACTIONS", "ACTION_SCALES", "obs_bounds"]
 
 #: Action modes: ``(tau_u, tau_r)`` through the allocator, or the four propeller forces.
 ACTIONS = ("wrench", "forces")
+#: ``"normalized"``: actions in [-1, 1], mapped linearly onto the physical box;
+#: ``"physical"``: actions in newtons (and newton metres).
+ACTION_SCALES = ("normalized", "physical")
 _MAX_SEED = 2**63 - 1
+#: Observation bounds by kind (values beyond them are clipped): offsets [m],
+#: body velocities [m/s], heading rates [rad/s]; the heading error is in [-pi, pi].
+OBS_LIMIT_M, OBS_LIMIT_MPS, OBS_LIMIT_RADPS = 20.0, 5.0, 10.0
+_OBS_KIND = {"ex_body": "m", "ey_body": "m", "e_psi": "rad", "u_est": "mps", "v_est": "mps",
+             "r_est": "radps", "ur_body": "mps", "vr_body": "mps", "r_ref": "radps",
+             "ahead1_x": "m", "ahead1_y": "m", "ahead2_x": "m", "ahead2_y": "m"}
+
+
+def obs_bounds(lost_distance=2.0):
+    """Upper bounds of the observation (float32, ``OBS_NAMES`` order); the lower are their
+    negatives.  Offsets: ``max(OBS_LIMIT_M, 2 lost_distance)`` [m]."""
+    lim = {"m": max(OBS_LIMIT_M, 2.0 * float(lost_distance)), "rad": np.pi,
+           "mps": OBS_LIMIT_MPS, "radps": OBS_LIMIT_RADPS}
+    return np.array([lim[_OBS_KIND[n]] for n in OBS_NAMES], dtype=np.float32)
 
 
 class _Setup:
     """A scenario turned into the vectors of ``bsrtrack.kernels.envstep``, and the spaces."""
 
     def __init__(self, scenario, overrides, action, reward_weights, lost_distance,
-                 observer_bandwidth, lookahead):
+                 observer_bandwidth, lookahead, action_scale="normalized"):
         if not isinstance(scenario, Scenario):
             scenario = load_scenario(scenario, overrides)
         elif overrides:
@@ -36,6 +53,9 @@ class _Setup:
         if action not in ACTIONS:
             raise ConfigError(f"action must be one of {', '.join(map(repr, ACTIONS))}, "
                               f"got {action!r}")
+        if action_scale not in ACTION_SCALES:
+            raise ConfigError(f"action_scale must be one of "
+                              f"{', '.join(map(repr, ACTION_SCALES))}, got {action_scale!r}")
         w = tuple(float(v) for v in reward_weights)
         if len(w) != 3 or not all(math.isfinite(v) and v >= 0 for v in w):
             raise ConfigError(f"reward_weights must be 3 numbers >= 0 (e_d, e_theta, effort), "
@@ -63,11 +83,22 @@ class _Setup:
         th = scenario.thrusters
         c = min(th.f_max - th.f_static, th.f_static - th.f_min)
         if action == "wrench":
-            hi = np.array([4 * c, 4 * c * th.a])
-            self.action_space = spaces.Box(-hi, hi, dtype=np.float64)
+            lo, hi = -np.array([4 * c, 4 * c * th.a]), np.array([4 * c, 4 * c * th.a])
         else:
-            self.action_space = spaces.Box(th.f_min, th.f_max, shape=(4,), dtype=np.float64)
-        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(KE.N_OBS,), dtype=np.float32)
+            lo, hi = np.full(4, th.f_min), np.full(4, th.f_max)
+        # physical = offset + gain * action: the identity, or [-1, 1] onto [lo, hi].
+        if action_scale == "normalized":
+            self.gain, self.offset = (hi - lo) / 2, (hi + lo) / 2
+            self.action_space = spaces.Box(-1.0, 1.0, shape=lo.shape, dtype=np.float32)
+        else:
+            self.gain, self.offset = np.ones_like(hi), np.zeros_like(hi)
+            self.action_space = spaces.Box(lo.astype(np.float32), hi.astype(np.float32),
+                                           dtype=np.float32)
+        self.physical_low, self.physical_high = lo, hi
+        self.action_scale = action_scale
+        self.obs_high = obs_bounds(lost_distance)
+        self.obs_low = -self.obs_high
+        self.observation_space = spaces.Box(self.obs_low, self.obs_high, dtype=np.float32)
 
     def arrays(self, n):
         """Work, keys and output arrays for ``n`` robots."""
@@ -77,13 +108,42 @@ class _Setup:
                     ed=np.zeros(n), eth=np.zeros(n), reset=np.zeros(n, dtype=np.bool_),
                     seeds=np.zeros(n, dtype=np.int64))
 
+    def physical(self, act, out):
+        """Actions ``act`` (the action space's units) in newtons into ``out`` (float64)."""
+        np.multiply(act, self.gain, out=out)
+        out += self.offset
+
     def step(self, a, act, lo=0, hi=None):
-        """Step (or reset, where ``a["reset"]``) robots ``lo .. hi-1`` in compiled code."""
+        """Step (or reset, where ``a["reset"]``) robots ``lo .. hi-1`` in compiled code
+        (``act`` in newtons); observations clipped to the observation space."""
         v = self.v
-        KE.env_step(lo, a["W"].shape[0] if hi is None else hi, a["W"], a["keys"], act,
+        hi = a["W"].shape[0] if hi is None else hi
+        KE.env_step(lo, hi, a["W"], a["keys"], act,
                     a["reset"], a["seeds"], v.x0, v.plant, v.thrusters, v.disturbance, v.camera,
                     v.propellers, self.ref, v.sim, self.ep, a["obs"], a["rew"], a["term"],
                     a["trunc"], a["ed"], a["eth"])
+        np.clip(a["obs"][lo:hi], self.obs_low, self.obs_high, out=a["obs"][lo:hi])
+
+    def episode_end(self, a, i, term, trunc):
+        """``(status, message, metrics)`` of robot ``i``'s episode that has just ended,
+        as `bsrtrack.simulate` reports them (``"lost"`` also for ``lost_distance``)."""
+        h = self.scenario.simulation.period
+        met = np.zeros(KM.N_MET)
+        met[KM.M_DIVERGED_T] = np.nan
+        W = a["W"]
+        k = int(W[i, KE.E_K])
+        KM.metrics_finalize(W[i, KE.E_ACC:KE.E_ACC + KM.N_ACC], met, k,
+                            int(self.v.sim[SP_SS_START]), h)
+        code = int(W[i, KE.E_CODE])
+        if code == KE.OUTCOME_LOST:
+            status, message = "lost", (f"lost: farther than lost_distance = "
+                                       f"{self.ep[KE.EP_LOST]:g} m at t = {k * h:.2f} s")
+        else:
+            if term:
+                met[KM.M_DIVERGED_T] = k * h
+            status, message = run_status(L.OUTCOME_COMPLETED if trunc else code, met,
+                                         self.scenario.simulation)
+        return status, message, metrics_dict(met, self.scenario, status)
 
 
 def _check_seed(seed):
@@ -114,6 +174,13 @@ class TrackEnv(gymnasium.Env):
         scaled onto the feasible set ``|tau_u| + |tau_r|/a <= 4c`` by the
         allocator as eq. (8) does; ``"forces"``: the four propeller forces
         [N], clipped to ``[f_min, f_max]``.
+    action_scale : {"normalized", "physical"}
+        ``"normalized"`` (default): the action space is ``[-1, 1]`` (float32)
+        in each component, mapped linearly onto the box above (wrench:
+        ``tau = a * (4c, 4ca)``; forces: ``f = f_min + (a + 1)(f_max - f_min)/2``),
+        which is what Stable-Baselines3 and Gymnasium's checkers ask for;
+        ``"physical"``: the box itself, in newtons and newton metres (float32
+        bounds; the action is used as float64).
     reward_weights : 3 floats
         ``(w_d [1/m], w_theta [1/rad], w_effort)``: the reward of period k is
         ``-(w_d e_d + w_theta |e_theta| + w_effort effort)`` with the loop's
@@ -130,6 +197,8 @@ class TrackEnv(gymnasium.Env):
         from camera poses [rad/s] (a linear ESO with no input model).
     lookahead : 2 floats
         Times ahead of the two reference points in the observation [s].
+    render_mode : {None, "rgb_array"}
+        ``"rgb_array"``: `render` returns the scene as an RGB image.
 
     Notes
     -----
@@ -137,7 +206,9 @@ class TrackEnv(gymnasium.Env):
     heading, the reference point's offset [m], the heading error [rad], the
     estimated body velocities ``u, v`` [m/s] and ``r`` [rad/s], the reference
     velocity [m/s] and heading rate [rad/s], and the offsets of the two
-    reference points ahead [m].  ``info`` holds what a classical controller
+    reference points ahead [m].  Bounds (`obs_bounds`; values beyond them are
+    clipped): offsets ``+-max(20, 2 lost_distance)`` m, heading error ``+-pi``,
+    velocities ``+-5`` m/s, rates ``+-10`` rad/s.  ``info`` holds what a classical controller
     needs: the camera ``pose``, the ``reference`` row and ``t``; after a
     step also ``e_d`` and ``e_theta`` of that period, and at the end of an
     episode its ``status``, ``message`` and ``metrics`` (as `bsrtrack.simulate`
@@ -149,15 +220,22 @@ class TrackEnv(gymnasium.Env):
     generator ``s`` seeded.
     """
 
-    metadata = {"render_modes": []}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
 
     def __init__(self, scenario="paper-circle", overrides=None, action="wrench",
                  reward_weights=(1.0, 0.1, 0.01), lost_distance=2.0, observer_bandwidth=8.0,
-                 lookahead=(1.0, 2.0), render_mode=None):
-        if render_mode is not None:
-            raise ConfigError(f"render_mode: none is available, got {render_mode!r}")
+                 lookahead=(1.0, 2.0), render_mode=None, action_scale="normalized"):
+        if render_mode not in (None, "rgb_array"):
+            raise ConfigError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self._s = _Setup(scenario, overrides, action, reward_weights, lost_distance,
-                         observer_bandwidth, lookahead)
+                         observer_bandwidth, lookahead, action_scale)
+        self.render_mode = render_mode
+        self._renderer = None
+        if render_mode == "rgb_array":
+            from .render import Renderer
+            self._renderer = Renderer(self._s)
+        self.metadata = {**self.metadata,
+                         "render_fps": int(round(self._s.scenario.simulation.control_rate))}
         self.scenario = self._s.scenario
         self.observation_space = self._s.observation_space
         self.action_space = self._s.action_space
@@ -191,6 +269,8 @@ class TrackEnv(gymnasium.Env):
         self._s.step(a, self._act)
         a["reset"][0] = False
         self._done = False
+        if self._renderer is not None:
+            self._renderer.start(self.plant_state, a["W"][0, KE.E_FA:KE.E_FA + 4])
         return a["obs"][0].copy(), self._info(False)
 
     def step(self, action):
@@ -200,28 +280,27 @@ class TrackEnv(gymnasium.Env):
         if act.shape != self.action_space.shape or not np.isfinite(act).all():
             raise ConfigError(f"action must be {self.action_space.shape[0]} finite numbers "
                               f"({self._s.action}), got {action!r}")
-        self._act[0] = act
+        self._s.physical(act, self._act[0])
         a = self._a
         self._s.step(a, self._act)
         term, trunc = bool(a["term"][0]), bool(a["trunc"][0])
         info = self._info(True)
         if term or trunc:
             self._done = True
-            met = np.zeros(KM.N_MET)
-            met[KM.M_DIVERGED_T] = np.nan
-            W = a["W"]
-            k = int(W[0, KE.E_K])
-            KM.metrics_finalize(W[0, KE.E_ACC:KE.E_ACC + KM.N_ACC], met, k,
-                                int(self._s.v.sim[SP_SS_START]), self._h)
-            code = int(W[0, KE.E_CODE])
-            if code == KE.OUTCOME_LOST:
-                status, message = "lost", (f"lost: farther than lost_distance = "
-                                           f"{self._s.ep[KE.EP_LOST]:g} m at t = {k * self._h:.2f} s")
-            else:
-                if term:
-                    met[KM.M_DIVERGED_T] = k * self._h
-                status, message = run_status(L.OUTCOME_COMPLETED if trunc else code, met,
-                                             self.scenario.simulation)
-            info["status"], info["message"] = status, message
-            info["metrics"] = metrics_dict(met, self.scenario, status)
+            info["status"], info["message"], info["metrics"] = self._s.episode_end(
+                a, 0, term, trunc)
+        if self._renderer is not None:
+            self._renderer.record(self.plant_state, a["W"][0, KE.E_FA:KE.E_FA + 4])
         return a["obs"][0].copy(), float(a["rew"][0]), term, trunc, info
+
+    def render(self):
+        """``render_mode="rgb_array"``: the scene now as an RGB image (uint8, H x W x 3):
+        the path, the robot's track, the robot with its heading, the reference point and
+        the four propeller thrusts (`bsrtrack.gym.render`); None otherwise."""
+        if self._renderer is None:
+            return None
+        return self._renderer.draw(self._a["W"][0, KE.E_K])
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()

@@ -18,7 +18,8 @@ __all__ = ["TrackVectorEnv"]
 class TrackVectorEnv(VectorEnv):
     """``num_envs`` robots of `bsrtrack.gym.TrackEnv` in compiled code, on all threads.
 
-    Same parameters as `TrackEnv` plus ``num_envs`` and ``copy``; every
+    Same parameters as `TrackEnv` (``render_mode`` None only) plus ``num_envs`` and
+    ``copy``; every
     robot runs the same scenario with its own random streams.  Gymnasium's
     ``VectorEnv`` API with next-step autoreset: the step after a robot's
     episode ends resets it (its action is ignored) and returns its first
@@ -45,14 +46,15 @@ class TrackVectorEnv(VectorEnv):
 
     def __init__(self, num_envs=1024, scenario="paper-circle", overrides=None, action="wrench",
                  reward_weights=(1.0, 0.1, 0.01), lost_distance=2.0, observer_bandwidth=8.0,
-                 lookahead=(1.0, 2.0), copy=True, threads=None, render_mode=None):
+                 lookahead=(1.0, 2.0), copy=True, threads=None, render_mode=None,
+                 action_scale="normalized"):
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or \
                 num_envs < 1:
             raise ConfigError(f"num_envs must be an integer >= 1, got {num_envs!r}")
         if render_mode is not None:
             raise ConfigError(f"render_mode: none is available, got {render_mode!r}")
         self._s = _Setup(scenario, overrides, action, reward_weights, lost_distance,
-                         observer_bandwidth, lookahead)
+                         observer_bandwidth, lookahead, action_scale)
         self.scenario = self._s.scenario
         self.num_envs = int(num_envs)
         self.single_observation_space = self._s.observation_space
@@ -134,12 +136,13 @@ class TrackVectorEnv(VectorEnv):
             raise ConfigError(f"actions must have shape {self._act.shape}, got {act.shape}")
         if not np.isfinite(act).all():
             raise ConfigError("actions must be finite numbers")
+        self._s.physical(act, self._act)
         a = self._a
         a["reset"][:] = self._autoreset
         n_new = int(self._autoreset.sum())
         if n_new:
             a["seeds"][self._autoreset] = self._np_random.integers(0, _MAX_SEED, size=n_new)
-        self._run(act)
+        self._run(self._act)
         np.logical_or(a["term"], a["trunc"], out=self._autoreset)
         infos = {"e_d": a["ed"].copy(), "e_theta": a["eth"].copy()}
         valid = ~a["reset"]
