@@ -46,6 +46,7 @@ nav:
       - ADRC+ in depth: adrc-plus.md
       - Sweeps and tuning: sweeps-and-tuning.md
       - Gymnasium, python-control, analysis: interop.md
+      - Reinforcement learning: rl.md
       - On the robot: robot.md
       - Deployment details: deploy.md
       - Soak test: soak.md
@@ -53,6 +54,7 @@ nav:
       - Scenario keys: reference/scenario.md
       - Python API: reference/api.md
       - Python API guide: python-api.md
+      - Results files: results-files.md
   - Paper notes: paper-notes.md
   - Architecture: architecture.md
   - Performance: performance.md
