@@ -131,7 +131,7 @@ def _assert_bumpless(sup, scenario, reply, pose):
 
 
 def test_pose_timeout_enters_at_expiry_and_recovers_with_held_reference(scenario):
-    sup = Supervisor(scenario)
+    sup = Supervisor(scenario, FailsafeConfig(on_recovery="hold"))
     _feed(sup, _poses(scenario, 10))
     last = 9 * H
     assert sup.expiry() == pytest.approx(last + 3 * H)
@@ -152,7 +152,8 @@ def test_pose_timeout_enters_at_expiry_and_recovers_with_held_reference(scenario
 
 
 def test_resume_keeps_the_reference_clock(scenario):
-    sup = Supervisor(scenario, FailsafeConfig(on_recovery="resume"))
+    assert FailsafeConfig().on_recovery == "resume"  # the default
+    sup = Supervisor(scenario)
     _feed(sup, _poses(scenario, 10))
     sup.tick(1.0)
     back = _feed(sup, _poses(scenario, 2, k0=60))
@@ -233,22 +234,90 @@ def test_controller_error(scenario):
 
 
 def test_deadline_overrun(scenario):
-    sup = Supervisor(scenario, FailsafeConfig(overrun_limit=2))
+    """Late replies are counted only; compute over the deadline in a row is advisory:
+    reported, but the controller keeps tracking with its state (no safe output, no reset)."""
+    cfg = FailsafeConfig(overrun_limit=2)
+    sup, ref = Supervisor(scenario, cfg), Supervisor(scenario, cfg)
     _feed(sup, _poses(scenario, 3))
+    _feed(ref, _poses(scenario, 3))
     late = 0.25 * H + 1e-4
-    sup.pose(3 * H, 3 * US, scenario.initial.pose)
-    sup.sent(3 * H, 3 * H + late)
-    assert sup.mode == "tracking"
-    sup.pose(4 * H, 4 * US, scenario.initial.pose)
-    sup.sent(4 * H, 4 * H + late)
-    _check_transition(sup, "deadline_overrun", "enter", 4 * H + late)
-    safe = sup.tick(4 * H + late)  # the loop ticks at once after the late reply
-    assert safe is not None and not safe.tracking and not sup.safe_due
-    assert not sup.pose(5 * H, 5 * US, scenario.initial.pose).tracking
-    sup.sent(5 * H, 5 * H + 1e-4)
-    _check_transition(sup, "deadline_overrun", "exit", 5 * H + 1e-4)
-    assert sup.pose(6 * H, 6 * US, scenario.initial.pose).tracking
-    assert sup.counts["late"] == 2
+    pose = scenario.initial.pose
+    for k in (3, 4, 5):  # sent late (the loop waited), computed in time
+        a, b = sup.pose(k * H, k * US, pose), ref.pose(k * H, k * US, pose)
+        sup.sent(k * H, k * H + late, cpu=1e-4)
+        ref.sent(k * H, k * H + 1e-4)
+        assert a.tracking and np.array_equal(a.forces, b.forces)
+    assert sup.counts["late"] == 3 and not sup.active and not sup.transitions
+    for k in (6, 7):  # the controller's own compute over the deadline, twice in a row
+        a, b = sup.pose(k * H, k * US, pose), ref.pose(k * H, k * US, pose)
+        sup.sent(k * H, k * H + late, cpu=late)
+        ref.sent(k * H, k * H + 1e-4)
+        assert a.tracking and np.array_equal(a.forces, b.forces)
+    _check_transition(sup, "deadline_overrun", "enter", 7 * H + late)
+    assert sup.mode == "tracking" and sup.tick(7 * H + late) is None and not sup.safe_due
+    r = sup.pose(8 * H, 8 * US, pose)
+    assert r.tracking and r.active == ("deadline_overrun",)
+    assert np.array_equal(r.forces, ref.pose(8 * H, 8 * US, pose).forces)  # no reset
+    sup.sent(8 * H, 8 * H + 1e-4)
+    _check_transition(sup, "deadline_overrun", "exit", 8 * H + 1e-4)
+    assert sup.counts["overruns"] == 2 and sup.counts["late"] == 5
+
+
+def test_stamp_far_ahead_is_refused_and_costs_nothing(scenario):
+    sup, ref = Supervisor(scenario), Supervisor(scenario)
+    _feed(sup, _poses(scenario, 5))
+    _feed(ref, _poses(scenario, 5))
+    pose = scenario.initial.pose
+    assert sup.pose(5 * H, 5 * US + 3600 * 10**6, pose) is None  # one hour ahead
+    assert sup.counts["ahead"] == 1 and sup.mode == "tracking" and not sup.transitions
+    a = _feed(sup, _poses(scenario, 5, k0=5))
+    b = _feed(ref, _poses(scenario, 5, k0=5))
+    assert all(x.tracking and np.array_equal(x.forces, y.forces) for x, y in zip(a, b))
+    # Within stamp_ahead (0.5 s) of the receive clock: accepted as the clock's jitter.
+    assert sup.pose(10 * H, 10 * US + 400_000, pose) is not None and sup.counts["ahead"] == 1
+
+
+@pytest.mark.parametrize("step", [-10.0, -1000.0, 5.0])
+def test_a_robot_clock_that_steps_relocates_the_time_base(scenario, step):
+    """A reboot (stamps back) or a clock set forward: a pose timeout, then the mission goes
+    on with the reference where the receive clock says, not at its end nor stuck."""
+    sup = Supervisor(scenario)
+    _feed(sup, _poses(scenario, 50, k0=10**6))
+    dk = int(round(step / H))
+    back = []
+    for i, (stamp, pose) in enumerate(_poses(scenario, 10, k0=10**6 + 50 + dk)):
+        t = (10**6 + 50 + i) * H  # the receive clock goes on
+        back.append(sup.pose(t, stamp, pose))
+        sup.sent(t, t + 1e-4)
+        sup.tick(t)
+    assert [b is not None and b.tracking for b in back[:3]] == [False] * 3  # refused
+    assert sup.counts["relocations"] == 1 and sup.notes
+    _check_transition(sup, "pose_timeout", "enter", (10**6 + 53) * H)
+    assert back[-1].tracking and sup.mode == "tracking"
+    # On the old time base: poses 50..59 at the receive clock are t_ref 1.0..1.18 s.
+    assert back[-1].t_ref == pytest.approx(59 * H, abs=1e-6)
+
+
+def test_zero_quaternion_is_an_invalid_pose(scenario):
+    from pymavlink.dialects.v20 import common
+
+    from bsrtrack.deploy.link import pose_from_message
+    mav = common.MAVLink(None)
+    msg = mav.att_pos_mocap_encode(1, [0.0, 0.0, 0.0, 0.0], 1.0, 2.0, 0.0)
+    _, pose = pose_from_message(msg)
+    assert math.isnan(pose[2])
+    sup = Supervisor(scenario)
+    _feed(sup, _poses(scenario, 3))
+    assert not sup.pose(3 * H, 3 * US, pose).tracking
+    _check_transition(sup, "pose_invalid", "enter", 3 * H)
+    msg = mav.att_pos_mocap_encode(1, [0.0, 0.0, 0.0, 2.0], 1.0, 2.0, 0.0)  # not a rotation
+    assert math.isnan(pose_from_message(msg)[1][2])
+
+
+def test_nmpc_is_refused():
+    sc = bt.load_scenario("tuned-nmpc")
+    with pytest.raises(ConfigError, match="the NMPC is refused"):
+        Supervisor(sc)
 
 
 def test_stale_pose_is_ignored_and_duration_ends(scenario):
@@ -320,7 +389,7 @@ def test_log_opens_with_mcap_reader_and_replays(tmp_path, scenario):
         summary = reader.get_summary()
         topics = {c.topic for c in summary.channels.values()}
         assert topics == {"/bsrtrack/meta", "/bsrtrack/input", "/bsrtrack/period",
-                          "/bsrtrack/event"}
+                          "/bsrtrack/event", "/bsrtrack/link"}
         assert {s.encoding for s in summary.schemas.values()} == {"jsonschema"}
         msgs = list(reader.iter_messages(topics=["/bsrtrack/input"]))
         nan_pose = [json.loads(m.data) for _, _, m in msgs if b'"NaN"' in m.data]

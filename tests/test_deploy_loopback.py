@@ -103,8 +103,10 @@ def test_minimal_robot_side_example_is_answered(tmp_path):
                               "--log", str(tmp_path / "ex.mcap")],
                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
-        first = serve.stdout.readline()
-        assert "listening on" in first, first
+        lines = [serve.stdout.readline() for _ in range(3)]
+        # It says what it does: loading (or compiling) the controller, then listening.
+        assert "loading the compiled controller" in lines[0], lines
+        assert "controller ready in" in lines[1] and "listening on" in lines[2], lines
         robot = subprocess.run([sys.executable, str(example), "--link",
                                 f"udpout:127.0.0.1:{port}", "--seconds", "2"],
                                capture_output=True, text=True, timeout=30)

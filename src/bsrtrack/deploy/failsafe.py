@@ -28,8 +28,23 @@ docs/deploy.md:
     the controller raised or returned a non-finite force; left after
     ``recover_poses`` good poses (the controller is re-initialised).
 ``deadline_overrun``
-    ``overrun_limit`` consecutive replies sent later than ``deadline``
-    periods after their pose was received; left at the next reply on time.
+    the controller's own compute (the CPU time of the control step, not
+    the time the reply waited for the processor) exceeded ``deadline``
+    periods for ``overrun_limit`` consecutive replies; left at the next
+    step within it.  It is advisory: the replies keep tracking with the
+    controller's state (a late but correct command costs less than the safe
+    output and a reset); it is reported (STATUSTEXT, HEARTBEAT state
+    CRITICAL, the log) so that the machine's load can be dealt with.  A reply
+    merely sent late (the loop was not scheduled) is counted, nothing more.
+
+Pose stamps are checked against the receive clock: the smallest
+``t_recv - stamp`` seen is the clocks' offset plus the least latency, and a
+stamp more than ``stamp_ahead`` seconds ahead of it is refused (counted as
+``ahead``; it could otherwise end the mission at once).  A robot clock that
+steps (back at a reboot, or forward) makes every pose stale or ahead, so
+``pose_timeout`` follows; ``recover_poses`` consecutive poses whose stamps
+advance with the receive clock then relocate the time base: their stamps
+are mapped onto the old clock and the mission goes on.
 
 A lost pose (fewer than ``pose_timeout`` in a row) is no failsafe: the next
 pose first steps the controller once per missed period on the last pose, as
@@ -42,9 +57,11 @@ propeller at 0 N.  When the last cause clears, the controller is reset from
 the current pose (ESOs and TDs at the pose, their rates at the velocity
 fitted to the good poses of the last ``rate_window`` s, the disturbance
 estimates at zero: no bump from stale estimates, none from a moving robot
-seen as standing still) and the reference either resumes
-where it stopped (``on_recovery = "hold"``: the reference clock was held
-during the failsafe) or continues on the pose clock (``"resume"``).
+seen as standing still) and the reference either continues on the pose
+clock (``on_recovery = "resume"``, the default: the robot coasted on during
+the safe output, and the reference it rejoins is where it would have been)
+or resumes where it stopped (``"hold"``: the reference clock was held during
+the failsafe; the robot is then about speed x outage ahead of it).
 """
 
 import math
@@ -63,6 +80,8 @@ __all__ = ["CAUSES", "FailsafeConfig", "Supervisor", "Reply", "Transition"]
 CAUSES = ("pose_timeout", "pose_invalid", "pose_jump", "heartbeat_lost", "controller_error",
           "deadline_overrun")
 _POSE_CAUSES = ("pose_timeout", "pose_invalid", "pose_jump", "controller_error")
+#: Causes that are reported but keep the controller tracking.
+ADVISORY = ("deadline_overrun",)
 
 
 @dataclass(frozen=True)
@@ -87,17 +106,21 @@ class FailsafeConfig:
         Seconds without a robot HEARTBEAT before ``heartbeat_lost`` (0: off;
         armed by the first heartbeat).
     deadline : float
-        Periods from receiving a pose to sending its reply.
+        Periods from receiving a pose to sending its reply (a later reply
+        is counted as late); also the longest control step's CPU time.
     overrun_limit : int
-        Consecutive late replies before ``deadline_overrun``.
+        Consecutive control steps over ``deadline`` before ``deadline_overrun``.
+    stamp_ahead : float
+        Seconds a pose's stamp may be ahead of the receive clock (against
+        the smallest ``t_recv - stamp`` seen) before it is refused.
     safe_output : {"neutral", "off"}
         Every propeller at ``f_static`` (zero net wrench), or at 0 N.
     rate_window : float
         Seconds of good poses whose least-squares velocity seeds the ADRC's
         observer and differentiator rates at a recovery (0: start at rest).
-    on_recovery : {"hold", "resume"}
-        Reference held during a failsafe and resumed where it stopped, or
-        continued on the pose clock.
+    on_recovery : {"resume", "hold"}
+        Reference continued on the pose clock, or held during a failsafe and
+        resumed where it stopped.
     """
 
     pose_timeout: float = 3.0
@@ -109,20 +132,22 @@ class FailsafeConfig:
     jump_margin_yaw: float = 0.1
     heartbeat_timeout: float = 3.0
     deadline: float = 0.25
-    overrun_limit: int = 3
+    overrun_limit: int = 5
     safe_output: str = "neutral"
     rate_window: float = 0.5
-    on_recovery: str = "hold"
+    on_recovery: str = "resume"
+    stamp_ahead: float = 0.5
 
     def __post_init__(self):
-        positive(self, "pose_timeout", "workspace", "max_speed", "max_yaw_rate", "deadline")
+        positive(self, "pose_timeout", "workspace", "max_speed", "max_yaw_rate", "deadline",
+                 "stamp_ahead")
         nonnegative(self, "jump_margin", "jump_margin_yaw", "heartbeat_timeout", "rate_window")
         for name in ("recover_poses", "overrun_limit"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ConfigError(f"FailsafeConfig.{name} must be an integer >= 1, got {value!r}")
         choice(self, "safe_output", ("neutral", "off"))
-        choice(self, "on_recovery", ("hold", "resume"))
+        choice(self, "on_recovery", ("resume", "hold"))
 
     def to_dict(self):
         return asdict(self)
@@ -196,6 +221,12 @@ class Supervisor:
         self.h = sim.period
         self.duration = sim.duration
         if controller is None:
+            from ..nmpc import NMPCConfig
+            if isinstance(scenario.controller, NMPCConfig):
+                raise ConfigError(
+                    "serve runs adrc, adrc-plus, pid and smc; the NMPC is refused (its "
+                    "observer, solver state and warm start have no bumpless reset or replay "
+                    "here); try it against the simulator with `bsrtrack run`")
             if not scenario.controller.compiled:
                 raise ConfigError(
                     f"serve needs a compiled controller (adrc, adrc-plus, pid, smc), not "
@@ -231,16 +262,25 @@ class Supervisor:
         self.late_run = 0
         self.safe_due = False
         self.needs_reset = True
-        self.counts = {"poses": 0, "stale": 0, "replies": 0, "late": 0, "ticks": 0,
-                       "held_steps": 0}
+        self.offset = None  # smallest t_recv - stamp seen [s]
+        self.shift_us = 0  # added to the robot's stamps since the last relocation [us]
+        self.candidates = []  # (raw stamp, t) of refused poses that advance together
+        self.notes = []  # one-line reports for the loop (time base relocations)
+        self.counts = {"poses": 0, "stale": 0, "ahead": 0, "relocations": 0, "replies": 0,
+                       "late": 0, "overruns": 0, "ticks": 0, "held_steps": 0}
 
     # --- state ------------------------------------------------------------
+    @property
+    def safe_causes(self):
+        """The active causes that call for the safe output (all but `ADVISORY`)."""
+        return [c for c in self.active if c not in ADVISORY]
+
     @property
     def mode(self):
         """``waiting``, ``tracking``, ``failsafe`` or ``done``."""
         if self.done:
             return "done"
-        if self.active:
+        if self.safe_causes:
             return "failsafe"
         return "tracking" if self.started else "waiting"
 
@@ -248,14 +288,15 @@ class Supervisor:
         self.good_run = 0
         if cause not in self.active:
             self.active[cause] = t
-            self.safe_due = True  # the safe output goes out with the next reply or tick
+            # The safe output goes out with the next reply or tick.
+            self.safe_due = self.safe_due or cause not in ADVISORY
             self.transitions.append(Transition(t, cause, "enter", since, detail))
 
     def _exit(self, t, cause, detail=""):
         if cause in self.active:
             since = self.active.pop(cause)
             self.transitions.append(Transition(t, cause, "exit", since, detail))
-            if not self.active:
+            if cause not in ADVISORY and not self.safe_causes:
                 self.needs_reset = True
 
     def _safe(self, stamp_us, t):
@@ -310,23 +351,31 @@ class Supervisor:
             limit = self.last_heartbeat + cfg.heartbeat_timeout
             if t > limit:
                 self._enter(t, "heartbeat_lost", limit)
-        if self.active and (self.safe_due or self.last_reply_t is None
-                            or t - self.last_reply_t >= 0.999 * self.h):
+        if self.safe_causes and (self.safe_due or self.last_reply_t is None
+                                 or t - self.last_reply_t >= 0.999 * self.h):
             return self._safe(self.last_stamp or 0, t)
         return None
 
-    def sent(self, t_recv, t_sent):
-        """Timing of the reply to the pose received at ``t_recv`` [s], sent at ``t_sent``."""
+    def sent(self, t_recv, t_sent, cpu=None):
+        """Timing of the reply to the pose received at ``t_recv`` [s], sent at ``t_sent``.
+
+        ``cpu`` [s, the loop's clock] is the control step's own compute (the
+        thread's CPU time); None takes ``t_sent - t_recv``.  A late reply is
+        counted; only compute over the deadline ``overrun_limit`` times in a
+        row enters the (advisory) ``deadline_overrun``.
+        """
         self.counts["replies"] += 1
         cfg = self.config
-        due = t_recv + cfg.deadline * self.h
-        if t_sent > due:
+        limit = cfg.deadline * self.h
+        if t_sent - t_recv > limit:
             self.counts["late"] += 1
+        if (t_sent - t_recv if cpu is None else cpu) > limit:
+            self.counts["overruns"] += 1
             self.late_run += 1
             if self.late_run >= cfg.overrun_limit:
                 # Knowable only once the reply has left: the condition starts then.
                 self._enter(t_sent, "deadline_overrun", t_sent,
-                            f"{self.late_run} replies later than {cfg.deadline:g} periods")
+                            f"{self.late_run} control steps over {cfg.deadline:g} periods")
         else:
             self.late_run = 0
             self._exit(t_sent, "deadline_overrun")
@@ -344,11 +393,21 @@ class Supervisor:
         if self.done:
             return None
         self.counts["poses"] += 1
-        if self.last_stamp is not None and stamp_us <= self.last_stamp:
-            self.counts["stale"] += 1
-            return None
-        self.last_stamp = stamp_us
         cfg = self.config
+        raw = int(stamp_us)
+        stamp_us = raw + self.shift_us
+        stale = self.last_stamp is not None and stamp_us <= self.last_stamp
+        ahead = (self.offset is not None
+                 and t - stamp_us * 1e-6 < self.offset - cfg.stamp_ahead)
+        if stale or ahead:
+            self.counts["stale" if stale else "ahead"] += 1
+            if not self._relocate(t, raw):
+                return None
+            stamp_us = raw + self.shift_us
+        self.candidates.clear()
+        self.last_stamp = stamp_us
+        d = t - stamp_us * 1e-6
+        self.offset = d if self.offset is None else min(self.offset, d)
         x, y, psi = (float(v) for v in pose)
         if not (_finite((x, y, psi)) and abs(x) <= cfg.workspace and abs(y) <= cfg.workspace
                 and abs(psi) <= 2 * math.pi):
@@ -373,7 +432,7 @@ class Supervisor:
         if self.good_run >= cfg.recover_poses:
             for cause in _POSE_CAUSES:
                 self._exit(t, cause)
-        if self.active:
+        if self.safe_causes:
             return self._safe(stamp_us, t)
         if not self.started:
             if (self.start_on_command and not self.commanded) or (
@@ -418,8 +477,35 @@ class Supervisor:
         self.needs_reset = False
         self.last_t_ref, self.last_n, self.last_pose = t_ref, n, (x, y, psi)
         self.last_reply_t = t
-        return Reply(stamp_us, forces.copy(), True, self.mode, (), t_ref, ref,
-                     self._internals())
+        return Reply(stamp_us, forces.copy(), True, self.mode, tuple(sorted(self.active)),
+                     t_ref, ref, self._internals())
+
+    def _relocate(self, t, raw):
+        """Whether the refused pose ``raw`` [us] at ``t`` relocates the time base.
+
+        It does when it is the ``recover_poses``-th in a row whose stamps
+        advance like the receive clock (within ``stamp_ahead``) while
+        ``pose_timeout`` is active: the robot's clock has stepped.  The new
+        stamps are then mapped onto the old time base at the receive clock.
+        """
+        cfg = self.config
+        if self.candidates:
+            r0, t0 = self.candidates[-1]
+            dt = (raw - r0) * 1e-6
+            if not 0 < dt <= (t - t0) + cfg.stamp_ahead:
+                self.candidates.clear()
+        self.candidates.append((raw, t))
+        if "pose_timeout" not in self.active or len(self.candidates) < cfg.recover_poses:
+            return False
+        want = int(round((t - self.offset) * 1e6))
+        old = self.shift_us
+        self.shift_us = max(want, self.last_stamp + 1) - raw
+        # The earlier candidates, on the new base, start the jump test's history.
+        self.prev_pose, self.prev_stamp = None, None
+        self.counts["relocations"] += 1
+        self.notes.append(f"robot clock stepped by {(old - self.shift_us) * 1e-6:+.3f} s: "
+                          "time base relocated")
+        return True
 
     def velocity(self):
         """Least-squares ``(vx, vy, r)`` [m/s, m/s, rad/s] of the recent good poses

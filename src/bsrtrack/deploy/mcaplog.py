@@ -24,6 +24,9 @@ message per line of the tables in docs/deploy.md):
 ``/bsrtrack/event`` (``bsrtrack.Event``), every failsafe entry and exit
     ``t``, ``cause``, ``action``, ``since`` (when the condition began),
     ``detail``, ``text`` (the STATUSTEXT sent).
+``/bsrtrack/link`` (``bsrtrack.Link``), at most once a second
+    ``t``, ``dropped`` (packets refused since the last one, by reason),
+    ``senders`` (the last sender of each), ``total`` (since the start).
 
 The SITL's log (``bsrtrack sitl --log``) has ``/sitl/meta`` and
 ``/sitl/period`` (``bsrtrack.SitlPeriod``: true state, pose sent or why not,
@@ -33,13 +36,17 @@ forces applied, their stamp, whether the reply came in time, ``e_d``,
 Non-finite numbers, which JSON lacks, are written as the strings ``"NaN"``,
 ``"Infinity"`` and ``"-Infinity"``.  Floats are written with Python's
 shortest round-tripping repr, so a log reproduces every float64 exactly.
-The file is written under a temporary name and renamed when closed.
+Every message is written to the file as it comes, without chunks or
+compression, and flushed to the operating system: a ``serve`` killed with
+``kill -9`` leaves a log without its closing summary that `read_log` (and
+so ``log-report`` and ``replay``) reads up to the last message written.
+Log times are the monotonic clock, anchored once to the wall clock when the
+log is opened (a wall clock stepped by NTP moves no message).
 """
 
 import json
 import math
 import os
-import tempfile
 import time
 from pathlib import Path
 
@@ -82,10 +89,13 @@ SCHEMAS = {
         "state": _VEC, "pose": _VEC, "sent": {"type": "string"}, "forces": _VEC,
         "forces_stamp_us": {"type": "integer"}, "on_time": {"type": "boolean"},
         "t_ref": _NUM, "e_d": _NUM, "e_theta": _NUM}),
+    "bsrtrack.Link": _schema("bsrtrack.Link", {
+        "t": _NUM, "dropped": _OBJ, "senders": _OBJ, "total": _OBJ}),
 }
 
 TOPICS = {"/bsrtrack/meta": "bsrtrack.Meta", "/bsrtrack/input": "bsrtrack.Input",
           "/bsrtrack/period": "bsrtrack.Period", "/bsrtrack/event": "bsrtrack.Event",
+          "/bsrtrack/link": "bsrtrack.Link",
           "/sitl/meta": "bsrtrack.Meta", "/sitl/period": "bsrtrack.SitlPeriod"}
 
 _NONFINITE = {"NaN": math.nan, "Infinity": math.inf, "-Infinity": -math.inf}
@@ -128,7 +138,7 @@ def _import_mcap():
 
 
 class LogWriter:
-    """An MCAP file of JSON messages, written to a temporary name and renamed on `close`.
+    """An MCAP file of JSON messages, readable at every moment it is written.
 
     Parameters
     ----------
@@ -143,18 +153,29 @@ class LogWriter:
         mcap = _import_mcap()
         from .. import __version__
         self.path = Path(path)
+        if self.path.suffix != ".mcap":
+            raise BsrtrackError(f"log {self.path} must end in .mcap")
+        if self.path.is_dir():
+            raise BsrtrackError(f"log {self.path} is a folder; give a FILE.mcap")
         if self.path.exists() and not overwrite:
             raise BsrtrackError(f"log {self.path} exists; pass --overwrite or choose another "
                                 "--log")
-        if self.path.suffix != ".mcap":
-            raise BsrtrackError(f"log {self.path} must end in .mcap")
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        fd, self._tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".tmp",
-                                         dir=self.path.parent)
+        flags = os.O_WRONLY | os.O_CREAT | (os.O_TRUNC if overwrite else os.O_EXCL)
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            fd = os.open(self.path, flags, 0o644)
+        except FileExistsError:
+            raise BsrtrackError(f"log {self.path} exists; pass --overwrite or choose another "
+                                "--log") from None
+        except OSError as exc:
+            raise BsrtrackError(f"cannot write log {self.path}: {exc.strerror}") from None
         self._fh = os.fdopen(fd, "wb")
-        # Small chunks: compressing one takes well under a millisecond.
-        self._w = mcap.writer.Writer(self._fh, chunk_size=128 * 1024,
-                                     compression=mcap.writer.CompressionType.ZSTD)
+        # The anchor: log times are monotonic, shown as wall-clock times.
+        self.wall_start_ns = time.time_ns()
+        self._mono_start_ns = time.monotonic_ns()
+        # No chunks: each message reaches the file when written (a chunk would hold the
+        # last second or so in memory until it is full).
+        self._w = mcap.writer.Writer(self._fh, use_chunking=False)
         self._w.start(profile="", library=f"bsrtrack {__version__}")
         self._channels = {}
         schema_ids = {}
@@ -166,19 +187,21 @@ class LogWriter:
                     data=json.dumps(SCHEMAS[name]).encode())
             self._channels[topic] = self._w.register_channel(
                 topic=topic, message_encoding="json", schema_id=schema_ids[name])
+        self._fh.flush()
         self._seq = 0
         self.closed = False
 
     def write(self, topic, message):
-        """Append ``message`` (a dict) on ``topic``, stamped with the wall clock."""
+        """Append ``message`` (a dict) on ``topic`` and hand it to the operating system."""
         data = json.dumps(encode_floats(message), separators=(",", ":"), allow_nan=False)
-        now = time.time_ns()
+        now = self.wall_start_ns + time.monotonic_ns() - self._mono_start_ns
         self._seq += 1
         self._w.add_message(self._channels[topic], log_time=now, data=data.encode(),
                             publish_time=now, sequence=self._seq)
+        self._fh.flush()
 
     def close(self):
-        """Finish the file and move it to its name."""
+        """Write the summary and close the file."""
         if self.closed:
             return
         self.closed = True
@@ -186,15 +209,12 @@ class LogWriter:
         self._fh.flush()
         os.fsync(self._fh.fileno())
         self._fh.close()
-        os.chmod(self._tmp, 0o644)
-        os.replace(self._tmp, self.path)
 
     def abort(self):
-        """Drop the temporary file."""
+        """Close the file as it is (readable, without its summary)."""
         if not self.closed:
             self.closed = True
             self._fh.close()
-            Path(self._tmp).unlink(missing_ok=True)
 
 
 def read_log(path):
@@ -213,8 +233,26 @@ def read_log(path):
             for _schema, channel, message in reader.iter_messages(log_time_order=False):
                 out.setdefault(channel.topic, []).append(
                     decode_floats(json.loads(message.data)))
+        return out
     except Exception as exc:  # the mcap library raises its own types for damaged files
         if isinstance(exc, BsrtrackError):
             raise
-        raise BsrtrackError(f"{path} is not a readable MCAP log: {exc}") from None
+        first = exc
+    # No summary at the end (the writer was killed): read the records in order up to the
+    # last whole one.
+    out = {}
+    try:
+        with open(path, "rb") as fh:
+            reader = mcap.reader.NonSeekingReader(fh)
+            for _schema, channel, message in reader.iter_messages(log_time_order=False):
+                out.setdefault(channel.topic, []).append(
+                    decode_floats(json.loads(message.data)))
+    except Exception:  # noqa: BLE001 - the truncated tail
+        pass
+    if not out:
+        raise BsrtrackError(f"{path} is not a readable MCAP log: {first}") from None
+    import warnings
+    warnings.warn(f"{path} ends without its summary (the writer was stopped); read "
+                  f"{sum(len(v) for v in out.values())} messages up to the last whole one",
+                  stacklevel=2)
     return out

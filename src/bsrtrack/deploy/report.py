@@ -6,7 +6,7 @@ import struct
 import numpy as np
 
 from ..errors import BsrtrackError
-from .failsafe import FailsafeConfig, Supervisor
+from .failsafe import ADVISORY, FailsafeConfig, Supervisor
 from .mcaplog import read_log
 
 __all__ = ["summarize_log", "replay_log", "write_report", "percentiles"]
@@ -50,7 +50,9 @@ def summarize_log(path, sitl=None):
     arrivals = np.diff([e["t"] for e in pose_in]) if len(pose_in) > 1 else []
     transitions = []
     for ev in events:
-        if ev["action"] == "enter":
+        if ev["cause"] in ADVISORY:  # reported, no safe output: its STATUSTEXT is the switch
+            first, start = {"t_sent": ev["t"]}, ev["since"]
+        elif ev["action"] == "enter":
             first = next((p for p in periods if not p["tracking"] and p["t_sent"] >= ev["t"]),
                          None)
             start = ev["since"]
@@ -147,7 +149,7 @@ def replay_log(path):
         elif kind == "start":
             sup.start(t)
         elif kind == "sent":
-            sup.sent(ev["t_recv"], ev["t_sent"])
+            sup.sent(ev["t_recv"], ev["t_sent"], ev.get("cpu"))
         transitions.extend(sup.transitions)
         sup.transitions.clear()
         want = logged.get(ev["seq"]) if kind in ("pose", "tick") else None
@@ -284,7 +286,9 @@ def _figures(path, out, sitl=None):
 def _shade(ax, events, t0):
     start = {}
     for ev in events:
-        if ev["action"] == "enter":
+        if ev["cause"] in ADVISORY:  # reported, no safe output: its STATUSTEXT is the switch
+            first, start = {"t_sent": ev["t"]}, ev["since"]
+        elif ev["action"] == "enter":
             start.setdefault(ev["cause"], ev["t"])
         elif ev["cause"] in start:
             ax.axvspan(start.pop(ev["cause"]) - t0, ev["t"] - t0, color="orange", alpha=0.25,

@@ -13,8 +13,16 @@ comes in time gives the same loop as ``simulate``.
 
 Faults (`Faults`) sit between the plant and the socket: packet loss and
 latency with jitter in both directions, camera blackouts, single invalid
-(NaN) or jumped poses, heartbeat gaps; a propeller failure is the
-scenario's ``[propellers] fail_*``.
+(NaN) or jumped poses, poses stamped ahead, a robot clock that steps, stray
+bytes and truncated frames on the wire, heartbeat gaps; a propeller failure
+is the scenario's ``[propellers] fail_*``.
+
+Before its first period the SITL waits for serve's HEARTBEAT (sending its
+own five times a second), so the two can be started in either order.  Its
+verdict scores each period against the reference serve used: serve sends
+``REF <stamp_0> <held>`` (STATUSTEXT) when its reference starts and when
+its origin moves, and the period stamped ``s`` is scored against the
+reference row at ``(s - stamp_0) - held``.
 """
 
 import heapq
@@ -25,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._validate import nonnegative
-from ..errors import ConfigError
+from ..errors import BsrtrackError, ConfigError
 from ..kernels import metrics as Km
 from ..kernels.camera import N_CAMERA_STATE, camera_measure
 from ..kernels.environment import N_CURRENT_STATE
@@ -36,6 +44,7 @@ from ..simulation import run_status, scenario_vectors
 from .clock import Clock
 from .link import (
     ROBOT_ID,
+    SERVE_ID,
     forces_from_message,
     open_link,
     send_heartbeat,
@@ -75,6 +84,20 @@ class Faults:
     jump : float
     heartbeat_gaps : tuple of (start, end)
         No HEARTBEAT in these intervals.
+    ahead_at : tuple of float
+        Send the pose of the first period at or after each time stamped
+        ``ahead`` [s] later than it was taken.
+    ahead : float
+    clock_step_at : float, optional
+        From this time on the robot's stamps are ``clock_step`` [s] off (a
+        reboot steps them back).
+    clock_step : float
+    stray_every : float
+        Every this many seconds a pose's datagram gets a stray MAVLink
+        start byte in front (0xFD and 0xFE in turn); 0: never.
+    truncate_every : float
+        Every this many seconds a pose's datagram loses its last 5 bytes
+        (the pose is lost); 0: never.
     seed : int
         Seed of the network faults.
     """
@@ -87,10 +110,16 @@ class Faults:
     jump_at: tuple = ()
     jump: float = 0.5
     heartbeat_gaps: tuple = ()
+    ahead_at: tuple = ()
+    ahead: float = 3600.0
+    clock_step_at: float = None
+    clock_step: float = -10.0
+    stray_every: float = 0.0
+    truncate_every: float = 0.0
     seed: int = 0
 
     def __post_init__(self):
-        nonnegative(self, "loss", "latency", "jitter")
+        nonnegative(self, "loss", "latency", "jitter", "stray_every", "truncate_every")
         if self.loss >= 1:
             raise ConfigError(f"--loss must be a probability below 1, got {self.loss!r}")
         _intervals(self, "blackouts")
@@ -154,8 +183,50 @@ class _Network:
         return min(times) if times else math.inf
 
 
+def warm_up_plant(scenario):
+    """Run each plant kernel once (loads them, or compiles them into an empty cache)."""
+    sim = scenario.simulation
+    v = scenario_vectors(scenario, record_every=0)
+    key_d, key_cam, key_c = (np.uint64(k) for k in stream_keys(v.seed))
+    x = v.x0.copy()
+    fs = v.thrusters[F_STATIC]
+    cmd = np.full(N_CTRL_OUT, np.nan)
+    cmd[:4] = fs
+    cmd[O_SCALE] = 1.0
+    acc = np.zeros(Km.N_ACC)
+    Km.metrics_reset(acc)
+    camera_measure(v.camera, np.zeros(N_CAMERA_STATE), x, 0, key_cam, np.zeros(3))
+    Km.metrics_update(acc, x, v.reference, 0, cmd, 0.0, sim.period, 0, sim.settle_tol, fs)
+    advance_period(x, cmd, v.plant, v.thrusters, v.disturbance, v.propellers,
+                   np.zeros(N_CURRENT_STATE), np.full(4, fs), key_d, key_c, 0, 0.0, sim.period,
+                   sim.substeps, np.zeros(3))
+
+
+def _wait_for_serve(conn, link, timeout, progress):
+    """Send HEARTBEATs five times a second until serve's first one comes back."""
+    if progress:
+        progress(f"sitl: waiting up to {timeout:g} s for serve's HEARTBEAT on {link}")
+    t_end = time.monotonic() + timeout
+    next_hb = 0.0
+    while time.monotonic() < t_end:
+        if time.monotonic() >= next_hb:
+            send_heartbeat(conn, robot=True)
+            next_hb = time.monotonic() + 0.2
+        batch = conn.read()
+        if batch is None:
+            wait_readable(conn, min(0.05, max(next_hb - time.monotonic(), 0.0)))
+            continue
+        if any(r.type == "HEARTBEAT" and (r.system, r.component) == SERVE_ID for r in batch):
+            return
+    conn.close()
+    signed = " (or serve's signing key differs)" if conn.signing is not None else ""
+    raise BsrtrackError(f"no HEARTBEAT from serve on {link} within {timeout:g} s{signed}; start "
+                        "`bsrtrack serve ... --link udpin:...` first, on the same port")
+
+
 def run_sitl(scenario, link, *, faults=None, time_scale=1.0, reply_wait=0.005, log=None,
-             pose_message="ATT_POS_MOCAP", start_delay=0.5, progress=None, overwrite=False):
+             pose_message="ATT_POS_MOCAP", start_delay=0.5, progress=None, overwrite=False,
+             key=None, link_id=1, wait_serve=60.0):
     """Run the scenario's robot as a MAVLink vehicle for its duration.
 
     Parameters
@@ -172,7 +243,14 @@ def run_sitl(scenario, link, *, faults=None, time_scale=1.0, reply_wait=0.005, l
         MCAP file (``/sitl/*`` topics).
     pose_message : {"ATT_POS_MOCAP", "VISION_POSITION_ESTIMATE"}
     start_delay : float
-        Wall seconds between opening the link and the first period.
+        Wall seconds between serve's first HEARTBEAT and the first period.
+    key : bytes, optional
+        32-byte MAVLink 2 signing key (the same as serve's).
+    link_id : int
+        Signing link id of the SITL's packets.
+    wait_serve : float
+        Wall seconds to wait for serve's first HEARTBEAT before giving up
+        with a `BsrtrackError`.
 
     Returns
     -------
@@ -216,20 +294,20 @@ def run_sitl(scenario, link, *, faults=None, time_scale=1.0, reply_wait=0.005, l
                                     "scenario": scenario.to_dict(), "config": faults.to_dict(),
                                     "options": {"link": str(link), "time_scale": clock.scale,
                                                 "reply_wait": wait, "period": h}})
-    # Load the compiled kernels before the clock starts (a cold call takes tens of ms).
-    scratch = [a.copy() for a in (x, cs, cur, fa, acc)]
-    camera_measure(v.camera, scratch[1], scratch[0], 0, key_cam, pose.copy())
-    Km.metrics_update(scratch[4], scratch[0], ref, 0, cmd, 0.0, h, ss_start, sim.settle_tol, fs)
-    advance_period(scratch[0], cmd, v.plant, v.thrusters, v.disturbance, v.propellers,
-                   scratch[2], scratch[3], key_d, key_c, 0, 0.0, h, n_sub, tau_d.copy())
-    conn = open_link(link, ROBOT_ID)
+    warm_up_plant(scenario)  # before the clock starts (a cold call takes tens of ms)
+    conn = open_link(link, ROBOT_ID, key=key, link_id=link_id)
+    _wait_for_serve(conn, link, wait_serve, progress)
     net = _Network(conn, faults, clock)
     invalid = sorted(faults.invalid_at)
     jumps = sorted(faults.jump_at)
+    ahead = sorted(faults.ahead_at)
+    next_stray = next_trunc = 0.0
+    j_last = -1
     sent_at = {}
     stats = {"poses_sent": 0, "poses_lost": 0, "blackout_periods": 0, "on_time": 0,
-             "late_or_missing": 0, "statustext": 0,
+             "late_or_missing": 0, "statustext": 0, "stray_bytes": 0, "truncated": 0,
              "serve_done": False}
+    ref_origin = {}  # serve's reference origin: "stamp0" [us] and "held" [us]
     rtts = []
     k0 = None  # period of the first pose delivered: the reference's t = 0
     k_done = 0
@@ -252,16 +330,24 @@ def run_sitl(scenario, link, *, faults=None, time_scale=1.0, reply_wait=0.005, l
                     net.send(send_heartbeat(conn, robot=True, send=False))
                 next_hb += 1.0
             while True:
-                m = conn.recv_msg()
-                if m is None:
+                batch = conn.read()
+                if batch is None:
                     break
-                kind = m.get_type()
-                if kind == "SET_ACTUATOR_CONTROL_TARGET":
-                    net.receive(m, now)
-                elif kind == "STATUSTEXT":
-                    stats["statustext"] += 1
-                    if m.text.startswith("DONE"):
-                        stats["serve_done"] = True
+                for r in batch:
+                    if (r.system, r.component) != SERVE_ID:
+                        conn.drop("not_serve", f"{r.system}:{r.component}")
+                        continue
+                    m = r.msg
+                    if r.type == "SET_ACTUATOR_CONTROL_TARGET":
+                        if (m.target_system, m.target_component) == ROBOT_ID:
+                            net.receive(m, now)
+                    elif r.type == "STATUSTEXT":
+                        stats["statustext"] += 1
+                        if m.text.startswith("DONE"):
+                            stats["serve_done"] = True
+                        elif m.text.startswith("REF "):
+                            _, s0, held = m.text.split()
+                            ref_origin.update(stamp0=int(s0), held=int(held))
             for m in net.pump(now):
                 got = forces_from_message(m, scenario.thrusters.f_max)
                 if got is not None and got[0] > cmd_stamp:
@@ -283,6 +369,9 @@ def run_sitl(scenario, link, *, faults=None, time_scale=1.0, reply_wait=0.005, l
             camera_measure(v.camera, cs, x, k, key_cam, pose)
             stamp = int(round(t_k * 1e6))
             t_rel = k * h
+            if faults.clock_step_at is not None and t_rel >= faults.clock_step_at:
+                stamp += int(round(faults.clock_step * 1e6))
+            wire_stamp = stamp
             sent = "blackout"
             if _inside(t_rel, faults.blackouts):
                 stats["blackout_periods"] += 1
@@ -294,9 +383,21 @@ def run_sitl(scenario, link, *, faults=None, time_scale=1.0, reply_wait=0.005, l
                 elif jumps and t_rel >= jumps[0]:
                     jumps.pop(0)
                     p, sent = (p[0] + faults.jump, p[1], p[2]), "jump"
+                elif ahead and t_rel >= ahead[0]:
+                    ahead.pop(0)
+                    sent, wire_stamp = "ahead", stamp + int(round(faults.ahead * 1e6))
                 else:
                     sent = "pose"
-                if net.send(send_pose(conn, stamp, p, pose_message, send=False)):
+                buf = send_pose(conn, wire_stamp, p, pose_message, send=False)
+                if faults.stray_every and t_rel >= next_stray:
+                    next_stray += faults.stray_every
+                    buf = (b"\xfd" if stats["stray_bytes"] % 2 == 0 else b"\xfe") + buf
+                    stats["stray_bytes"] += 1
+                elif faults.truncate_every and t_rel >= next_trunc:
+                    next_trunc += faults.truncate_every
+                    buf = buf[:-5]
+                    stats["truncated"] += 1
+                if net.send(buf):
                     stats["poses_sent"] += 1
                     sent_at[stamp] = clock.now()
                     if k0 is None and sent == "pose":
@@ -309,8 +410,13 @@ def run_sitl(scenario, link, *, faults=None, time_scale=1.0, reply_wait=0.005, l
             if k0 is not None:
                 stats["on_time" if on_time else "late_or_missing"] += 1
             j = k - k0 if k0 is not None else -1
+            if ref_origin:  # serve's own reference time for this stamp
+                j = int(round(((stamp - ref_origin["stamp0"]) - ref_origin["held"]) * 1e-6 / h))
+            if j <= j_last:  # a reference time serve holds (on_recovery = "hold"): scored once
+                j = -1
             ed = eth = math.nan
             if 0 <= j < n_steps:
+                j_last = j
                 ed, eth = Km.metrics_update(acc, x, ref, j, cmd, j * h, h, ss_start,
                                             sim.settle_tol, fs)
             xs = x.copy()
@@ -325,7 +431,7 @@ def run_sitl(scenario, link, *, faults=None, time_scale=1.0, reply_wait=0.005, l
             if j >= 0:
                 k_done = j + 1
             # The simulator's divergence rule, against the reference row in use.
-            code = check_state(x, ref, min(max(j, 0), n_steps - 1), sim.diverge_distance,
+            code = check_state(x, ref, min(max(j_last, 0), n_steps - 1), sim.diverge_distance,
                                sim.diverge_speed)
             if code != RUNNING:
                 ok, outcome = False, code
