@@ -267,9 +267,8 @@ def split_frames(buf, decode, stream=False, limit=MAX_FRAMES):
             continue
         tries += 1
         frame = bytes(buf[j:j + length])
-        try:
-            msg = decode(frame)
-        except Exception:  # noqa: BLE001 - pymavlink raises MAVError, struct.error, ...
+        msg = _known(decode, frame)
+        if msg is None:
             i = j + 1
             junk += 1
             continue
@@ -278,17 +277,28 @@ def split_frames(buf, decode, stream=False, limit=MAX_FRAMES):
     return out, b"", junk
 
 
+def _known(decode, frame):
+    """The message in ``frame``, or None if it fails to decode or its id is unknown.
+
+    pymavlink returns an unknown message id without checking its CRC (it
+    lacks the id's CRC extra), so any stray start byte would "decode"; an
+    unknown id is never used here, and counts as corrupt.
+    """
+    try:
+        msg = decode(frame)
+    except Exception:  # noqa: BLE001 - pymavlink raises MAVError, struct.error, ...
+        return None
+    return None if type(msg).__name__ == "MAVLink_unknown" else msg
+
+
 def _whole_frame_after(buf, j, decode):
     """Index of the first whole frame after ``j`` that decodes, or None."""
     k = _next_magic(buf, j + 1)
     while k >= 0:
         length = _frame_length(buf, k)
         if length is not None and k + length <= len(buf):
-            try:
-                decode(bytes(buf[k:k + length]))
+            if _known(decode, bytes(buf[k:k + length])) is not None:
                 return k
-            except Exception:  # noqa: BLE001
-                pass
         k = _next_magic(buf, k + 1)
     return None
 

@@ -1,0 +1,242 @@
+"""Safety on the link: only the robot drives serve, nothing on the wire blinds it, signing.
+
+The robot, the ground station and the attackers here are pymavlink's own
+connections (``mavutil.mavlink_connection``), the tool a lab would use.
+"""
+
+import os
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+
+pytest.importorskip("pymavlink")
+pytest.importorskip("mcap")
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402
+
+from bsrtrack.deploy.link import (  # noqa: E402
+    Link,
+    quaternion_from_yaw,
+    read_key,
+    split_frames,
+    write_key,
+)
+from bsrtrack.deploy.loopback import free_udp_port  # noqa: E402
+from bsrtrack.deploy.mcaplog import read_log  # noqa: E402
+from bsrtrack.errors import ConfigError  # noqa: E402
+
+H = 0.02
+US = 20000
+MISSION_START = 300
+
+
+def _mav(port, ident, key=None, link_id=0):
+    conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=ident[0],
+                                      source_component=ident[1], dialect="common")
+    if key is not None:
+        conn.setup_signing(key, sign_outgoing=True, link_id=link_id)
+    return conn
+
+
+def _serve(tmp_path, port, *extra, name="serve"):
+    cmd = [sys.executable, "-m", "bsrtrack", "serve", "paper-straight-los", "--link",
+           f"udpin:127.0.0.1:{port}", "--idle-stop", "1", "--log", str(tmp_path / f"{name}.mcap"),
+           "--summary", str(tmp_path / f"{name}.json"), *extra]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines = []
+    while True:
+        line = proc.stdout.readline()
+        lines.append(line)
+        if "listening on" in line or not line:
+            break
+    assert "listening on" in line, lines
+    return proc
+
+
+def _pose_at(k):
+    """A robot moving along the path at 0.1 m/s (the same poses in every run)."""
+    return (-1.0 + 0.002 * k, -2.0 + 0.001 * k, 0.785 + 0.0005 * k)
+
+
+class _Attacker(threading.Thread):
+    """Poses (stamped newer than the robot's), heartbeats and MISSION_START at 50 Hz."""
+
+    def __init__(self, port, ident):
+        super().__init__(daemon=True)
+        self.conn = _mav(port, ident)
+        self.stop = threading.Event()
+        self.received = 0
+
+    def run(self):
+        k = 0
+        while not self.stop.is_set():
+            c = self.conn
+            stamp = int(time.monotonic() * 1e6) + 5000
+            c.mav.att_pos_mocap_send(stamp, quaternion_from_yaw(0.0), 0.5, 0.5, 0.0)
+            c.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_SUBMARINE,
+                                 mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                                 mavutil.mavlink.MAV_STATE_ACTIVE)
+            c.mav.command_long_send(1, 191, MISSION_START, 0, 0, 0, 0, 0, 0, 0, 0)
+            while c.recv_msg() is not None:
+                self.received += 1
+            k += 1
+            time.sleep(0.02)
+
+
+def _robot(port, n, *, heartbeat_until=None, ground_at=None, attackers=(), key=None):
+    """Send ``n`` poses at 50 Hz (stamps on the robot's own clock), wait for each reply;
+    returns the controls answered, by pose index."""
+    robot = _mav(port, (1, 1), key)
+    gcs = _mav(port, (255, 190), key, link_id=2)
+    replies, text = {}, []
+    t0 = time.monotonic()
+    base = 10**9
+    started = []
+    for k in range(n):
+        now = time.monotonic() - t0
+        if k % 50 == 0 and (heartbeat_until is None or now < heartbeat_until):
+            robot.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_SUBMARINE,
+                                     mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                                     mavutil.mavlink.MAV_STATE_ACTIVE)
+        if k == 5:
+            for a in attackers:  # after the robot's first messages: it is known by then
+                a.start()
+                started.append(a)
+        if ground_at is not None and k == ground_at:
+            gcs.mav.command_long_send(1, 191, MISSION_START, 0, 0, 0, 0, 0, 0, 0, 0)
+        x, y, psi = _pose_at(k)
+        robot.mav.att_pos_mocap_send(base + k * US, quaternion_from_yaw(psi), x, y, 0.0)
+        deadline = time.monotonic() + 0.015
+        while time.monotonic() < deadline:
+            m = robot.recv_match(blocking=True, timeout=max(deadline - time.monotonic(), 0))
+            if m is None:
+                break
+            if m.get_type() == "STATUSTEXT":
+                text.append(m.text)
+            elif m.get_type() == "SET_ACTUATOR_CONTROL_TARGET" and m.time_usec == base + k * US:
+                replies[k] = tuple(m.controls)
+                break
+        time.sleep(max(0.0, t0 + (k + 1) * H - time.monotonic()))
+    for a in started:
+        a.stop.set()
+        a.join()
+    return replies, text
+
+
+def _finish(proc):
+    out, _ = proc.communicate(timeout=30)
+    assert proc.returncode == 0, out
+    return out
+
+
+STEADY = ["--failsafe", "pose_timeout=50", "--start-on-command"]
+
+
+@pytest.mark.timeout(120)
+def test_other_senders_change_no_force(tmp_path):
+    """Another system/component, and the robot's ids from another port, sending poses,
+    heartbeats and MISSION_START at 50 Hz: every force bit for bit as without them, no
+    reply to them, all dropped and counted; the start is the ground station's alone."""
+    import json
+    runs = {}
+    for name in ("clean", "attacked"):
+        port = free_udp_port()
+        proc = _serve(tmp_path, port, *STEADY, name=name)
+        attackers = [_Attacker(port, (42, 77)), _Attacker(port, (1, 1))] if name == "attacked" \
+            else []
+        replies, _ = _robot(port, 150, ground_at=20, attackers=attackers)
+        out = _finish(proc)
+        runs[name] = (replies, attackers, out)
+    clean, attacked = runs["clean"][0], runs["attacked"][0]
+    assert len(clean) >= 140, len(clean)
+    common = sorted(set(clean) & set(attacked))
+    assert len(common) >= 135
+    assert all(clean[k] == attacked[k] for k in common)  # float32 controls, bit for bit
+    # The reference started at the ground station's command (pose 20), not an attacker's.
+    periods = read_log(tmp_path / "attacked.mcap")["/bsrtrack/period"]
+    first = next(p for p in periods if p["tracking"])
+    assert first["stamp_us"] >= 10**9 + 20 * US
+    assert all(a.received == 0 for a in runs["attacked"][1])  # never answered
+    dropped = json.loads((tmp_path / "attacked.json").read_text())["dropped"]
+    assert dropped["not_the_robot"] > 100
+    assert dropped["robot_id_from_another_address"] > 100
+    assert dropped["command_not_from_a_ground_station"] > 50
+    link = read_log(tmp_path / "attacked.mcap")["/bsrtrack/link"]
+    assert any("42:77" in s for m in link for s in m["senders"].values())
+    ts = [m["t"] for m in link][:-1]  # and once more at the end
+    assert len(ts) >= 2 and all(b - a >= 0.99 for a, b in zip(ts, ts[1:]))  # once a second
+    assert "dropped" in runs["attacked"][2]
+
+
+@pytest.mark.timeout(60)
+def test_heartbeat_lost_fires_though_others_send_heartbeats(tmp_path):
+    port = free_udp_port()
+    proc = _serve(tmp_path, port, "--failsafe", "heartbeat_timeout=1", "--failsafe",
+                  "pose_timeout=50")
+    attackers = [_Attacker(port, (42, 77)), _Attacker(port, (1, 1))]
+    _, text = _robot(port, 150, heartbeat_until=0.5, attackers=attackers)
+    _finish(proc)
+    log = read_log(tmp_path / "serve.mcap")
+    last_hb = max(e["t"] for e in log["/bsrtrack/input"] if e["kind"] == "heartbeat")
+    enter = [e for e in log["/bsrtrack/event"] if e["cause"] == "heartbeat_lost"
+             and e["action"] == "enter"]
+    assert enter, log["/bsrtrack/event"]
+    assert 1.0 < enter[0]["t"] - last_hb <= 1.0 + 1.5 * H
+    assert "FAILSAFE ENTER heartbeat_lost" in text
+
+
+# --- framing ---------------------------------------------------------------
+
+def _frames(n=3, sysid=1):
+    from pymavlink.dialects.v20 import common
+    mav = common.MAVLink(None, srcSystem=sysid, srcComponent=1)
+    return [mav.att_pos_mocap_encode(k, [1, 0, 0, 0], 0.1 * k, 0.0, 0.0).pack(mav)
+            for k in range(n)]
+
+
+def _decode():
+    from pymavlink.dialects.v20 import common
+    d = common.MAVLink(None)
+    return lambda b: d.decode(bytearray(b))
+
+
+@pytest.mark.parametrize("stray", [b"\xfd", b"\xfe", b"\xfd\x05", b"\x00\xfe\xfd"])
+def test_a_stray_byte_costs_no_frame(stray):
+    f = _frames(3)
+    for data in (stray + f[0] + f[1], f[0] + stray + f[1], f[0] + f[1] + stray):
+        msgs, rest, junk = split_frames(data, _decode())
+        assert [m.time_usec for m, _ in msgs] == [0, 1] and rest == b""
+        assert junk == len(stray)
+
+
+def test_a_truncated_frame_costs_only_its_datagram():
+    f = _frames(3)
+    msgs, _, _ = split_frames(f[0][:-5], _decode())
+    assert msgs == []
+    msgs, _, _ = split_frames(f[1], _decode())  # the next datagram is whole
+    assert [m.time_usec for m, _ in msgs] == [1]
+    msgs, _, _ = split_frames(f[0][:20] + f[2], _decode())  # cut off, then a whole one
+    assert [m.time_usec for m, _ in msgs] == [2]
+
+
+def test_stream_keeps_a_cut_frame_for_the_next_read_but_not_behind_a_stray_byte():
+    f = _frames(3)
+    msgs, rest, _ = split_frames(f[0] + f[1][:10], _decode(), stream=True)
+    assert [m.time_usec for m, _ in msgs] == [0] and rest == f[1][:10]
+    msgs, rest, _ = split_frames(rest + f[1][10:], _decode(), stream=True)
+    assert [m.time_usec for m, _ in msgs] == [1]
+    msgs, rest, _ = split_frames(b"\xfd" + f[2], _decode(), stream=True)
+    assert [m.time_usec for m, _ in msgs] == [2] and rest == b""
+
+
+def test_work_per_datagram_is_bounded():
+    f = _frames(1)[0]
+    msgs, _, junk = split_frames(f * 1000, _decode())
+    assert len(msgs) == 16 and junk == 984 * len(f)
+    t = time.perf_counter()
+    split_frames(b"\xfd" * 4096, _decode())  # every byte a candidate start
+    assert time.perf_counter() - t < 0.05
