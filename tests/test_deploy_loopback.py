@@ -2,6 +2,8 @@
 
 import math
 
+import numpy as np
+
 import pytest
 
 pytest.importorskip("pymavlink")
@@ -120,3 +122,90 @@ def test_minimal_robot_side_example_is_answered(tmp_path):
     assert serve.returncode == 0, out
     s = summarize_log(tmp_path / "ex.mcap")
     assert s["tracking_replies"] >= 0.9 * sent
+
+
+# --- nothing on the wire starves, blinds or ends it ------------------------
+
+SHORT = ["simulation.duration=16", "simulation.steady_window=12",
+         "initial.pose=[1.0, 0.0, 1.5707963267948966]"]
+
+
+def _tracking(r):
+    """Mean true e_d over the final window (against serve's reference) and the watchdog's
+    tick gaps [s]."""
+    import numpy as np
+    s = summarize_log(r["serve_log"], r["sitl_log"])
+    ticks = [e["t"] for e in read_log(r["serve_log"])["/bsrtrack/input"] if e["kind"] == "tick"]
+    return s, np.diff(ticks)
+
+
+@pytest.fixture(scope="module")
+def undisturbed(tmp_path_factory):
+    r = run_loopback("adrc-plus-circle", tmp_path_factory.mktemp("clean"), overrides=SHORT,
+                     time_scale=2)
+    assert r["rc_sitl"] in (0, 3), r  # 16 s: "lost" (not settled) is the scenario's verdict
+    return _tracking(r)
+
+
+class _Flood:
+    """Another sender: 60 kB datagrams of valid HEARTBEATs, 20 a second."""
+
+    def __init__(self, port):
+        import os
+        import socket
+        import threading
+        os.environ.setdefault("MAVLINK20", "1")
+        from pymavlink.dialects.v20 import common
+        mav = common.MAVLink(None, srcSystem=42, srcComponent=77)
+        hb = mav.heartbeat_encode(12, 8, 0, 0, 4).pack(mav)
+        self.data = hb * (60000 // len(hb))
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.port = port
+        self.stop = threading.Event()
+        self.sent = 0
+        self.thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self):
+        while not self.stop.wait(0.05):
+            self.sock.sendto(self.data, ("127.0.0.1", self.port))
+            self.sent += 1
+
+
+@pytest.mark.timeout(180)
+@pytest.mark.parametrize("fault", ["flood", "stray", "ahead"])
+def test_wire_faults_leave_tracking_and_the_watchdog(tmp_path, undisturbed, fault):
+    from bsrtrack.deploy.loopback import free_udp_port
+    port = free_udp_port()
+    flood = None
+    sitl_args = {"flood": [], "stray": ["--stray-every", "0.1", "--truncate-every", "0.7"],
+                 "ahead": ["--ahead-at", "5"]}[fault]
+    if fault == "flood":
+        flood = _Flood(port)
+        flood.thread.start()
+    try:
+        r = run_loopback("adrc-plus-circle", tmp_path, overrides=SHORT, time_scale=2,
+                         sitl_args=sitl_args, port=port)
+    finally:
+        if flood is not None:
+            flood.stop.set()
+            flood.thread.join()
+    assert r["rc_sitl"] in (0, 3), (tmp_path / "sitl.out").read_text()
+    assert r["serve"]["stopped"] == "completed"
+    s, gaps = _tracking(r)
+    s0, g0 = undisturbed
+    print(fault, s["ed_ss"], s0["ed_ss"], gaps.max(), np.percentile(gaps, 99),
+          r["serve"]["dropped"], s["failsafe_transitions"])
+    assert s["ed_ss"] <= 1.5 * s0["ed_ss"]
+    # The watchdog ran every period as in the undisturbed run (on a loaded machine that
+    # run's own ticks are some periods late: the scheduler's, not the link's).
+    assert np.percentile(gaps, 99) <= max(1.5 * H, 2 * np.percentile(g0, 99))
+    assert gaps.max() <= max(5 * H, 2 * g0.max())
+    if fault == "flood":
+        assert flood.sent > 50 and r["serve"]["dropped"]["not_the_robot"] > 1000
+    elif fault == "stray":
+        link = r["sitl"]["link"]
+        assert link["stray_bytes"] >= 30 and link["truncated"] >= 5
+        # A stray byte costs nothing, a truncated datagram its own pose only.
+        assert r["serve"]["poses"] >= r["sitl"]["link"]["poses_sent"] - link["truncated"] - 2
+    else:
+        assert r["serve"]["ahead"] == 1 and r["sitl"]["link"]["serve_done"]

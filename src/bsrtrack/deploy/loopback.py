@@ -34,7 +34,7 @@ def _wait_for(path, text, proc, timeout):
 
 
 def run_loopback(scenario, out, *, overrides=(), time_scale=1.0, sitl_args=(), serve_args=(),
-                 timeout=None):
+                 timeout=None, port=None):
     """Run one serve/sitl pair to the end of the scenario.
 
     Parameters
@@ -51,6 +51,8 @@ def run_loopback(scenario, out, *, overrides=(), time_scale=1.0, sitl_args=(), s
     timeout : float, optional
         Wall seconds before both are killed (default: twice the scenario's
         wall duration plus 60 s).
+    port : int, optional
+        UDP port serve listens on (default: a free one).
 
     Returns
     -------
@@ -63,7 +65,7 @@ def run_loopback(scenario, out, *, overrides=(), time_scale=1.0, sitl_args=(), s
     sc = load_scenario(scenario, list(overrides))
     wall = sc.simulation.duration / time_scale
     timeout = timeout or 2 * wall + 60
-    port = free_udp_port()
+    port = port or free_udp_port()
     sets = [a for o in overrides for a in ("--set", o)]
     common = [scenario, *sets, "--time-scale", repr(float(time_scale)), "--overwrite"]
     serve_cmd = [sys.executable, "-m", "bsrtrack", "serve", *common,
