@@ -240,3 +240,115 @@ def test_work_per_datagram_is_bounded():
     t = time.perf_counter()
     split_frames(b"\xfd" * 4096, _decode())  # every byte a candidate start
     assert time.perf_counter() - t < 0.05
+
+
+# --- signing ---------------------------------------------------------------
+
+def _listen(key):
+    port = free_udp_port()
+    return Link(f"udpin:127.0.0.1:{port}", (1, 191), key=key), port
+
+
+def _receive(link, wait=1.0):
+    out, t_end = [], time.monotonic() + wait
+    while time.monotonic() < t_end:
+        batch = link.read()
+        if batch is None:
+            time.sleep(0.005)
+            if out:
+                break
+            continue
+        out += batch
+    return out
+
+
+def _hb(conn):
+    conn.mav.heartbeat_send(12, 8, 0, 0, 4)
+
+
+def test_signing_against_pymavlink():
+    key = os.urandom(32)
+    link, port = _listen(key)
+    try:
+        good = _mav(port, (1, 1), key, link_id=3)
+        _hb(good)
+        got = _receive(link)
+        assert [r.type for r in got] == ["HEARTBEAT"] and not link.dropped
+        _hb(_mav(port, (1, 1)))  # unsigned
+        _hb(_mav(port, (1, 1), os.urandom(32)))  # signed with another key
+        assert _receive(link, 0.3) == []
+        assert link.dropped["unsigned"] == 1 and link.dropped["bad_signature"] == 1
+        # A replay: the same signed bytes again (a recorded packet sent by anyone).
+        import socket
+        buf = good.mav.heartbeat_encode(12, 8, 0, 0, 4).pack(good.mav)
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.sendto(buf, ("127.0.0.1", port))
+        assert len(_receive(link)) == 1
+        s.sendto(buf, ("127.0.0.1", port))
+        assert _receive(link, 0.3) == [] and link.dropped["replayed"] == 1
+        # A forged packet with a far-future timestamp does not lock the true sender out
+        # (pymavlink's own check would record its timestamp before the signature).
+        forged = bytearray(good.mav.heartbeat_encode(12, 8, 0, 0, 4).pack(good.mav))
+        forged[-12:-6] = (2**47).to_bytes(6, "little")
+        s.sendto(bytes(forged), ("127.0.0.1", port))
+        _hb(good)
+        assert [r.type for r in _receive(link)] == ["HEARTBEAT"]
+        assert link.dropped["bad_signature"] == 2
+        # Our replies are signed so that pymavlink with the key accepts them.
+        link.pin(got[0].addr)
+        from bsrtrack.deploy.link import send_statustext
+        send_statustext(link, "hello", 6)
+        m = good.recv_match(type="STATUSTEXT", blocking=True, timeout=2)
+        assert m is not None and m.text == "hello" and good.mav.signing.goodsig_count == 1
+    finally:
+        link.close()
+
+
+def test_key_files(tmp_path, capsys):
+    from bsrtrack.cli import main
+    path = tmp_path / "link.key"
+    assert main(["keygen", str(path)]) == 0
+    assert (path.stat().st_mode & 0o777) == 0o600
+    key = read_key(path)
+    assert len(key) == 32 and path.read_text().strip() == key.hex()
+    assert main(["keygen", str(path)]) == 2  # never replaced
+    assert "exists" in capsys.readouterr().err
+    path.chmod(0o644)
+    with pytest.raises(ConfigError, match="readable or writable by others.*chmod 600"):
+        read_key(path)
+    short = tmp_path / "short.key"
+    short.write_text("abcd")
+    short.chmod(0o600)
+    with pytest.raises(ConfigError, match="32-byte key as 64 hex digits"):
+        read_key(short)
+    assert main(["serve", "paper-circle", "--link", "udpin:127.0.0.1:1", "--key",
+                 str(tmp_path / "none.key")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "cannot read the key file" in err
+    write_key(tmp_path / "b.key")
+    assert len(read_key(tmp_path / "b.key")) == 32
+
+
+@pytest.mark.timeout(120)
+def test_serve_and_sitl_run_signed(tmp_path):
+    from bsrtrack.deploy.loopback import run_loopback
+    key = tmp_path / "k.key"
+    write_key(key)
+    r = run_loopback("adrc-plus-circle", tmp_path, overrides=["simulation.duration=6"],
+                     time_scale=3, sitl_args=["--key", str(key)], serve_args=["--key", str(key)])
+    assert r["rc_serve"] == 0 and r["rc_sitl"] in (0, 3), (tmp_path / "sitl.out").read_text()
+    assert r["sitl"]["link"]["serve_done"] and r["serve"]["stopped"] == "completed"
+    assert r["serve"]["replies"] >= 280 and not r["serve"]["dropped"]
+    # A SITL without the key is refused: it hears nothing and says so in one line.
+    other = tmp_path / "other.key"
+    write_key(other)
+    port = free_udp_port()
+    proc = _serve(tmp_path, port, "--key", str(key), name="s2")
+    out = subprocess.run([sys.executable, "-m", "bsrtrack", "sitl", "paper-straight-los",
+                          "--link", f"udpout:127.0.0.1:{port}", "--key", str(other),
+                          "--wait-serve", "2"], capture_output=True, text=True, timeout=60)
+    proc.send_signal(2)
+    serve_out = _finish(proc)
+    assert out.returncode == 2
+    assert out.stderr.count("\n") == 1 and "no HEARTBEAT from serve" in out.stderr
+    assert "bad_signature" in serve_out
