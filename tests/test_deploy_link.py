@@ -87,9 +87,11 @@ class _Attacker(threading.Thread):
             time.sleep(0.02)
 
 
-def _robot(port, n, *, heartbeat_until=None, ground_at=None, attackers=(), key=None):
+def _robot(port, n, *, heartbeat_until=None, ground_at=None, attackers=(), key=None,
+           seen=None):
     """Send ``n`` poses at 50 Hz (stamps on the robot's own clock), wait for each reply;
-    returns the controls answered, by pose index."""
+    returns the controls answered, by pose index, and the STATUSTEXTs (``seen`` receives
+    every message in order)."""
     robot = _mav(port, (1, 1), key)
     gcs = _mav(port, (255, 190), key, link_id=2)
     replies, text = {}, []
@@ -115,6 +117,8 @@ def _robot(port, n, *, heartbeat_until=None, ground_at=None, attackers=(), key=N
             m = robot.recv_match(blocking=True, timeout=max(deadline - time.monotonic(), 0))
             if m is None:
                 break
+            if seen is not None:
+                seen.append(m)
             if m.get_type() == "STATUSTEXT":
                 text.append(m.text)
             elif m.get_type() == "SET_ACTUATOR_CONTROL_TARGET" and m.time_usec == base + k * US:
@@ -352,3 +356,67 @@ def test_serve_and_sitl_run_signed(tmp_path):
     assert out.returncode == 2
     assert out.stderr.count("\n") == 1 and "no HEARTBEAT from serve" in out.stderr
     assert "bad_signature" in serve_out
+
+
+# --- stopping --------------------------------------------------------------
+
+def _robot_in_background(port, n):
+    seen = []
+    th = threading.Thread(target=_robot, args=(port, n), kwargs={"seen": seen}, daemon=True)
+    th.start()
+    return th, seen
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGINT"])
+def test_a_signal_sends_the_safe_output_and_a_statustext(tmp_path, sig):
+    import json
+    import signal
+    port = free_udp_port()
+    proc = _serve(tmp_path, port, "--failsafe", "pose_timeout=50")
+    th, seen = _robot_in_background(port, 150)
+    time.sleep(1.5)
+    proc.send_signal(getattr(signal, sig))
+    out = _finish(proc)
+    th.join()
+    forces = [m for m in seen if m.get_type() == "SET_ACTUATOR_CONTROL_TARGET"]
+    stop = [i for i, m in enumerate(seen) if m.get_type() == "STATUSTEXT"
+            and m.text.startswith(f"STOP serve {sig}")]
+    assert stop, [m.text for m in seen if m.get_type() == "STATUSTEXT"]
+    assert sum(1 for m in forces if m.controls[0] != forces[-1].controls[0]) > 20  # it tracked
+    # The last command the robot got is the safe output: every propeller at f_static.
+    import bsrtrack as bt
+    th_ = bt.load_scenario("paper-straight-los").thrusters
+    safe = [th_.f_static / th_.f_max] * 4
+    assert list(forces[-1].controls[:4]) == pytest.approx(safe, abs=1e-7)
+    summary = json.loads((tmp_path / "serve.json").read_text())
+    assert summary["stopped"] == ("interrupted" if sig == "SIGINT" else "terminated by SIGTERM")
+    assert read_log(tmp_path / "serve.mcap")["/bsrtrack/period"]  # closed whole
+    assert ("interrupted" if sig == "SIGINT" else "terminated by SIGTERM") in out
+
+
+@pytest.mark.timeout(60)
+def test_a_killed_serve_leaves_a_log_readable_to_its_last_period(tmp_path):
+    import signal
+    import warnings
+    port = free_udp_port()
+    proc = _serve(tmp_path, port, "--failsafe", "pose_timeout=50")
+    th, seen = _robot_in_background(port, 150)
+    time.sleep(1.5)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    answered = [m.time_usec for m in seen if m.get_type() == "SET_ACTUATOR_CONTROL_TARGET"]
+    th.join()
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        periods = read_log(tmp_path / "serve.mcap")["/bsrtrack/period"]
+    assert any("ends without its summary" in str(x.message) for x in w)
+    # Every reply the robot got before the kill is in the log (at most the one being
+    # written when it died is missing).
+    logged = {p["stamp_us"] for p in periods}
+    assert len(answered) > 30 and len(set(answered) - logged) <= 1
+    from bsrtrack.cli import main
+    assert main(["log-report", str(tmp_path / "serve.mcap"), "--out", str(tmp_path / "rep"),
+                 "--no-figures"]) == 0
+    assert (tmp_path / "rep" / "REPORT.md").exists()
+    assert main(["replay", str(tmp_path / "serve.mcap")]) == 0
