@@ -209,3 +209,50 @@ def test_wire_faults_leave_tracking_and_the_watchdog(tmp_path, undisturbed, faul
         assert r["serve"]["poses"] >= r["sitl"]["link"]["poses_sent"] - link["truncated"] - 2
     else:
         assert r["serve"]["ahead"] == 1 and r["sitl"]["link"]["serve_done"]
+
+
+# --- failsafes that cost less than the fault -------------------------------
+
+RECOVER = ["simulation.duration=41", "simulation.steady_window=20",
+           "initial.pose=[1.0, 0.0, 1.5707963267948966]"]
+OUTAGES = {"blackout": (["--blackout", "25:25.5"], "pose_timeout"),
+           "heartbeat_gap": (["--heartbeat-gap", "25:30"], "heartbeat_lost")}
+
+
+def _after_recovery(r, cause, clean=None):
+    """``(max e_d, mean e_d, drift)`` [m] over the 10 s of reference after the recovery from
+    ``cause``: the true error (SITL state against serve's reference, by stamp); the drift is
+    the error at the first tracked reply minus the undisturbed run's at that reference time."""
+    from bsrtrack.deploy.report import _true_errors
+    serve, sitl = read_log(r["serve_log"]), read_log(r["sitl_log"])
+    tracked = [p for p in serve["/bsrtrack/period"] if p["tracking"]]
+    eds = _true_errors(tracked, sitl["/sitl/period"])
+    if cause is None:
+        return eds
+    exit_t = max(e["t"] for e in serve["/bsrtrack/event"] if e["cause"] == cause
+                 and e["action"] == "exit")
+    t0, e0, _ = next(x for x in eds if x[2] >= exit_t)
+    win = [e for t, e, _ in eds if t0 <= t < t0 + 10.0]
+    ref = {round(t / H): e for t, e, _ in clean}
+    base = [ref[round(t / H)] for t, _, _ in eds if t0 <= t < t0 + 10.0 and round(t / H) in ref]
+    return max(win), float(np.mean(win)), e0 - ref[round(t0 / H)], max(base)
+
+
+@pytest.fixture(scope="module")
+def undisturbed_long(tmp_path_factory):
+    r = run_loopback("adrc-plus-circle", tmp_path_factory.mktemp("clean40"), overrides=RECOVER,
+                     time_scale=4)
+    return _after_recovery(r, None)
+
+
+@pytest.mark.timeout(180)
+@pytest.mark.parametrize("outage", list(OUTAGES))
+def test_recovery_costs_no_more_than_the_outage_drift(tmp_path, undisturbed_long, outage):
+    """Resumed on the pose clock (the default), the 10 s after a 0.5 s blackout or a 5 s
+    heartbeat gap track within 1.5x the undisturbed run plus the outage's own drift."""
+    args, cause = OUTAGES[outage]
+    r = run_loopback("adrc-plus-circle", tmp_path, overrides=RECOVER, time_scale=4,
+                     sitl_args=args)
+    worst, mean, drift, base = _after_recovery(r, cause, undisturbed_long)
+    print(outage, {"max": worst, "mean": mean, "drift": drift, "undisturbed_max": base})
+    assert worst <= 1.5 * base + max(drift, 0.0)
