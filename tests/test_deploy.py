@@ -492,3 +492,93 @@ def test_recovery_seeds_the_observer_rates_with_the_robots_velocity(scenario):
     assert st[SX + Z2] == pytest.approx(0.1, abs=0.01)
     assert st[SY + Z2] == pytest.approx(0.05, abs=0.01)
     assert st[SYAW + Z2] == pytest.approx(0.02, abs=0.005)
+
+
+# --- smaller cuts ----------------------------------------------------------
+
+def test_huge_finite_heading_is_refused_like_nan(scenario):
+    from bsrtrack.errors import InputError
+    ctrl = scenario.controller.make(scenario.thrusters, H, scenario.nominal_model)
+    twin = scenario.controller.make(scenario.thrusters, H, scenario.nominal_model)
+    pose = scenario.initial.pose
+    ref = scenario.trajectory.table(np.array([0.0]))[0]
+    for c in (ctrl, twin):
+        c.reset(pose, ref)
+        c.step(0.0, pose, ref)
+    for psi in (1e12, -1e300, 2e6):
+        with pytest.raises(InputError, match="heading must be within"):
+            ctrl.step(H, (pose[0], pose[1], psi), ref)
+    # Nothing changed: the next good sample gives what a controller never shown them gives.
+    assert np.array_equal(ctrl.step(H, pose, ref), twin.step(H, pose, ref))
+    # serve: an invalid pose (its |psi| > 2 pi), the safe output, never a crash.
+    sup = Supervisor(scenario)
+    _feed(sup, _poses(scenario, 3))
+    assert not sup.pose(3 * H, 3 * US, (pose[0], pose[1], 1e12)).tracking
+
+
+def test_output_paths_are_checked_before_the_mission(tmp_path, capsys):
+    import time
+
+    from bsrtrack.cli import main
+    (tmp_path / "f.txt").write_text("x")
+    cases = [["--summary", str(tmp_path / "f.txt" / "x.json")],
+             ["--log", str(tmp_path / "f.txt" / "x.mcap")],
+             ["--log", "/proc/bsrtrack-x.mcap"],
+             ["--summary", str(tmp_path)]]
+    for extra in cases:
+        t = time.monotonic()
+        assert main(["serve", "paper-circle", "--link", "udpin:127.0.0.1:1", *extra]) == 2
+        assert time.monotonic() - t < 5  # refused at once, not after the mission
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and err.startswith("bsrtrack: error: --"), err
+    assert main(["sitl", "paper-circle", "--link", "udpout:127.0.0.1:1", "--summary",
+                 str(tmp_path / "f.txt" / "x.json")]) == 2
+    assert "cannot write in" in capsys.readouterr().err
+
+
+def test_serial_link_opens_with_pyserial(capsys):
+    pytest.importorskip("serial")
+    from bsrtrack.cli import main
+    assert main(["serve", "paper-straight-los", "--link", "/dev/ttyBSRTRACK9:57600"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "cannot open link '/dev/ttyBSRTRACK9:57600'" in err, err
+    assert "ModuleNotFoundError" not in err
+
+
+def test_reply_statistics_take_fixed_memory_and_are_within_a_percent():
+    from bsrtrack.deploy.report import percentiles
+    from bsrtrack.deploy.serve import Quantiles
+    rng = np.random.default_rng(1)
+    values = rng.lognormal(-7, 0.6, 200_000)
+    q = Quantiles()
+    size = q.counts.nbytes
+    for v in values:
+        q.add(float(v))
+    exact, got = percentiles(values), q.summary()
+    assert q.counts.nbytes == size and got["n"] == exact["n"] and got["max"] == exact["max"]
+    for k in ("p50", "p95", "p99"):
+        assert got[k] == pytest.approx(exact[k], rel=0.01)
+
+
+def test_the_supervisor_holds_no_per_reply_memory(scenario):
+    import tracemalloc
+    sup = Supervisor(scenario)
+    x, y, psi = scenario.initial.pose
+
+    def run(k0, n):
+        for k in range(k0, k0 + n):
+            t = k * H
+            sup.pose(t, k * US, (x, y, psi))
+            sup.sent(t, t + 1e-4)
+            sup.tick(t)
+            sup.transitions.clear()
+    sc = bt.load_scenario("adrc-plus-circle", ["simulation.duration=100000"])
+    sup = Supervisor(sc)
+    run(0, 2000)
+    tracemalloc.start()
+    run(2000, 2000)
+    a = tracemalloc.get_traced_memory()[0]
+    run(4000, 20000)
+    b = tracemalloc.get_traced_memory()[0]
+    tracemalloc.stop()
+    assert b - a < 20_000, b - a  # 20,000 more replies: no growth

@@ -123,6 +123,10 @@ def _guarded_step(st, saved, cp, q, x, y, psi, row, out):
     return ok
 
 
+#: Largest |psi| [rad] of a pose (about 160,000 turns; float64 resolves 1e-10 rad there).
+MAX_HEADING = 1e6
+
+
 def _pose(pose):
     """``(x, y, psi)`` as floats, or InputError (nothing else is touched)."""
     try:
@@ -133,6 +137,11 @@ def _pose(pose):
     if not math.isfinite(x + y + psi) and not (
             math.isfinite(x) and math.isfinite(y) and math.isfinite(psi)):
         raise InputError(f"pose must be finite, got {(x, y, psi)!r}")
+    if abs(psi) > MAX_HEADING:
+        # Finite but beyond any robot's turns: float64 keeps no sub-radian precision there,
+        # and the unwrapped heading would carry it into every later step.
+        raise InputError(f"pose heading must be within +-{MAX_HEADING:g} rad (wrapped or "
+                         f"unwrapped), got {psi!r}")
     return x, y, psi
 
 

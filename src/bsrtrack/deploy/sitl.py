@@ -226,7 +226,7 @@ def _wait_for_serve(conn, link, timeout, progress):
 
 def run_sitl(scenario, link, *, faults=None, time_scale=1.0, reply_wait=0.005, log=None,
              pose_message="ATT_POS_MOCAP", start_delay=0.5, progress=None, overwrite=False,
-             key=None, link_id=1, wait_serve=60.0):
+             key=None, link_id=1, wait_serve=120.0):
     """Run the scenario's robot as a MAVLink vehicle for its duration.
 
     Parameters
