@@ -34,6 +34,8 @@ def test_sitl_and_serve_track_like_simulate(tmp_path):
     assert r["sitl"]["link"]["serve_done"]
     # The true error over the final window, against the reference serve used.
     assert s["ed_ss"] <= 1.5 * max(offline) and s["ed_ss"] >= min(offline) / 1.5
+    # The SITL's own verdict scores against the same reference (serve's REF origin).
+    assert r["sitl"]["metrics"]["ed_ss"] == pytest.approx(s["ed_ss"], rel=0.01)
     rep = replay_log(r["serve_log"])
     assert rep["identical"], rep["first_mismatch"]
 
