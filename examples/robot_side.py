@@ -11,6 +11,8 @@ forces [N] (eq. 5 numbering).  A HEARTBEAT goes out once a second; the
 controller's STATUSTEXT (failsafe entries and exits) is printed.  Replace
 `read_pose` with your camera and `apply_forces` with your ESC driver; if no
 command arrives for a while, your side should stop the propellers itself.
+With ``--key FILE`` (made by ``bsrtrack keygen``, the file serve is given)
+every packet is signed with MAVLink 2 signing, as serve then requires.
 """
 
 import argparse
@@ -38,9 +40,13 @@ def main():
     p = argparse.ArgumentParser()
     p.add_argument("--link", default="udpout:127.0.0.1:14550")
     p.add_argument("--seconds", type=float, default=10.0)
+    p.add_argument("--key", help="MAVLink 2 signing key file (64 hex digits)")
     args = p.parse_args()
     conn = mavutil.mavlink_connection(args.link, source_system=1, source_component=1,
                                       dialect="common")
+    if args.key:
+        with open(args.key) as fh:
+            conn.setup_signing(bytes.fromhex(fh.read().strip()), sign_outgoing=True, link_id=1)
     start = next_hb = time.monotonic()
     answered = 0
     k = 0

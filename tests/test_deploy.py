@@ -272,7 +272,7 @@ def test_stamp_far_ahead_is_refused_and_costs_nothing(scenario):
     assert sup.counts["ahead"] == 1 and sup.mode == "tracking" and not sup.transitions
     a = _feed(sup, _poses(scenario, 5, k0=5))
     b = _feed(ref, _poses(scenario, 5, k0=5))
-    assert all(x.tracking and np.array_equal(x.forces, y.forces) for x, y in zip(a, b))
+    assert all(x.tracking and np.array_equal(x.forces, y.forces) for x, y in zip(a, b, strict=True))
     # Within stamp_ahead (0.5 s) of the receive clock: accepted as the clock's jitter.
     assert sup.pose(10 * H, 10 * US + 400_000, pose) is not None and sup.counts["ahead"] == 1
 
@@ -582,3 +582,28 @@ def test_the_supervisor_holds_no_per_reply_memory(scenario):
     b = tracemalloc.get_traced_memory()[0]
     tracemalloc.stop()
     assert b - a < 20_000, b - a  # 20,000 more replies: no growth
+
+
+def test_warm_up_command(capsys):
+    from bsrtrack.cli import main
+    assert main(["warm-up", "paper-straight-los"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("warm-up: paper-straight-los (ADRCConfig) ready in"), out
+
+
+@pytest.mark.slow
+def test_warm_up_fills_an_empty_cache(tmp_path):
+    """With an empty numba cache, warm-up compiles; serve then loads in seconds."""
+    import os
+    import subprocess
+    import sys
+    import time
+    env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path)}
+    run = subprocess.run([sys.executable, "-m", "bsrtrack", "warm-up", "paper-straight-los"],
+                         env=env, capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr
+    assert list(tmp_path.rglob("*.nbi"))
+    t = time.monotonic()
+    again = subprocess.run([sys.executable, "-m", "bsrtrack", "warm-up", "paper-straight-los"],
+                           env=env, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0 and time.monotonic() - t < 20

@@ -172,7 +172,7 @@ def test_other_senders_change_no_force(tmp_path):
     link = read_log(tmp_path / "attacked.mcap")["/bsrtrack/link"]
     assert any("42:77" in s for m in link for s in m["senders"].values())
     ts = [m["t"] for m in link][:-1]  # and once more at the end
-    assert len(ts) >= 2 and all(b - a >= 0.99 for a, b in zip(ts, ts[1:]))  # once a second
+    assert len(ts) >= 2 and all(b - a >= 0.99 for a, b in zip(ts, ts[1:], strict=False))
     assert "dropped" in runs["attacked"][2]
 
 

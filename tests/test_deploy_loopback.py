@@ -3,7 +3,6 @@
 import math
 
 import numpy as np
-
 import pytest
 
 pytest.importorskip("pymavlink")
@@ -174,13 +173,13 @@ class _Flood:
 
 
 @pytest.mark.timeout(180)
-@pytest.mark.parametrize("fault", ["flood", "stray", "ahead"])
+@pytest.mark.parametrize("fault", ["flood", "stray", "ahead", "reboot"])
 def test_wire_faults_leave_tracking_and_the_watchdog(tmp_path, undisturbed, fault):
     from bsrtrack.deploy.loopback import free_udp_port
     port = free_udp_port()
     flood = None
     sitl_args = {"flood": [], "stray": ["--stray-every", "0.1", "--truncate-every", "0.7"],
-                 "ahead": ["--ahead-at", "5"]}[fault]
+                 "ahead": ["--ahead-at", "5"], "reboot": ["--clock-step", "6:-10"]}[fault]
     if fault == "flood":
         flood = _Flood(port)
         flood.thread.start()
@@ -209,8 +208,12 @@ def test_wire_faults_leave_tracking_and_the_watchdog(tmp_path, undisturbed, faul
         assert link["stray_bytes"] >= 30 and link["truncated"] >= 5
         # A stray byte costs nothing, a truncated datagram its own pose only.
         assert r["serve"]["poses"] >= r["sitl"]["link"]["poses_sent"] - link["truncated"] - 2
-    else:
+    elif fault == "ahead":
         assert r["serve"]["ahead"] == 1 and r["sitl"]["link"]["serve_done"]
+    else:  # the robot's clock stepped back 10 s: a short pose_timeout, then relocated
+        assert r["serve"]["relocations"] == 1 and r["sitl"]["link"]["serve_done"]
+        entries = [t for t in s["failsafe_transitions"] if t["action"] == "enter"]
+        assert any(t["cause"] == "pose_timeout" for t in entries)
 
 
 # --- failsafes that cost less than the fault -------------------------------

@@ -271,8 +271,8 @@ def add_commands(sub):
     s.add_argument("--log", help="MCAP log of the plant side")
     s.add_argument("--summary", help="write metrics and link statistics JSON here")
     s.add_argument("--overwrite", action="store_true", help="replace an existing log")
-    s.add_argument("--wait-serve", type=float, default=120.0, metavar="S",
-                   help="wall seconds to wait for serve's first HEARTBEAT (default 120)")
+    s.add_argument("--wait-serve", type=float, default=300.0, metavar="S",
+                   help="wall seconds to wait for serve's first HEARTBEAT (default 300)")
     _signing_args(s, 1)
     s.set_defaults(fn=cmd_sitl)
 

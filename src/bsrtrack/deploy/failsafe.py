@@ -252,7 +252,8 @@ class Supervisor:
         self.last_n = -1  # control period of the last step
         self.last_pose = None
         self.recent = []  # (stamp_us, x, y, psi) of the good poses of the last rate_window s
-        self.last_stamp = None
+        self.last_stamp = None  # on the relocated time base [us]
+        self.last_raw = 0  # as the robot stamped it (what replies echo) [us]
         self.prev_pose = None
         self.prev_stamp = None
         self.last_good_t = None
@@ -353,7 +354,7 @@ class Supervisor:
                 self._enter(t, "heartbeat_lost", limit)
         if self.safe_causes and (self.safe_due or self.last_reply_t is None
                                  or t - self.last_reply_t >= 0.999 * self.h):
-            return self._safe(self.last_stamp or 0, t)
+            return self._safe(self.last_raw, t)
         return None
 
     def sent(self, t_recv, t_sent, cpu=None):
@@ -405,14 +406,14 @@ class Supervisor:
                 return None
             stamp_us = raw + self.shift_us
         self.candidates.clear()
-        self.last_stamp = stamp_us
+        self.last_stamp, self.last_raw = stamp_us, raw
         d = t - stamp_us * 1e-6
         self.offset = d if self.offset is None else min(self.offset, d)
         x, y, psi = (float(v) for v in pose)
         if not (_finite((x, y, psi)) and abs(x) <= cfg.workspace and abs(y) <= cfg.workspace
                 and abs(psi) <= 2 * math.pi):
             self._enter(t, "pose_invalid", t, f"pose ({x}, {y}, {psi})")
-            return self._safe(stamp_us, t)
+            return self._safe(raw, t)
         prev, prev_stamp = self.prev_pose, self.prev_stamp
         self.prev_pose, self.prev_stamp = (x, y, psi), stamp_us
         if prev is not None:
@@ -423,7 +424,7 @@ class Supervisor:
                     or dpsi > cfg.max_yaw_rate * dt + cfg.jump_margin_yaw):
                 self._enter(t, "pose_jump", t,
                             f"moved {dist:.3f} m, {dpsi:.3f} rad in {dt:.3f} s")
-                return self._safe(stamp_us, t)
+                return self._safe(raw, t)
         self.last_good_t = t
         self.good_run += 1
         self.recent.append((stamp_us, x, y, psi))
@@ -433,11 +434,11 @@ class Supervisor:
             for cause in _POSE_CAUSES:
                 self._exit(t, cause)
         if self.safe_causes:
-            return self._safe(stamp_us, t)
+            return self._safe(raw, t)
         if not self.started:
             if (self.start_on_command and not self.commanded) or (
                     self.start_at is not None and t < self.start_at):
-                return self._safe(stamp_us, t)
+                return self._safe(raw, t)
             self.started = True
             self.t0_stamp = stamp_us
             self.needs_reset = True
@@ -448,7 +449,7 @@ class Supervisor:
             t_ref = (stamp_us - self.t0_stamp) * 1e-6 - self.held
         if t_ref > self.duration - 0.5 * self.h:
             self.done = True
-            return self._safe(stamp_us, t)
+            return self._safe(raw, t)
         n = round(t_ref / self.h)  # the control period this pose belongs to
         if not self.needs_reset and n <= self.last_n:
             self.counts["stale"] += 1  # a second pose in a period already stepped
@@ -473,11 +474,11 @@ class Supervisor:
         except Exception as exc:  # any controller failure is a failsafe, never a crash
             self.needs_reset = True
             self._enter(t, "controller_error", t, f"{type(exc).__name__}: {exc}")
-            return self._safe(stamp_us, t)
+            return self._safe(raw, t)
         self.needs_reset = False
         self.last_t_ref, self.last_n, self.last_pose = t_ref, n, (x, y, psi)
         self.last_reply_t = t
-        return Reply(stamp_us, forces.copy(), True, self.mode, tuple(sorted(self.active)),
+        return Reply(raw, forces.copy(), True, self.mode, tuple(sorted(self.active)),
                      t_ref, ref, self._internals())
 
     def _relocate(self, t, raw):

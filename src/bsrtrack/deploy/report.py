@@ -70,8 +70,10 @@ def summarize_log(path, sitl=None):
     duration = meta["scenario"].get("simulation", {}).get("duration", 150.0)
     window = meta["scenario"].get("simulation", {}).get("steady_window", 30.0)
     ss = [e for e, p in zip(ed_meas, tracked, strict=True) if p["t_ref"] >= duration - window]
+    t_start = meta["options"].get("t_start", periods[0]["t_recv"] if periods else 0.0)
     out = {
         "log": str(path), "scenario": meta["scenario"].get("name"), "period": h,
+        "t_start": t_start,
         "time_scale": meta["options"]["time_scale"], "poses": len(pose_in),
         "replies": len(replies), "tracking_replies": len(tracked),
         "safe_replies": sum(1 for p in periods if not p["tracking"]),
@@ -214,11 +216,12 @@ def _markdown(s):
     if s.get("ed_ss") is not None:
         lines.append(f"| e_d true (SITL), final window [m] | {s['ed_ss']:.5f} |")
     lines += ["", "## Failsafe transitions", "",
-              "| t [s] | cause | action | switch latency [ms] | within a period | detail |",
+              "| t [s since start] | cause | action | switch latency [ms] | within a period "
+              "| detail |",
               "|---|---|---|---|---|---|"]
     for tr in s["failsafe_transitions"]:
         lat = "n/a" if tr["switch_latency"] is None else f"{tr['switch_latency'] * 1e3:.2f}"
-        lines.append(f"| {tr['t']:.3f} | {tr['cause']} | {tr['action']} | {lat} | "
+        lines.append(f"| {tr['t'] - s['t_start']:.3f} | {tr['cause']} | {tr['action']} | {lat} | "
                      f"{'yes' if tr['within_period'] else 'NO'} | {tr['detail']} |")
     return "\n".join(lines) + "\n"
 
@@ -286,9 +289,7 @@ def _figures(path, out, sitl=None):
 def _shade(ax, events, t0):
     start = {}
     for ev in events:
-        if ev["cause"] in ADVISORY:  # reported, no safe output: its STATUSTEXT is the switch
-            first, start = {"t_sent": ev["t"]}, ev["since"]
-        elif ev["action"] == "enter":
+        if ev["action"] == "enter":
             start.setdefault(ev["cause"], ev["t"])
         elif ev["cause"] in start:
             ax.axvspan(start.pop(ev["cause"]) - t0, ev["t"] - t0, color="orange", alpha=0.25,

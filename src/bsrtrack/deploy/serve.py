@@ -155,8 +155,8 @@ def serve(scenario, link, *, log=None, config=None, start_on_command=False, star
     t_compile = time.monotonic()
     if progress:
         progress(f"serve: {scenario.name}: loading the compiled controller (the first run "
-                 "after an install or upgrade compiles it: up to a minute; `bsrtrack warm-up` "
-                 "does it ahead)")
+                 "after an install or upgrade compiles it, a minute or more; `bsrtrack "
+                 "warm-up` does it ahead)")
     _warm_up(scenario, config)
     if progress:
         progress(f"serve: controller ready in {time.monotonic() - t_compile:.1f} s")
@@ -298,7 +298,7 @@ def _safe_stop(ctx, text, severity):
     """The safe output and a STATUSTEXT, three times (UDP may lose one)."""
     sup = ctx.sup
     for _ in range(3):
-        send_forces(ctx.conn, sup.last_stamp or 0, sup.safe_forces, sup.f_max,
+        send_forces(ctx.conn, sup.last_raw, sup.safe_forces, sup.f_max,
                     target=ctx.robot_id)
         send_statustext(ctx.conn, text, severity)
 

@@ -202,6 +202,14 @@ def warm_up_plant(scenario):
                    sim.substeps, np.zeros(3))
 
 
+def _stamp_of(k, t0, h, faults):
+    """The stamp [us, the robot's clock] of period ``k``'s pose (an "ahead" pose's aside)."""
+    stamp = int(round((t0 + k * h) * 1e6))
+    if faults.clock_step_at is not None and k * h >= faults.clock_step_at:
+        stamp += int(round(faults.clock_step * 1e6))
+    return stamp
+
+
 def _wait_for_serve(conn, link, timeout, progress):
     """Send HEARTBEATs five times a second until serve's first one comes back."""
     if progress:
@@ -226,7 +234,7 @@ def _wait_for_serve(conn, link, timeout, progress):
 
 def run_sitl(scenario, link, *, faults=None, time_scale=1.0, reply_wait=0.005, log=None,
              pose_message="ATT_POS_MOCAP", start_delay=0.5, progress=None, overwrite=False,
-             key=None, link_id=1, wait_serve=120.0):
+             key=None, link_id=1, wait_serve=300.0):
     """Run the scenario's robot as a MAVLink vehicle for its duration.
 
     Parameters
@@ -279,6 +287,7 @@ def run_sitl(scenario, link, *, faults=None, time_scale=1.0, reply_wait=0.005, l
     cmd[:4] = fs
     cmd[O_SCALE] = 1.0
     cmd_stamp = -1
+    cmd_k = -1  # period of the pose the forces in use answer (stamps may step back)
     fa = np.full(4, fs)
     cs, cur = np.zeros(N_CAMERA_STATE), np.zeros(N_CURRENT_STATE)
     tau_d, pose = np.zeros(3), np.zeros(3)
@@ -303,7 +312,7 @@ def run_sitl(scenario, link, *, faults=None, time_scale=1.0, reply_wait=0.005, l
     ahead = sorted(faults.ahead_at)
     next_stray = next_trunc = 0.0
     j_last = -1
-    sent_at = {}
+    sent_at = {}  # stamp -> (period, time sent)
     stats = {"poses_sent": 0, "poses_lost": 0, "blackout_periods": 0, "on_time": 0,
              "late_or_missing": 0, "statustext": 0, "stray_bytes": 0, "truncated": 0,
              "serve_done": False}
@@ -320,9 +329,9 @@ def run_sitl(scenario, link, *, faults=None, time_scale=1.0, reply_wait=0.005, l
     # later than n_steps), at most 1.5 times the duration plus 10 s.
     n_max = int(1.5 * n_steps) + int(round(10.0 / h))
 
-    def service(until, want_stamp=None):
-        """Run the network until ``until`` (or the reply to ``want_stamp``)."""
-        nonlocal cmd_stamp, next_hb
+    def service(until, want_k=None):
+        """Run the network until ``until`` (or the reply to the pose of period ``want_k``)."""
+        nonlocal cmd_stamp, cmd_k, next_hb
         while True:
             now = clock.now()
             if now >= next_hb:
@@ -350,12 +359,12 @@ def run_sitl(scenario, link, *, faults=None, time_scale=1.0, reply_wait=0.005, l
                             ref_origin.update(stamp0=int(s0), held=int(held))
             for m in net.pump(now):
                 got = forces_from_message(m, scenario.thrusters.f_max)
-                if got is not None and got[0] > cmd_stamp:
+                if got is not None and got[0] in sent_at and sent_at[got[0]][0] > cmd_k:
                     cmd_stamp = got[0]
+                    cmd_k, t_sent = sent_at[cmd_stamp]
                     cmd[:4] = got[1]
-                    if cmd_stamp in sent_at:
-                        rtts.append(now - sent_at[cmd_stamp])
-            if want_stamp is not None and cmd_stamp >= want_stamp:
+                    rtts.append(now - t_sent)
+            if want_k is not None and cmd_k >= want_k:
                 return True
             if now >= until:
                 return False
@@ -367,11 +376,8 @@ def run_sitl(scenario, link, *, faults=None, time_scale=1.0, reply_wait=0.005, l
             t_k = t0 + k * h
             service(t_k)
             camera_measure(v.camera, cs, x, k, key_cam, pose)
-            stamp = int(round(t_k * 1e6))
+            stamp = wire_stamp = _stamp_of(k, t0, h, faults)
             t_rel = k * h
-            if faults.clock_step_at is not None and t_rel >= faults.clock_step_at:
-                stamp += int(round(faults.clock_step * 1e6))
-            wire_stamp = stamp
             sent = "blackout"
             if _inside(t_rel, faults.blackouts):
                 stats["blackout_periods"] += 1
@@ -399,14 +405,15 @@ def run_sitl(scenario, link, *, faults=None, time_scale=1.0, reply_wait=0.005, l
                     stats["truncated"] += 1
                 if net.send(buf):
                     stats["poses_sent"] += 1
-                    sent_at[stamp] = clock.now()
+                    sent_at[wire_stamp] = (k, clock.now())
+                    sent_at.pop(_stamp_of(k - 500, t0, h, faults), None)  # bounded memory
                     if k0 is None and sent == "pose":
                         k0 = k
                 else:
                     stats["poses_lost"] += 1
                     sent = "lost"
             on_time = sent != "blackout" and service(clock.now() + wait * clock.scale,
-                                                     want_stamp=stamp)
+                                                     want_k=k)
             if k0 is not None:
                 stats["on_time" if on_time else "late_or_missing"] += 1
             j = k - k0 if k0 is not None else -1
