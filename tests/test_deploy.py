@@ -131,7 +131,7 @@ def _assert_bumpless(sup, scenario, reply, pose):
 
 
 def test_pose_timeout_enters_at_expiry_and_recovers_with_held_reference(scenario):
-    sup = Supervisor(scenario)
+    sup = Supervisor(scenario, FailsafeConfig(on_recovery="hold"))
     _feed(sup, _poses(scenario, 10))
     last = 9 * H
     assert sup.expiry() == pytest.approx(last + 3 * H)
@@ -152,7 +152,8 @@ def test_pose_timeout_enters_at_expiry_and_recovers_with_held_reference(scenario
 
 
 def test_resume_keeps_the_reference_clock(scenario):
-    sup = Supervisor(scenario, FailsafeConfig(on_recovery="resume"))
+    assert FailsafeConfig().on_recovery == "resume"  # the default
+    sup = Supervisor(scenario)
     _feed(sup, _poses(scenario, 10))
     sup.tick(1.0)
     back = _feed(sup, _poses(scenario, 2, k0=60))
@@ -233,22 +234,90 @@ def test_controller_error(scenario):
 
 
 def test_deadline_overrun(scenario):
-    sup = Supervisor(scenario, FailsafeConfig(overrun_limit=2))
+    """Late replies are counted only; compute over the deadline in a row is advisory:
+    reported, but the controller keeps tracking with its state (no safe output, no reset)."""
+    cfg = FailsafeConfig(overrun_limit=2)
+    sup, ref = Supervisor(scenario, cfg), Supervisor(scenario, cfg)
     _feed(sup, _poses(scenario, 3))
+    _feed(ref, _poses(scenario, 3))
     late = 0.25 * H + 1e-4
-    sup.pose(3 * H, 3 * US, scenario.initial.pose)
-    sup.sent(3 * H, 3 * H + late)
-    assert sup.mode == "tracking"
-    sup.pose(4 * H, 4 * US, scenario.initial.pose)
-    sup.sent(4 * H, 4 * H + late)
-    _check_transition(sup, "deadline_overrun", "enter", 4 * H + late)
-    safe = sup.tick(4 * H + late)  # the loop ticks at once after the late reply
-    assert safe is not None and not safe.tracking and not sup.safe_due
-    assert not sup.pose(5 * H, 5 * US, scenario.initial.pose).tracking
-    sup.sent(5 * H, 5 * H + 1e-4)
-    _check_transition(sup, "deadline_overrun", "exit", 5 * H + 1e-4)
-    assert sup.pose(6 * H, 6 * US, scenario.initial.pose).tracking
-    assert sup.counts["late"] == 2
+    pose = scenario.initial.pose
+    for k in (3, 4, 5):  # sent late (the loop waited), computed in time
+        a, b = sup.pose(k * H, k * US, pose), ref.pose(k * H, k * US, pose)
+        sup.sent(k * H, k * H + late, cpu=1e-4)
+        ref.sent(k * H, k * H + 1e-4)
+        assert a.tracking and np.array_equal(a.forces, b.forces)
+    assert sup.counts["late"] == 3 and not sup.active and not sup.transitions
+    for k in (6, 7):  # the controller's own compute over the deadline, twice in a row
+        a, b = sup.pose(k * H, k * US, pose), ref.pose(k * H, k * US, pose)
+        sup.sent(k * H, k * H + late, cpu=late)
+        ref.sent(k * H, k * H + 1e-4)
+        assert a.tracking and np.array_equal(a.forces, b.forces)
+    _check_transition(sup, "deadline_overrun", "enter", 7 * H + late)
+    assert sup.mode == "tracking" and sup.tick(7 * H + late) is None and not sup.safe_due
+    r = sup.pose(8 * H, 8 * US, pose)
+    assert r.tracking and r.active == ("deadline_overrun",)
+    assert np.array_equal(r.forces, ref.pose(8 * H, 8 * US, pose).forces)  # no reset
+    sup.sent(8 * H, 8 * H + 1e-4)
+    _check_transition(sup, "deadline_overrun", "exit", 8 * H + 1e-4)
+    assert sup.counts["overruns"] == 2 and sup.counts["late"] == 5
+
+
+def test_stamp_far_ahead_is_refused_and_costs_nothing(scenario):
+    sup, ref = Supervisor(scenario), Supervisor(scenario)
+    _feed(sup, _poses(scenario, 5))
+    _feed(ref, _poses(scenario, 5))
+    pose = scenario.initial.pose
+    assert sup.pose(5 * H, 5 * US + 3600 * 10**6, pose) is None  # one hour ahead
+    assert sup.counts["ahead"] == 1 and sup.mode == "tracking" and not sup.transitions
+    a = _feed(sup, _poses(scenario, 5, k0=5))
+    b = _feed(ref, _poses(scenario, 5, k0=5))
+    assert all(x.tracking and np.array_equal(x.forces, y.forces) for x, y in zip(a, b, strict=True))
+    # Within stamp_ahead (0.5 s) of the receive clock: accepted as the clock's jitter.
+    assert sup.pose(10 * H, 10 * US + 400_000, pose) is not None and sup.counts["ahead"] == 1
+
+
+@pytest.mark.parametrize("step", [-10.0, -1000.0, 5.0])
+def test_a_robot_clock_that_steps_relocates_the_time_base(scenario, step):
+    """A reboot (stamps back) or a clock set forward: a pose timeout, then the mission goes
+    on with the reference where the receive clock says, not at its end nor stuck."""
+    sup = Supervisor(scenario)
+    _feed(sup, _poses(scenario, 50, k0=10**6))
+    dk = int(round(step / H))
+    back = []
+    for i, (stamp, pose) in enumerate(_poses(scenario, 10, k0=10**6 + 50 + dk)):
+        t = (10**6 + 50 + i) * H  # the receive clock goes on
+        back.append(sup.pose(t, stamp, pose))
+        sup.sent(t, t + 1e-4)
+        sup.tick(t)
+    assert [b is not None and b.tracking for b in back[:3]] == [False] * 3  # refused
+    assert sup.counts["relocations"] == 1 and sup.notes
+    _check_transition(sup, "pose_timeout", "enter", (10**6 + 53) * H)
+    assert back[-1].tracking and sup.mode == "tracking"
+    # On the old time base: poses 50..59 at the receive clock are t_ref 1.0..1.18 s.
+    assert back[-1].t_ref == pytest.approx(59 * H, abs=1e-6)
+
+
+def test_zero_quaternion_is_an_invalid_pose(scenario):
+    from pymavlink.dialects.v20 import common
+
+    from bsrtrack.deploy.link import pose_from_message
+    mav = common.MAVLink(None)
+    msg = mav.att_pos_mocap_encode(1, [0.0, 0.0, 0.0, 0.0], 1.0, 2.0, 0.0)
+    _, pose = pose_from_message(msg)
+    assert math.isnan(pose[2])
+    sup = Supervisor(scenario)
+    _feed(sup, _poses(scenario, 3))
+    assert not sup.pose(3 * H, 3 * US, pose).tracking
+    _check_transition(sup, "pose_invalid", "enter", 3 * H)
+    msg = mav.att_pos_mocap_encode(1, [0.0, 0.0, 0.0, 2.0], 1.0, 2.0, 0.0)  # not a rotation
+    assert math.isnan(pose_from_message(msg)[1][2])
+
+
+def test_nmpc_is_refused():
+    sc = bt.load_scenario("tuned-nmpc")
+    with pytest.raises(ConfigError, match="the NMPC is refused"):
+        Supervisor(sc)
 
 
 def test_stale_pose_is_ignored_and_duration_ends(scenario):
@@ -320,7 +389,7 @@ def test_log_opens_with_mcap_reader_and_replays(tmp_path, scenario):
         summary = reader.get_summary()
         topics = {c.topic for c in summary.channels.values()}
         assert topics == {"/bsrtrack/meta", "/bsrtrack/input", "/bsrtrack/period",
-                          "/bsrtrack/event"}
+                          "/bsrtrack/event", "/bsrtrack/link"}
         assert {s.encoding for s in summary.schemas.values()} == {"jsonschema"}
         msgs = list(reader.iter_messages(topics=["/bsrtrack/input"]))
         nan_pose = [json.loads(m.data) for _, _, m in msgs if b'"NaN"' in m.data]
@@ -423,3 +492,118 @@ def test_recovery_seeds_the_observer_rates_with_the_robots_velocity(scenario):
     assert st[SX + Z2] == pytest.approx(0.1, abs=0.01)
     assert st[SY + Z2] == pytest.approx(0.05, abs=0.01)
     assert st[SYAW + Z2] == pytest.approx(0.02, abs=0.005)
+
+
+# --- smaller cuts ----------------------------------------------------------
+
+def test_huge_finite_heading_is_refused_like_nan(scenario):
+    from bsrtrack.errors import InputError
+    ctrl = scenario.controller.make(scenario.thrusters, H, scenario.nominal_model)
+    twin = scenario.controller.make(scenario.thrusters, H, scenario.nominal_model)
+    pose = scenario.initial.pose
+    ref = scenario.trajectory.table(np.array([0.0]))[0]
+    for c in (ctrl, twin):
+        c.reset(pose, ref)
+        c.step(0.0, pose, ref)
+    for psi in (1e12, -1e300, 2e6):
+        with pytest.raises(InputError, match="heading must be within"):
+            ctrl.step(H, (pose[0], pose[1], psi), ref)
+    # Nothing changed: the next good sample gives what a controller never shown them gives.
+    assert np.array_equal(ctrl.step(H, pose, ref), twin.step(H, pose, ref))
+    # serve: an invalid pose (its |psi| > 2 pi), the safe output, never a crash.
+    sup = Supervisor(scenario)
+    _feed(sup, _poses(scenario, 3))
+    assert not sup.pose(3 * H, 3 * US, (pose[0], pose[1], 1e12)).tracking
+
+
+def test_output_paths_are_checked_before_the_mission(tmp_path, capsys):
+    import time
+
+    from bsrtrack.cli import main
+    (tmp_path / "f.txt").write_text("x")
+    cases = [["--summary", str(tmp_path / "f.txt" / "x.json")],
+             ["--log", str(tmp_path / "f.txt" / "x.mcap")],
+             ["--log", "/proc/bsrtrack-x.mcap"],
+             ["--summary", str(tmp_path)]]
+    for extra in cases:
+        t = time.monotonic()
+        assert main(["serve", "paper-circle", "--link", "udpin:127.0.0.1:1", *extra]) == 2
+        assert time.monotonic() - t < 5  # refused at once, not after the mission
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and err.startswith("bsrtrack: error: --"), err
+    assert main(["sitl", "paper-circle", "--link", "udpout:127.0.0.1:1", "--summary",
+                 str(tmp_path / "f.txt" / "x.json")]) == 2
+    assert "cannot write in" in capsys.readouterr().err
+
+
+def test_serial_link_opens_with_pyserial(capsys):
+    pytest.importorskip("serial")
+    from bsrtrack.cli import main
+    assert main(["serve", "paper-straight-los", "--link", "/dev/ttyBSRTRACK9:57600"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "cannot open link '/dev/ttyBSRTRACK9:57600'" in err, err
+    assert "ModuleNotFoundError" not in err
+
+
+def test_reply_statistics_take_fixed_memory_and_are_within_a_percent():
+    from bsrtrack.deploy.report import percentiles
+    from bsrtrack.deploy.serve import Quantiles
+    rng = np.random.default_rng(1)
+    values = rng.lognormal(-7, 0.6, 200_000)
+    q = Quantiles()
+    size = q.counts.nbytes
+    for v in values:
+        q.add(float(v))
+    exact, got = percentiles(values), q.summary()
+    assert q.counts.nbytes == size and got["n"] == exact["n"] and got["max"] == exact["max"]
+    for k in ("p50", "p95", "p99"):
+        assert got[k] == pytest.approx(exact[k], rel=0.01)
+
+
+def test_the_supervisor_holds_no_per_reply_memory(scenario):
+    import tracemalloc
+    sup = Supervisor(scenario)
+    x, y, psi = scenario.initial.pose
+
+    def run(k0, n):
+        for k in range(k0, k0 + n):
+            t = k * H
+            sup.pose(t, k * US, (x, y, psi))
+            sup.sent(t, t + 1e-4)
+            sup.tick(t)
+            sup.transitions.clear()
+    sc = bt.load_scenario("adrc-plus-circle", ["simulation.duration=100000"])
+    sup = Supervisor(sc)
+    run(0, 2000)
+    tracemalloc.start()
+    run(2000, 2000)
+    a = tracemalloc.get_traced_memory()[0]
+    run(4000, 20000)
+    b = tracemalloc.get_traced_memory()[0]
+    tracemalloc.stop()
+    assert b - a < 20_000, b - a  # 20,000 more replies: no growth
+
+
+def test_warm_up_command(capsys):
+    from bsrtrack.cli import main
+    assert main(["warm-up", "paper-straight-los"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("warm-up: paper-straight-los (ADRCConfig) ready in"), out
+
+
+@pytest.mark.slow
+def test_warm_up_fills_an_empty_cache(tmp_path):
+    """With an empty numba cache, warm-up compiles; serve then loads in seconds."""
+    import os
+    import subprocess
+    import sys
+    import time
+    env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path)}
+    run = subprocess.run([sys.executable, "-m", "bsrtrack", "warm-up", "paper-straight-los"],
+                         env=env, capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr
+    assert list(tmp_path.rglob("*.nbi"))
+    t = time.monotonic()
+    again = subprocess.run([sys.executable, "-m", "bsrtrack", "warm-up", "paper-straight-los"],
+                           env=env, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0 and time.monotonic() - t < 20

@@ -2,6 +2,7 @@
 
 import math
 
+import numpy as np
 import pytest
 
 pytest.importorskip("pymavlink")
@@ -32,6 +33,8 @@ def test_sitl_and_serve_track_like_simulate(tmp_path):
     assert r["sitl"]["link"]["serve_done"]
     # The true error over the final window, against the reference serve used.
     assert s["ed_ss"] <= 1.5 * max(offline) and s["ed_ss"] >= min(offline) / 1.5
+    # The SITL's own verdict scores against the same reference (serve's REF origin).
+    assert r["sitl"]["metrics"]["ed_ss"] == pytest.approx(s["ed_ss"], rel=0.01)
     rep = replay_log(r["serve_log"])
     assert rep["identical"], rep["first_mismatch"]
 
@@ -103,8 +106,10 @@ def test_minimal_robot_side_example_is_answered(tmp_path):
                               "--log", str(tmp_path / "ex.mcap")],
                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
-        first = serve.stdout.readline()
-        assert "listening on" in first, first
+        lines = [serve.stdout.readline() for _ in range(3)]
+        # It says what it does: loading (or compiling) the controller, then listening.
+        assert "loading the compiled controller" in lines[0], lines
+        assert "controller ready in" in lines[1] and "listening on" in lines[2], lines
         robot = subprocess.run([sys.executable, str(example), "--link",
                                 f"udpout:127.0.0.1:{port}", "--seconds", "2"],
                                capture_output=True, text=True, timeout=30)
@@ -118,3 +123,141 @@ def test_minimal_robot_side_example_is_answered(tmp_path):
     assert serve.returncode == 0, out
     s = summarize_log(tmp_path / "ex.mcap")
     assert s["tracking_replies"] >= 0.9 * sent
+
+
+# --- nothing on the wire starves, blinds or ends it ------------------------
+
+SHORT = ["simulation.duration=16", "simulation.steady_window=12",
+         "initial.pose=[1.0, 0.0, 1.5707963267948966]"]
+
+
+def _tracking(r):
+    """Mean true e_d over the final window (against serve's reference) and the watchdog's
+    tick gaps [s]."""
+    import numpy as np
+    s = summarize_log(r["serve_log"], r["sitl_log"])
+    ticks = [e["t"] for e in read_log(r["serve_log"])["/bsrtrack/input"] if e["kind"] == "tick"]
+    return s, np.diff(ticks)
+
+
+@pytest.fixture(scope="module")
+def undisturbed(tmp_path_factory):
+    r = run_loopback("adrc-plus-circle", tmp_path_factory.mktemp("clean"), overrides=SHORT,
+                     time_scale=2)
+    assert r["rc_sitl"] in (0, 3), r  # 16 s: "lost" (not settled) is the scenario's verdict
+    return _tracking(r)
+
+
+class _Flood:
+    """Another sender: 60 kB datagrams of valid HEARTBEATs, 20 a second."""
+
+    def __init__(self, port):
+        import os
+        import socket
+        import threading
+        os.environ.setdefault("MAVLINK20", "1")
+        from pymavlink.dialects.v20 import common
+        mav = common.MAVLink(None, srcSystem=42, srcComponent=77)
+        hb = mav.heartbeat_encode(12, 8, 0, 0, 4).pack(mav)
+        self.data = hb * (60000 // len(hb))
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.port = port
+        self.stop = threading.Event()
+        self.sent = 0
+        self.thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self):
+        while not self.stop.wait(0.05):
+            self.sock.sendto(self.data, ("127.0.0.1", self.port))
+            self.sent += 1
+
+
+@pytest.mark.timeout(180)
+@pytest.mark.parametrize("fault", ["flood", "stray", "ahead", "reboot"])
+def test_wire_faults_leave_tracking_and_the_watchdog(tmp_path, undisturbed, fault):
+    from bsrtrack.deploy.loopback import free_udp_port
+    port = free_udp_port()
+    flood = None
+    sitl_args = {"flood": [], "stray": ["--stray-every", "0.1", "--truncate-every", "0.7"],
+                 "ahead": ["--ahead-at", "5"], "reboot": ["--clock-step", "6:-10"]}[fault]
+    if fault == "flood":
+        flood = _Flood(port)
+        flood.thread.start()
+    try:
+        r = run_loopback("adrc-plus-circle", tmp_path, overrides=SHORT, time_scale=2,
+                         sitl_args=sitl_args, port=port)
+    finally:
+        if flood is not None:
+            flood.stop.set()
+            flood.thread.join()
+    assert r["rc_sitl"] in (0, 3), (tmp_path / "sitl.out").read_text()
+    assert r["serve"]["stopped"] == "completed"
+    s, gaps = _tracking(r)
+    s0, g0 = undisturbed
+    print(fault, s["ed_ss"], s0["ed_ss"], gaps.max(), np.percentile(gaps, 99),
+          r["serve"]["dropped"], s["failsafe_transitions"])
+    assert s["ed_ss"] <= 1.5 * s0["ed_ss"]
+    # The watchdog ran every period as in the undisturbed run (on a loaded machine that
+    # run's own ticks are some periods late: the scheduler's, not the link's).
+    assert np.percentile(gaps, 99) <= max(1.5 * H, 2 * np.percentile(g0, 99))
+    assert gaps.max() <= max(5 * H, 2 * g0.max())
+    if fault == "flood":
+        assert flood.sent > 50 and r["serve"]["dropped"]["not_the_robot"] > 1000
+    elif fault == "stray":
+        link = r["sitl"]["link"]
+        assert link["stray_bytes"] >= 30 and link["truncated"] >= 5
+        # A stray byte costs nothing, a truncated datagram its own pose only.
+        assert r["serve"]["poses"] >= r["sitl"]["link"]["poses_sent"] - link["truncated"] - 2
+    elif fault == "ahead":
+        assert r["serve"]["ahead"] == 1 and r["sitl"]["link"]["serve_done"]
+    else:  # the robot's clock stepped back 10 s: a short pose_timeout, then relocated
+        assert r["serve"]["relocations"] == 1 and r["sitl"]["link"]["serve_done"]
+        entries = [t for t in s["failsafe_transitions"] if t["action"] == "enter"]
+        assert any(t["cause"] == "pose_timeout" for t in entries)
+
+
+# --- failsafes that cost less than the fault -------------------------------
+
+RECOVER = ["simulation.duration=41", "simulation.steady_window=20",
+           "initial.pose=[1.0, 0.0, 1.5707963267948966]"]
+OUTAGES = {"blackout": (["--blackout", "25:25.5"], "pose_timeout"),
+           "heartbeat_gap": (["--heartbeat-gap", "25:30"], "heartbeat_lost")}
+
+
+def _after_recovery(r, cause, clean=None):
+    """``(max e_d, mean e_d, drift)`` [m] over the 10 s of reference after the recovery from
+    ``cause``: the true error (SITL state against serve's reference, by stamp); the drift is
+    the error at the first tracked reply minus the undisturbed run's at that reference time."""
+    from bsrtrack.deploy.report import _true_errors
+    serve, sitl = read_log(r["serve_log"]), read_log(r["sitl_log"])
+    tracked = [p for p in serve["/bsrtrack/period"] if p["tracking"]]
+    eds = _true_errors(tracked, sitl["/sitl/period"])
+    if cause is None:
+        return eds
+    exit_t = max(e["t"] for e in serve["/bsrtrack/event"] if e["cause"] == cause
+                 and e["action"] == "exit")
+    t0, e0, _ = next(x for x in eds if x[2] >= exit_t)
+    win = [e for t, e, _ in eds if t0 <= t < t0 + 10.0]
+    ref = {round(t / H): e for t, e, _ in clean}
+    base = [ref[round(t / H)] for t, _, _ in eds if t0 <= t < t0 + 10.0 and round(t / H) in ref]
+    return max(win), float(np.mean(win)), e0 - ref[round(t0 / H)], max(base)
+
+
+@pytest.fixture(scope="module")
+def undisturbed_long(tmp_path_factory):
+    r = run_loopback("adrc-plus-circle", tmp_path_factory.mktemp("clean40"), overrides=RECOVER,
+                     time_scale=4)
+    return _after_recovery(r, None)
+
+
+@pytest.mark.timeout(180)
+@pytest.mark.parametrize("outage", list(OUTAGES))
+def test_recovery_costs_no_more_than_the_outage_drift(tmp_path, undisturbed_long, outage):
+    """Resumed on the pose clock (the default), the 10 s after a 0.5 s blackout or a 5 s
+    heartbeat gap track within 1.5x the undisturbed run plus the outage's own drift."""
+    args, cause = OUTAGES[outage]
+    r = run_loopback("adrc-plus-circle", tmp_path, overrides=RECOVER, time_scale=4,
+                     sitl_args=args)
+    worst, mean, drift, base = _after_recovery(r, cause, undisturbed_long)
+    print(outage, {"max": worst, "mean": mean, "drift": drift, "undisturbed_max": base})
+    assert worst <= 1.5 * base + max(drift, 0.0)

@@ -79,14 +79,18 @@ class Outcome(IntEnum):
 class StopReason(StrEnum):
     """Why `bsrtrack serve` stopped (``summary["stopped"]``).
 
-    ``IDLE`` is followed in the summary's ``stopped_detail`` by how long no pose came.
+    The summary's ``stopped_detail`` says more: how long no pose came
+    (``IDLE``), which signal ended it (``TERMINATED``).  Each of them sends
+    the safe output and a STATUSTEXT before ``serve`` exits.
     """
 
     COMPLETED = "completed"
     INTERRUPTED = "interrupted"
+    TERMINATED = "terminated"
     IDLE = "idle"
 
     @property
     def ok(self):
-        """True for an orderly stop (exit status 0 of ``bsrtrack serve``)."""
-        return self in (StopReason.COMPLETED, StopReason.INTERRUPTED, StopReason.IDLE)
+        """True for an orderly stop (exit status 0 of ``bsrtrack serve``): all of them."""
+        return self in (StopReason.COMPLETED, StopReason.INTERRUPTED, StopReason.TERMINATED,
+                        StopReason.IDLE)
