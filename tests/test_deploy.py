@@ -431,7 +431,8 @@ def test_cli_user_errors(capsys):
     assert err.count("\n") == 1 and "is not a link" in err
     assert main(["serve", "paper-circle", "--link", "udpin:127.0.0.1:1", "--failsafe",
                  "bogus=1"]) == 2
-    assert "unknown failsafe option 'bogus'" in capsys.readouterr().err
+    assert "unknown key failsafe.bogus; valid keys of failsafe: deadline," in \
+        capsys.readouterr().err
     assert main(["sitl", "paper-circle", "--link", "udpout:127.0.0.1:1", "--blackout",
                  "5"]) == 2
     assert "START:END" in capsys.readouterr().err

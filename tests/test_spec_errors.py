@@ -78,3 +78,27 @@ def test_seeds_are_checked_once():
         with pytest.raises(ConfigError, match=r"^seed must be an integer from 0 to "
                                               r"9223372036854775807, got "):
             check_seed(bad)
+
+
+def test_failsafe_options_read_like_a_scenario(capsys):
+    pytest.importorskip("pymavlink")
+    from bsrtrack.cli import main
+    for option, pattern in (("bogus=1", UNKNOWN), ("recover_poses=2.5", INTEGER)):
+        assert main(["serve", "paper-circle", "--link", "udpin:127.0.0.1:1", "--failsafe",
+                     option]) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.startswith("bsrtrack: error: ") and err.count("\n") == 0
+        assert pattern.match(err.removeprefix("bsrtrack: error: ")), err
+
+
+def test_scenario_files_bom_folder_and_fifo(tmp_path):
+    import os
+    bom = tmp_path / "bom.toml"
+    bom.write_bytes(b"\xef\xbb\xbf" + SCENARIO.encode())
+    assert load_scenario(bom).simulation.duration == 10.0
+    with pytest.raises(ConfigError, match=r"is a folder, not a scenario file"):
+        load_scenario(tmp_path)
+    fifo = tmp_path / "pipe.toml"
+    os.mkfifo(fifo)
+    with pytest.raises(ConfigError, match=r"^scenario file '.*pipe\.toml' is not a regular file$"):
+        load_scenario(fifo)  # refused before anything would block on reading it

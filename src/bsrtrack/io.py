@@ -273,17 +273,23 @@ def writer_lock(folder):
     temporary files.
     """
     target = Path(folder).absolute()
+    lock = _take_lock(target, folder)
+    try:
+        yield target
+    finally:
+        lock.release()
+
+
+def _take_lock(target, shown):
+    """The writer's `_Lock` of ``target``, or one line naming the process that holds it."""
     with _user_os_errors(target):
         target.parent.mkdir(parents=True, exist_ok=True)
         lock = _Lock(target)
         holder = lock.acquire()
     if holder is not None:
-        raise BsrtrackError(f"another bsrtrack process (pid {holder}) is writing {folder}; "
+        raise BsrtrackError(f"another bsrtrack process (pid {holder}) is writing {shown}; "
                             "wait for it to finish or choose another --out")
-    try:
-        yield target
-    finally:
-        lock.release()
+    return lock
 
 
 def _check_target(target, overwrite):
@@ -427,13 +433,7 @@ def results_dir(out=None, *, label, overwrite=False):
         if target.is_symlink():  # e.g. a `latest` link: write the folder it names
             target = target.resolve()
         _check_target(target, overwrite)
-        with _user_os_errors(target):
-            target.parent.mkdir(parents=True, exist_ok=True)
-            lock = _Lock(target)
-            holder = lock.acquire()
-        if holder is not None:
-            raise BsrtrackError(f"another bsrtrack process (pid {holder}) is writing {out}; "
-                                "wait for it to finish or choose another --out")
+        lock = _take_lock(target, out)
     try:
         with _user_os_errors(target):
             _clean_leftovers(target)

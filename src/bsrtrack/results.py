@@ -72,6 +72,33 @@ def run_summary(res, seed):
             "scenarios": {res.scenario.name: res.summary()}, "metrics": res.metrics}
 
 
+#: Where a run folder keeps the CSV a trajectory was read from.
+TRAJECTORY_CSV = "trajectory.csv"
+
+
+def _scenario_toml(scenario, folder):
+    """The resolved scenario.toml of a run folder.
+
+    A CSV trajectory's file is copied into the folder (``trajectory.csv``) and
+    scenario.toml names the copy, relative to itself: the folder re-runs as it
+    ran after the original file moves or changes.
+    """
+    src = getattr(scenario.trajectory, "path", None)
+    if src is None:
+        return scenario.to_toml()
+    import shutil
+
+    from ._toml import dumps
+    dest = folder / TRAJECTORY_CSV
+    if Path(src).resolve() != dest.resolve():
+        tmp = dest.with_name(f".{dest.name}.tmp")
+        shutil.copyfile(src, tmp)
+        tmp.replace(dest)
+    data = scenario.to_dict()
+    data["trajectory"]["path"] = TRAJECTORY_CSV
+    return dumps(data)
+
+
 def write_run(folder, res, *, seed, figures=True, fmt="png", dpi=None, csv=False,
               unwrap_heading=False, write_provenance=True):
     """Write one run's folder (see the module docstring); returns its summary dict.
@@ -80,7 +107,7 @@ def write_run(folder, res, *, seed, figures=True, fmt="png", dpi=None, csv=False
     """
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(folder / "scenario.toml", res.scenario.to_toml())
+    atomic_write_text(folder / "scenario.toml", _scenario_toml(res.scenario, folder))
     write_trace(folder / TRACE_FILE, res)
     if csv:
         _write_csv(folder / "trace.csv", res)

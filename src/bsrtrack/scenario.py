@@ -23,7 +23,7 @@ import numpy as np
 from ._validate import fail, finite, integer, length, positive, show
 from .baselines import PIDConfig, SMCConfig
 from .camera import Camera, check_camera_rate
-from .config import MAX_SEED, build, coerce, parse_value, read_toml, schema
+from .config import MAX_SEED, build, coerce, parse_value, read_toml, read_toml_file, schema
 from .controller import ADRCConfig, ADRCPlusConfig
 from .disturbances import Disturbance, ForceEvent
 from .errors import ConfigError
@@ -404,25 +404,18 @@ def load_scenario(name_or_path, overrides=None):
         raise ConfigError(f"scenario files are TOML, got {name!r}; a results folder's "
                           "scenario.toml re-runs it")
     if path.suffix == ".toml" or path.exists():
-        if not path.is_file():
-            raise ConfigError(f"scenario file {show(name)} does not exist")
-        try:
-            text = path.read_text(encoding="utf-8")
-        except UnicodeDecodeError as exc:
-            raise ConfigError(f"scenario file {show(name)} is not UTF-8 text (byte "
-                              f"{exc.start}); save it as UTF-8 TOML") from None
-        except OSError as exc:
-            raise ConfigError(f"cannot read scenario file {show(name)}: {exc.strerror}") \
-                from None
+        if path.is_dir():
+            raise ConfigError(f"{show(name)} is a folder, not a scenario file (a results "
+                              "folder holds scenario.toml)")
+        data = read_toml_file(path, "scenario file")  # BOM, FIFO, bad bytes: one line each
         default_name = path.stem
     else:
         builtin = _builtin_dir() / f"{name}.toml"
         if not builtin.is_file():
             raise ConfigError(f"unknown scenario {show(name)}; known: {', '.join(list_scenarios())} "
                               "(or give a path to a .toml file)")
-        text = builtin.read_text(encoding="utf-8")
+        data = _read_toml(builtin.read_text(encoding="utf-8"), name)
         default_name = name
-    data = _read_toml(text, name)
     data.setdefault("name", default_name)
     data = apply_overrides(data, overrides)
     if isinstance(data.get("trajectory"), dict) and path.is_file():

@@ -14,7 +14,7 @@ from enum import IntEnum, StrEnum
 
 from .kernels import loop as _loop
 
-__all__ = ["EXIT_USAGE", "Outcome", "RunStatus", "StopReason", "exit_code", "finished"]
+__all__ = ["EXIT_USAGE", "Outcome", "RunStatus", "StopReason", "exit_code", "finished", "is_lost"]
 
 #: Exit status of any command for a user error (one line, no traceback).
 EXIT_USAGE = 2
@@ -60,6 +60,19 @@ def finished(status):
     s = np.asarray(status)
     out = (s == RunStatus.TRACKING) | (s == RunStatus.LOST)
     return bool(out) if out.ndim == 0 else out
+
+
+def is_lost(status):
+    """Whether runs lost the path: the one definition of "lost".
+
+    Used by `bsrtrack.simulation.run_status` (and so ``bsrtrack run``'s exit
+    code), the comparison protocol, sweeps and tuning.  A run is lost unless
+    its status is ``tracking``: it finished with e_d at most
+    ``simulation.lost_distance`` at every control instant of the final
+    ``steady_window`` (not on average).  ``status`` may be an array.
+    """
+    import numpy as np
+    return np.asarray(status) != RunStatus.TRACKING
 
 
 class Outcome(IntEnum):

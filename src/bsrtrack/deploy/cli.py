@@ -23,26 +23,11 @@ def _interval(text):
 
 
 def _failsafe_config(args):
+    """``--failsafe KEY=VALUE`` options as a `FailsafeConfig`, read like a scenario's table
+    (`bsrtrack.config.build`: the same one-line error for a wrong key or type)."""
+    from ..config import build, parse_assignments
     from .failsafe import FailsafeConfig
-    kw = {}
-    for item in args.failsafe:
-        key, sep, value = item.partition("=")
-        if not sep:
-            raise BsrtrackError(f"--failsafe {item!r} must look like KEY=VALUE, "
-                                "e.g. pose_timeout=5")
-        kw[key.strip()] = value.strip()
-    import dataclasses
-    fields = {f.name: f.type for f in dataclasses.fields(FailsafeConfig)}
-    out = {}
-    for key, value in kw.items():
-        if key not in fields:
-            raise BsrtrackError(f"unknown failsafe option {key!r}; valid: {', '.join(fields)}")
-        tp = fields[key]
-        try:
-            out[key] = value if tp is str else (int(value) if tp is int else float(value))
-        except ValueError:
-            raise BsrtrackError(f"--failsafe {key} must be {tp.__name__}, got {value!r}") from None
-    return FailsafeConfig(**out)
+    return build(FailsafeConfig, parse_assignments(args.failsafe, "--failsafe"), "failsafe")
 
 
 def _check_output(path, option):
