@@ -102,3 +102,19 @@ def test_scenario_files_bom_folder_and_fifo(tmp_path):
     os.mkfifo(fifo)
     with pytest.raises(ConfigError, match=r"^scenario file '.*pipe\.toml' is not a regular file$"):
         load_scenario(fifo)  # refused before anything would block on reading it
+
+
+def test_gymnasium_options_read_like_a_scenario():
+    gym = pytest.importorskip("gymnasium")
+    import bsrtrack.gym  # noqa: F401  (registers the environments)
+    from bsrtrack.gym import TrackVectorEnv
+    with pytest.raises(ConfigError) as exc:
+        gym.make("bsrtrack/Track-v0", colour=1)
+    assert UNKNOWN.match(str(exc.value)) and "valid keys of env: action," in str(exc.value)
+    with pytest.raises(ConfigError, match=r"^env\.lost_distance must be a number, got 'far'$"):
+        gym.make("bsrtrack/Track-v0", lost_distance="far")
+    with pytest.raises(ConfigError, match=r"^env\.reward_weights must be 3 numbers"):
+        TrackVectorEnv(num_envs=2, reward_weights=(1.0, 0.1))
+    with pytest.raises(ConfigError) as exc:
+        TrackVectorEnv(num_envs=2, colour=1)
+    assert UNKNOWN.match(str(exc.value))

@@ -1,11 +1,14 @@
 """``bsrtrack/Track-v0``: one BSR following a scenario's reference, an agent as its controller."""
 
 import math
+from dataclasses import dataclass
 
 import gymnasium
 import numpy as np
 from gymnasium import spaces
 
+from .._validate import choice, fail, length, positive
+from ..config import build
 from ..errors import ConfigError
 from ..kernels import envstep as KE
 from ..kernels import loop as L
@@ -17,7 +20,8 @@ from ..scenario import Scenario, load_scenario
 from ..simulation import metrics_dict, run_status, scenario_vectors
 from ..status import RunStatus
 
-__all__ = ["TrackEnv", "OBS_NAMES", "ACTIONS", "ACTION_SCALES", "obs_bounds"]
+__all__ = ["TrackEnv", "EnvOptions", "OBS_NAMES", "ACTIONS", "ACTION_SCALES", "obs_bounds",
+           "env_options"]
 
 #: Action modes: ``(tau_u, tau_r)`` through the allocator, or the four propeller forces.
 ACTIONS = ("wrench", "forces")
@@ -41,32 +45,65 @@ def obs_bounds(lost_distance=2.0):
     return np.array([lim[_OBS_KIND[n]] for n in OBS_NAMES], dtype=np.float32)
 
 
+@dataclass(frozen=True)
+class EnvOptions:
+    """The options of `TrackEnv` and `TrackVectorEnv`, read like a scenario's table.
+
+    `bsrtrack.config.build` checks them: a wrong key or type gives the one-line
+    error of a scenario (``unknown key env.colour; valid keys of env: ...``).
+
+    Attributes
+    ----------
+    action : {"wrench", "forces"}
+        ``(tau_u, tau_r)`` through the allocator, or the four propeller forces.
+    action_scale : {"normalized", "physical"}
+        Actions in [-1, 1] mapped linearly onto the physical box, or in
+        newtons (and newton metres).
+    reward_weights : tuple
+        Weights of e_d, |e_theta| and the control effort in the reward (3 numbers >= 0).
+    lost_distance : float
+        An episode terminates when the robot is farther than this from the reference [m].
+    observer_bandwidth : float
+        Bandwidth of the kinematic velocity observer [rad/s].
+    lookahead : tuple
+        Times ahead of the two reference points in the observation [s] (2 numbers >= 0).
+    """
+
+    action: str = "wrench"
+    action_scale: str = "normalized"
+    reward_weights: tuple = (1.0, 0.1, 0.01)
+    lost_distance: float = 2.0
+    observer_bandwidth: float = 8.0
+    lookahead: tuple = (1.0, 2.0)
+
+    def __post_init__(self):
+        choice(self, "action", ACTIONS)
+        choice(self, "action_scale", ACTION_SCALES)
+        length(self, "reward_weights", 3, "3 numbers >= 0 (e_d, e_theta, effort)")
+        length(self, "lookahead", 2, "2 times >= 0 s")
+        for name in ("reward_weights", "lookahead"):
+            if not all(math.isfinite(v) and v >= 0 for v in getattr(self, name)):
+                fail(self, name, "must be numbers >= 0", getattr(self, name))
+        positive(self, "lost_distance", "observer_bandwidth")
+
+
+def env_options(**given):
+    """`EnvOptions` from keyword arguments (one line naming a wrong key or value)."""
+    return build(EnvOptions, given, "env")
+
+
 class _Setup:
     """A scenario turned into the vectors of ``bsrtrack.kernels.envstep``, and the spaces."""
 
-    def __init__(self, scenario, overrides, action, reward_weights, lost_distance,
-                 observer_bandwidth, lookahead, action_scale="normalized"):
+    def __init__(self, scenario, overrides, options):
         if not isinstance(scenario, Scenario):
             scenario = load_scenario(scenario, overrides)
         elif overrides:
             raise ConfigError("overrides apply to a scenario name or path; pass the Scenario "
                               "already modified, or its name with overrides")
-        if action not in ACTIONS:
-            raise ConfigError(f"action must be one of {', '.join(map(repr, ACTIONS))}, "
-                              f"got {action!r}")
-        if action_scale not in ACTION_SCALES:
-            raise ConfigError(f"action_scale must be one of "
-                              f"{', '.join(map(repr, ACTION_SCALES))}, got {action_scale!r}")
-        w = tuple(float(v) for v in reward_weights)
-        if len(w) != 3 or not all(math.isfinite(v) and v >= 0 for v in w):
-            raise ConfigError(f"reward_weights must be 3 numbers >= 0 (e_d, e_theta, effort), "
-                              f"got {reward_weights!r}")
-        if not (lost_distance > 0 and math.isfinite(lost_distance)):
-            raise ConfigError(f"lost_distance must be > 0 m, got {lost_distance!r}")
-        if not (observer_bandwidth > 0 and math.isfinite(observer_bandwidth)):
-            raise ConfigError(f"observer_bandwidth must be > 0 rad/s, got {observer_bandwidth!r}")
-        if len(lookahead) != 2 or min(lookahead) < 0:
-            raise ConfigError(f"lookahead must be 2 times >= 0 s, got {lookahead!r}")
+        action, action_scale = options.action, options.action_scale
+        w, lost_distance = options.reward_weights, options.lost_distance
+        observer_bandwidth, lookahead = options.observer_bandwidth, options.lookahead
         self.scenario = scenario
         s = scenario.simulation
         h = s.period
@@ -225,11 +262,13 @@ class TrackEnv(gymnasium.Env):
 
     def __init__(self, scenario="paper-circle", overrides=None, action="wrench",
                  reward_weights=(1.0, 0.1, 0.01), lost_distance=2.0, observer_bandwidth=8.0,
-                 lookahead=(1.0, 2.0), render_mode=None, action_scale="normalized"):
+                 lookahead=(1.0, 2.0), render_mode=None, action_scale="normalized", **unknown):
         if render_mode not in (None, "rgb_array"):
             raise ConfigError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
-        self._s = _Setup(scenario, overrides, action, reward_weights, lost_distance,
-                         observer_bandwidth, lookahead, action_scale)
+        self._s = _Setup(scenario, overrides, env_options(
+            action=action, reward_weights=reward_weights, lost_distance=lost_distance,
+            observer_bandwidth=observer_bandwidth, lookahead=lookahead,
+            action_scale=action_scale, **unknown))
         self.render_mode = render_mode
         self._renderer = None
         if render_mode == "rgb_array":

@@ -10,7 +10,7 @@ from gymnasium.vector.utils import batch_space
 
 from ..errors import ConfigError
 from ..kernels import envstep as KE
-from .env import _MAX_SEED, _check_seed, _Setup
+from .env import _MAX_SEED, _check_seed, _Setup, env_options
 
 __all__ = ["TrackVectorEnv"]
 
@@ -47,14 +47,16 @@ class TrackVectorEnv(VectorEnv):
     def __init__(self, num_envs=1024, scenario="paper-circle", overrides=None, action="wrench",
                  reward_weights=(1.0, 0.1, 0.01), lost_distance=2.0, observer_bandwidth=8.0,
                  lookahead=(1.0, 2.0), copy=True, threads=None, render_mode=None,
-                 action_scale="normalized"):
+                 action_scale="normalized", **unknown):
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or \
                 num_envs < 1:
             raise ConfigError(f"num_envs must be an integer >= 1, got {num_envs!r}")
         if render_mode is not None:
             raise ConfigError(f"render_mode: none is available, got {render_mode!r}")
-        self._s = _Setup(scenario, overrides, action, reward_weights, lost_distance,
-                         observer_bandwidth, lookahead, action_scale)
+        self._s = _Setup(scenario, overrides, env_options(
+            action=action, reward_weights=reward_weights, lost_distance=lost_distance,
+            observer_bandwidth=observer_bandwidth, lookahead=lookahead,
+            action_scale=action_scale, **unknown))
         self.scenario = self._s.scenario
         self.num_envs = int(num_envs)
         self.single_observation_space = self._s.observation_space
