@@ -320,11 +320,12 @@ def test_log_opens_with_mcap_reader_and_replays(tmp_path, scenario):
         summary = reader.get_summary()
         topics = {c.topic for c in summary.channels.values()}
         assert topics == {"/bsrtrack/meta", "/bsrtrack/input", "/bsrtrack/period",
-                          "/bsrtrack/event"}
+                          "/bsrtrack/event", "/foxglove/pose", "/foxglove/scene", "/foxglove/log"}
         assert {s.encoding for s in summary.schemas.values()} == {"jsonschema"}
         msgs = list(reader.iter_messages(topics=["/bsrtrack/input"]))
-        nan_pose = [json.loads(m.data) for _, _, m in msgs if b'"NaN"' in m.data]
-        assert nan_pose and nan_pose[0]["pose"][0] == "NaN"
+        nan_pose = [json.loads(m.data) for _, _, m in msgs if b'"nonfinite"' in m.data]
+        assert nan_pose and nan_pose[0]["pose"][0] is None
+        assert nan_pose[0]["nonfinite"] == ["/pose/0=NaN"]
     r = replay_log(path)
     assert r["identical"], r["first_mismatch"]
     assert r["replies"] == 26 and r["transitions"] == 2

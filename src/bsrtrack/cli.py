@@ -63,6 +63,9 @@ def cmd_run(args):
     from .simulation import check_memory, simulate
 
     _check_dpi(args)
+    if args.foxglove is not None:
+        from .deploy.foxglove import parse_address
+        parse_address(args.foxglove)  # a bad address before the run, not after
     scenario = load_scenario(args.scenario, args.set)
     if args.seed is not None:  # recorded in scenario.toml: the folder re-runs as it ran
         scenario = load_scenario(args.scenario, [*args.set, f"simulation.seed={args.seed}"])
@@ -74,10 +77,16 @@ def cmd_run(args):
         _progress(f"{scenario.name}: {res.message} in {time.perf_counter() - t0:.2f} s")
         summary = write_run(staging, res, seed=scenario.simulation.seed,
                             figures=not args.no_figures, fmt=args.format, dpi=args.dpi,
-                            csv=args.csv, unwrap_heading=args.unwrap_heading)
+                            csv=args.csv, unwrap_heading=args.unwrap_heading,
+                            mcap=args.mcap)
     for k, v in res.summary().items():
         print(f"  {k:20s} {v}")
     print(f"wrote {_written(args.out, scenario.name)}")
+    if args.foxglove is not None:
+        from .deploy.mcaplog import write_run_log
+        _progress(f"publishing the run on Foxglove WebSocket {args.foxglove} "
+                  f"({scenario.simulation.duration:g} s; Ctrl-C stops)")
+        write_run_log(None, res, live=args.foxglove)
     return EXIT_STATUS[summary["status"]]
 
 
@@ -169,6 +178,10 @@ def build_parser():
     s.add_argument("--seed", type=int, help="disturbance seed (overrides simulation.seed)")
     _figure_options(s)
     s.add_argument("--csv", action="store_true", help="also write trace.csv")
+    s.add_argument("--mcap", action="store_true",
+                   help="also write run.mcap (MCAP log with Foxglove channels)")
+    s.add_argument("--foxglove", metavar="[HOST:]PORT",
+                   help="then publish the run to Foxglove live, at the simulated pace")
     s.add_argument("--overwrite", action="store_true", help="replace the results in --out")
     s.set_defaults(fn=cmd_run)
 

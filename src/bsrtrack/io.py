@@ -106,27 +106,41 @@ def strict_json(obj, default=None):
     dict or list or scalar
     """
     found = []
+    path = []  # the keys down to the value being converted (joined only when needed)
 
-    def walk(v, path):
+    def pointer():
+        return "".join(f"/{_pointer_token(k)}" for k in path)
+
+    def walk(v):
         if isinstance(v, bool) or v is None or isinstance(v, (str, int)):
             return v
         if isinstance(v, float):
             if math.isfinite(v):
                 return v
             text = "NaN" if math.isnan(v) else ("Infinity" if v > 0 else "-Infinity")
-            found.append(f"{path}={text}")
+            found.append(f"{pointer()}={text}")
             return None
         if isinstance(v, dict):
-            return {str(k): walk(x, f"{path}/{_pointer_token(k)}") for k, x in v.items()}
+            out = {}
+            for k, x in v.items():
+                path.append(k)
+                out[str(k)] = walk(x)
+                path.pop()
+            return out
         if isinstance(v, (list, tuple)):
-            return [walk(x, f"{path}/{i}") for i, x in enumerate(v)]
+            out = []
+            for i, x in enumerate(v):
+                path.append(i)
+                out.append(walk(x))
+                path.pop()
+            return out
         if hasattr(v, "tolist"):  # numpy arrays and scalars
-            return walk(v.tolist(), path)
+            return walk(v.tolist())
         if default is not None:
-            return walk(default(v), path)
-        raise TypeError(f"{type(v).__name__} is not JSON serialisable (at {path or '/'})")
+            return walk(default(v))
+        raise TypeError(f"{type(v).__name__} is not JSON serialisable (at {pointer() or '/'})")
 
-    out = walk(obj, "")
+    out = walk(obj)
     if found:
         if not isinstance(out, dict):
             raise ValueError("a JSON document with non-finite values must be an object")
@@ -138,8 +152,18 @@ def strict_json(obj, default=None):
 
 def json_dumps(obj, indent=2, default=None, separators=None):
     """``obj`` as strict JSON text (see `strict_json`); never writes NaN or Infinity."""
-    return json.dumps(strict_json(obj, default), indent=indent, allow_nan=False,
-                      separators=separators)
+    def plain(v):  # numpy values; other objects through ``default``
+        if hasattr(v, "tolist"):
+            return v.tolist()
+        if default is not None:
+            return default(v)
+        raise TypeError(f"{type(v).__name__} is not JSON serialisable")
+    try:  # the common case, every number finite: one pass in json's C encoder
+        return json.dumps(obj, indent=indent, allow_nan=False, separators=separators,
+                          default=plain)
+    except ValueError:  # a non-finite number somewhere (or a value json refuses)
+        return json.dumps(strict_json(obj, default), indent=indent, allow_nan=False,
+                          separators=separators)
 
 
 def restore_nonfinite(doc):

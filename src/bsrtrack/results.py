@@ -73,10 +73,12 @@ def run_summary(res, seed):
 
 
 def write_run(folder, res, *, seed, figures=True, fmt="png", dpi=None, csv=False,
-              unwrap_heading=False, write_provenance=True):
+              unwrap_heading=False, write_provenance=True, mcap=False):
     """Write one run's folder (see the module docstring); returns its summary dict.
 
     ``res.scenario`` must already carry ``seed`` as ``simulation.seed``.
+    ``mcap``: also ``run.mcap``, the run as an MCAP log with Foxglove's channels
+    (`bsrtrack.deploy.mcaplog.write_run_log`; needs ``bsrtrack[deploy]``).
     """
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
@@ -84,6 +86,9 @@ def write_run(folder, res, *, seed, figures=True, fmt="png", dpi=None, csv=False
     write_trace(folder / TRACE_FILE, res)
     if csv:
         _write_csv(folder / "trace.csv", res)
+    if mcap:
+        from .deploy.mcaplog import write_run_log
+        write_run_log(folder / "run.mcap", res)
     summary = run_summary(res, seed)
     atomic_write_json(folder / "summary.json", summary)
     if figures:

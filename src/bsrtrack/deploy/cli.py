@@ -56,7 +56,8 @@ def cmd_serve(args):
     summary = serve(scenario, args.link, log=args.log, config=_failsafe_config(args),
                     start_on_command=args.start_on_command, start_after=args.start_after,
                     time_scale=args.time_scale,
-                    idle_stop=args.idle_stop, progress=_print, overwrite=args.overwrite)
+                    idle_stop=args.idle_stop, progress=_print, overwrite=args.overwrite,
+                    foxglove=args.foxglove)
     _write_json(args.summary, summary)
     ok = summary["stopped"] in ("completed", "interrupted") or summary["stopped"].startswith(
         "no pose for")
@@ -82,7 +83,7 @@ def cmd_sitl(args):
                     seed=args.fault_seed)
     result = run_sitl(scenario, args.link, faults=faults, time_scale=args.time_scale,
                       reply_wait=args.reply_wait, log=args.log, pose_message=args.pose_message,
-                      progress=_print, overwrite=args.overwrite)
+                      progress=_print, overwrite=args.overwrite, foxglove=args.foxglove)
     _write_json(args.summary, result)
     for k in ("ed_ss", "etheta_ss_mean", "surge_ss"):
         _print(f"  {k:20s} {result['metrics'][k]}")
@@ -122,6 +123,8 @@ def add_commands(sub):
     s.add_argument("--link", required=True,
                    help="udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT or /dev/ttyUSB0:115200")
     s.add_argument("--log", help="MCAP log to write (FILE.mcap)")
+    s.add_argument("--foxglove", metavar="[HOST:]PORT",
+                   help="also publish the log's channels live to Foxglove (WebSocket server)")
     s.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario value (repeatable)")
     s.add_argument("--failsafe", action="append", default=[], metavar="KEY=VALUE",
@@ -167,6 +170,8 @@ def add_commands(sub):
     s.add_argument("--pose-message", default="ATT_POS_MOCAP",
                    help="ATT_POS_MOCAP or VISION_POSITION_ESTIMATE")
     s.add_argument("--log", help="MCAP log of the plant side")
+    s.add_argument("--foxglove", metavar="[HOST:]PORT",
+                   help="also publish the log's channels live to Foxglove (WebSocket server)")
     s.add_argument("--summary", help="write metrics and link statistics JSON here")
     s.add_argument("--overwrite", action="store_true", help="replace an existing log")
     s.set_defaults(fn=cmd_sitl)

@@ -1,4 +1,4 @@
-"""MCAP logs with JSON messages and JSON Schemas (Foxglove opens them as they are).
+"""MCAP logs with JSON messages and JSON Schemas that Foxglove's parser accepts.
 
 A log of ``bsrtrack serve`` has these topics (schemas in `SCHEMAS`, one
 message per line of the tables in docs/deploy.md):
@@ -30,10 +30,21 @@ The SITL's log (``bsrtrack sitl --log``) has ``/sitl/meta`` and
 forces applied, their stamp, whether the reply came in time, ``e_d``,
 ``e_theta``).
 
-Non-finite numbers, which JSON lacks, are written as the strings ``"NaN"``,
-``"Infinity"`` and ``"-Infinity"``.  Floats are written with Python's
-shortest round-tripping repr, so a log reproduces every float64 exactly.
-The file is written under a temporary name and renamed when closed.
+Beside these, every log carries Foxglove's well-known ``foxglove.PoseInFrame``,
+``foxglove.SceneUpdate`` and (serve) ``foxglove.Log`` channels, derived from
+the messages above (`bsrtrack.deploy.foxglove`), so Foxglove's 3D panel
+shows the robot, the path, the reference point and the thrusts.
+
+Every schema has one JSON type per field (Foxglove's ``parseJsonSchema``
+refuses unions such as ``["number", "string"]``, an ``enum`` without a
+``type`` and an object without ``properties``).  Messages are strict JSON
+(`bsrtrack.io.strict_json`): a non-finite number is ``null`` and listed in
+the message's ``nonfinite`` array as ``"POINTER=VALUE"`` (e.g.
+``"/pose/0=NaN"``), so a number field holds a number or ``null``; a field
+without a value (Python's None) is left out.  `read_log` restores the exact
+floats.  Floats are written with Python's shortest round-tripping repr, so a
+log reproduces every float64 exactly.  The file is written under a temporary
+name and renamed when closed.
 """
 
 import json
@@ -44,27 +55,48 @@ import time
 from pathlib import Path
 
 from ..errors import BsrtrackError
+from ..io import NONFINITE_KEY, json_dumps, restore_nonfinite
+from ..kernels.outputs import DIAG_NAMES
+from .foxglove import SCHEMAS as FOXGLOVE_SCHEMAS
+from .foxglove import FoxgloveDeriver
 
-__all__ = ["LogWriter", "read_log", "SCHEMAS", "encode_floats", "decode_floats"]
+__all__ = ["LogWriter", "read_log", "write_run_log", "SCHEMAS", "TOPICS", "encode_message",
+           "decode_floats"]
 
-_NUM = {"type": ["number", "string"]}
+_NUM = {"type": "number"}
 _VEC = {"type": "array", "items": _NUM}
-_OBJ = {"type": "object"}
+#: A dict written as it is (the scenario, the failsafe configuration): Foxglove
+#: shows it in its raw view; its fields are not typed here.
+_FREE = {"type": "object", "properties": {}}
+_STR = {"type": "string"}
+
+
+def _enum(*values):
+    return {"type": "string", "enum": list(values)}
 
 
 def _schema(title, props, required=None):
+    props = {**props, NONFINITE_KEY: {"type": "array", "items": _STR}}
     return {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": title,
-            "type": "object", "properties": props, "required": list(required or props)}
+            "type": "object", "properties": props,
+            "required": list(required or [p for p in props if p != NONFINITE_KEY])}
+
+
+_OPTIONS = {"type": "object", "properties": {
+    "link": _STR, "start_on_command": {"type": "boolean"}, "start_at": _NUM,
+    "time_scale": _NUM, "period": _NUM, "reply_wait": _NUM}}
+_INTERNALS = {"type": "object", "properties": dict.fromkeys(
+    ("tau_u_dem", "tau_r_dem", "tau_u", "tau_r", "scale", "psi_d", *DIAG_NAMES), _NUM)}
 
 
 #: JSON Schema of each message type, by schema name.
 SCHEMAS = {
     "bsrtrack.Meta": _schema("bsrtrack.Meta", {
-        "kind": {"type": "string"}, "version": {"type": "string"},
-        "scenario": _OBJ, "config": _OBJ, "options": _OBJ}),
+        "kind": _enum("serve", "sitl", "run"), "version": {"type": "string"},
+        "scenario": _FREE, "config": _FREE, "options": _OPTIONS},
+        ["kind", "version", "scenario"]),
     "bsrtrack.Input": _schema("bsrtrack.Input", {
-        "seq": {"type": "integer"}, "kind": {"enum": ["pose", "tick", "heartbeat", "start",
-                                                      "sent"]},
+        "seq": {"type": "integer"}, "kind": _enum("pose", "tick", "heartbeat", "start", "sent"),
         "t": _NUM, "stamp_us": {"type": "integer"}, "pose": _VEC,
         "t_recv": _NUM, "t_sent": _NUM}, ["seq", "kind", "t"]),
     "bsrtrack.Period": _schema("bsrtrack.Period", {
@@ -72,42 +104,61 @@ SCHEMAS = {
         "t_sent": _NUM, "compute": _NUM, "age": _NUM, "late": {"type": "boolean"},
         "mode": {"type": "string"}, "failsafe": {"type": "array", "items": {"type": "string"}},
         "tracking": {"type": "boolean"}, "t_ref": _NUM, "reference": _VEC, "pose": _VEC,
-        "forces": _VEC, "controls": _VEC, "internals": {"type": ["object", "null"]}},
+        "forces": _VEC, "controls": _VEC, "internals": _INTERNALS},
         ["seq", "stamp_us", "t_recv", "t_sent", "mode", "tracking", "forces", "controls"]),
     "bsrtrack.Event": _schema("bsrtrack.Event", {
-        "t": _NUM, "cause": {"type": "string"}, "action": {"enum": ["enter", "exit"]},
+        "t": _NUM, "cause": {"type": "string"}, "action": _enum("enter", "exit"),
         "since": _NUM, "detail": {"type": "string"}, "text": {"type": "string"}}),
     "bsrtrack.SitlPeriod": _schema("bsrtrack.SitlPeriod", {
         "k": {"type": "integer"}, "t": _NUM, "stamp_us": {"type": "integer"},
         "state": _VEC, "pose": _VEC, "sent": {"type": "string"}, "forces": _VEC,
         "forces_stamp_us": {"type": "integer"}, "on_time": {"type": "boolean"},
         "t_ref": _NUM, "e_d": _NUM, "e_theta": _NUM}),
+    "bsrtrack.RunPeriod": _schema("bsrtrack.RunPeriod", {
+        "k": {"type": "integer"}, "t": _NUM, "state": _VEC, "reference": _VEC, "forces": _VEC,
+        "e_d": _NUM, "e_theta": _NUM}),
+    **FOXGLOVE_SCHEMAS,
 }
 
 TOPICS = {"/bsrtrack/meta": "bsrtrack.Meta", "/bsrtrack/input": "bsrtrack.Input",
           "/bsrtrack/period": "bsrtrack.Period", "/bsrtrack/event": "bsrtrack.Event",
-          "/sitl/meta": "bsrtrack.Meta", "/sitl/period": "bsrtrack.SitlPeriod"}
+          "/sitl/meta": "bsrtrack.Meta", "/sitl/period": "bsrtrack.SitlPeriod",
+          "/run/meta": "bsrtrack.Meta", "/run/period": "bsrtrack.RunPeriod"}
+#: Where each log's Foxglove channels go, by the prefix of its own topics.
+FOXGLOVE_PREFIX = {"/bsrtrack": "/foxglove", "/sitl": "/foxglove/sitl", "/run": "/foxglove/run"}
 
 _NONFINITE = {"NaN": math.nan, "Infinity": math.inf, "-Infinity": -math.inf}
 
 
-def encode_floats(obj):
-    """``obj`` with non-finite floats as strings (JSON has none) and arrays as lists."""
-    if isinstance(obj, float):
-        if math.isfinite(obj):
-            return obj
-        return "NaN" if math.isnan(obj) else ("Infinity" if obj > 0 else "-Infinity")
-    if isinstance(obj, dict):
-        return {k: encode_floats(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [encode_floats(v) for v in obj]
-    if hasattr(obj, "tolist"):
-        return encode_floats(obj.tolist())
-    return obj
+def _drop_none(schema, msg):
+    """``msg`` without the None values of its typed fields (recursively)."""
+    props = schema.get("properties") or {}
+    if not props:
+        return msg
+    out = {}
+    for k, v in msg.items():
+        sub = props.get(k)
+        if v is None and sub is not None and "type" in sub:
+            continue
+        if isinstance(v, dict) and sub is not None and sub.get("type") == "object":
+            v = _drop_none(sub, v)
+        out[k] = v
+    return out
+
+
+def encode_message(schema_name, message):
+    """``message`` as the JSON text of a log message of schema ``schema_name``:
+    typed fields without a value left out, non-finite numbers as ``null`` listed
+    under ``nonfinite`` (`bsrtrack.io.strict_json`)."""
+    if schema_name.startswith("bsrtrack.") and any(
+            v is None or isinstance(v, dict) for v in message.values()):
+        message = _drop_none(SCHEMAS[schema_name], message)
+    return json_dumps(message, indent=None, separators=(",", ":"))
 
 
 def decode_floats(obj):
-    """Inverse of `encode_floats`."""
+    """Strings ``"NaN"``, ``"Infinity"``, ``"-Infinity"`` (logs of earlier versions) as
+    floats."""
     if isinstance(obj, str) and obj in _NONFINITE:
         return _NONFINITE[obj]
     if isinstance(obj, dict):
@@ -137,9 +188,30 @@ class LogWriter:
         Topics of `TOPICS` to register.
     overwrite : bool
         Replace an existing file (refused otherwise).
+    live : str or int, optional
+        Also publish every message to a Foxglove WebSocket server on this
+        ``PORT`` or ``HOST:PORT`` (`bsrtrack.deploy.foxglove.LiveView`); with
+        ``path`` None, publish only.
     """
 
-    def __init__(self, path, topics, overwrite=False):
+    def __init__(self, path, topics, overwrite=False, live=None):
+        topics = list(topics)
+        self.live = None
+        self.closed = False
+        self._seq = 0
+        self._schema_of, every = self._topics(topics)
+        self._w = None
+        if path is not None:
+            self._open(path, every, overwrite)
+        if live is not None:
+            from .foxglove import LiveView
+            try:
+                self.live = LiveView(live, every, SCHEMAS)
+            except BaseException:
+                self.abort()
+                raise
+
+    def _open(self, path, every, overwrite):
         mcap = _import_mcap()
         from .. import __version__
         self.path = Path(path)
@@ -158,30 +230,52 @@ class LogWriter:
         self._w.start(profile="", library=f"bsrtrack {__version__}")
         self._channels = {}
         schema_ids = {}
-        for topic in topics:
-            name = TOPICS[topic]
+        for topic, name in every.items():
             if name not in schema_ids:
                 schema_ids[name] = self._w.register_schema(
                     name=name, encoding="jsonschema",
                     data=json.dumps(SCHEMAS[name]).encode())
             self._channels[topic] = self._w.register_channel(
                 topic=topic, message_encoding="json", schema_id=schema_ids[name])
-        self._seq = 0
-        self.closed = False
 
-    def write(self, topic, message):
-        """Append ``message`` (a dict) on ``topic``, stamped with the wall clock."""
-        data = json.dumps(encode_floats(message), separators=(",", ":"), allow_nan=False)
-        now = time.time_ns()
+    def _topics(self, topics):
+        """Schema name of every topic written: the given ones and the Foxglove ones
+        derived from them (one deriver per source: /bsrtrack, /sitl, /run)."""
+        self._derivers = {src: FoxgloveDeriver(FOXGLOVE_PREFIX[src])
+                          for src in sorted({t.rsplit("/", 1)[0] for t in topics})}
+        every = {t: TOPICS[t] for t in topics}
+        for d in self._derivers.values():
+            every.update(d.topics)
+        return dict(every), every
+
+    def write(self, topic, message, log_time=None):
+        """Append ``message`` (a dict) on ``topic``, stamped with the wall clock (or
+        ``log_time`` [ns]), and the Foxglove messages derived from it."""
+        now = time.time_ns() if log_time is None else int(log_time)
+        self._add(topic, message, now)
+        deriver = self._derivers.get(topic.rsplit("/", 1)[0])
+        if deriver is not None:
+            for t, m in deriver.derive(topic, message, now):
+                self._add(t, m, now)
+
+    def _add(self, topic, message, now):
+        data = encode_message(self._schema_of[topic], message).encode()
         self._seq += 1
-        self._w.add_message(self._channels[topic], log_time=now, data=data.encode(),
-                            publish_time=now, sequence=self._seq)
+        if self._w is not None:
+            self._w.add_message(self._channels[topic], log_time=now, data=data,
+                                publish_time=now, sequence=self._seq)
+        if self.live is not None:
+            self.live.publish(topic, data, now)
 
     def close(self):
         """Finish the file and move it to its name."""
         if self.closed:
             return
         self.closed = True
+        if self.live is not None:
+            self.live.close()
+        if self._w is None:
+            return
         self._w.finish()
         self._fh.flush()
         os.fsync(self._fh.fileno())
@@ -193,8 +287,57 @@ class LogWriter:
         """Drop the temporary file."""
         if not self.closed:
             self.closed = True
+            if self.live is not None:
+                self.live.close()
+            if self._w is None:
+                return
             self._fh.close()
             Path(self._tmp).unlink(missing_ok=True)
+
+
+RUN_TOPICS = ("/run/meta", "/run/period")
+
+
+def write_run_log(path, res, every=1, overwrite=False, live=None):
+    """An MCAP log of a simulated run (``bsrtrack run --mcap``): ``/run/meta`` (the
+    scenario), ``/run/period`` (``bsrtrack.RunPeriod``: period ``k``, ``t`` [s], true
+    ``state`` [x, y, psi, u, v, r], ``reference`` row, ``forces`` [N], ``e_d`` [m],
+    ``e_theta`` [rad]) every ``every`` recorded rows, and the Foxglove channels
+    ``/foxglove/run/pose`` and ``/foxglove/run/scene``.  Log times are the run's
+    simulated times from the moment of writing, so Foxglove plays it back at the
+    simulated pace.
+
+    ``live`` (``PORT`` or ``HOST:PORT``): publish the same messages to a Foxglove
+    WebSocket server instead, paced at the simulated time (``path`` None: no file).
+    """
+    from .. import __version__
+    names = list(res.names)
+    col = {n: names.index(n) for n in names}
+    state = [col[n] for n in ("x", "y", "psi", "u", "v", "r")]
+    ref = [col[n] for n in ("xr", "yr", "vxr", "vyr", "axr", "ayr", "psir", "rr") if n in col]
+    forces = [col[f"f{i}"] for i in range(1, 5)]
+    t0 = time.time_ns()
+    w = LogWriter(path, RUN_TOPICS, overwrite=overwrite, live=live)
+    try:
+        w.write("/run/meta", {"kind": "run", "version": __version__,
+                              "scenario": res.scenario.to_dict(),
+                              "options": {"period": res.scenario.simulation.period}},
+                log_time=t0)
+        tr = res.trace
+        for k in range(0, len(tr), max(int(every), 1)):
+            row = tr[k]
+            t = float(row[col["t"]])
+            if live is not None:  # at the simulated pace
+                time.sleep(max(0.0, t0 * 1e-9 + t - time.time()))
+            w.write("/run/period", {
+                "k": k, "t": t, "state": row[state], "reference": row[ref],
+                "forces": row[forces], "e_d": float(row[col["e_d"]]),
+                "e_theta": float(row[col["e_theta"]])}, log_time=t0 + int(round(t * 1e9)))
+        w.close()
+    except BaseException:
+        w.abort()
+        raise
+    return None if path is None else Path(path)
 
 
 def read_log(path):
@@ -212,7 +355,7 @@ def read_log(path):
             reader = mcap.reader.make_reader(fh)
             for _schema, channel, message in reader.iter_messages(log_time_order=False):
                 out.setdefault(channel.topic, []).append(
-                    decode_floats(json.loads(message.data)))
+                    restore_nonfinite(decode_floats(json.loads(message.data))))
     except Exception as exc:  # the mcap library raises its own types for damaged files
         if isinstance(exc, BsrtrackError):
             raise

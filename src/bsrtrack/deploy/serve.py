@@ -45,7 +45,7 @@ class _Recorder:
 
 
 def serve(scenario, link, *, log=None, config=None, start_on_command=False, start_after=None,
-          time_scale=1.0, idle_stop=None, progress=None, overwrite=False):
+          time_scale=1.0, idle_stop=None, progress=None, overwrite=False, foxglove=None):
     """Run the controller against a MAVLink robot until the scenario's duration is over.
 
     Parameters
@@ -56,6 +56,9 @@ def serve(scenario, link, *, log=None, config=None, start_on_command=False, star
         port ``/dev/ttyUSB0:115200`` (`link.parse_link`).
     log : str or Path, optional
         MCAP file to write.
+    foxglove : str or int, optional
+        Also publish the log's channels live on a Foxglove WebSocket server at
+        ``PORT`` or ``HOST:PORT`` (docs/foxglove.md).
     config : FailsafeConfig
     start_on_command : bool
         Start the reference at a COMMAND_LONG MAV_CMD_MISSION_START instead
@@ -84,9 +87,9 @@ def serve(scenario, link, *, log=None, config=None, start_on_command=False, star
     start_at = None if start_after is None else clock.now() + float(start_after)
     sup = Supervisor(scenario, config, start_on_command, start_at=start_at)
     writer = None
-    if log is not None:
+    if log is not None or foxglove is not None:
         from .mcaplog import LogWriter
-        writer = LogWriter(log, SERVE_TOPICS, overwrite=overwrite)
+        writer = LogWriter(log, SERVE_TOPICS, overwrite=overwrite, live=foxglove)
         writer.write("/bsrtrack/meta", {
             "kind": "serve", "version": __version__, "scenario": scenario.to_dict(),
             "config": config.to_dict(),

@@ -155,7 +155,8 @@ class _Network:
 
 
 def run_sitl(scenario, link, *, faults=None, time_scale=1.0, reply_wait=0.005, log=None,
-             pose_message="ATT_POS_MOCAP", start_delay=0.5, progress=None, overwrite=False):
+             pose_message="ATT_POS_MOCAP", start_delay=0.5, progress=None, overwrite=False,
+             foxglove=None):
     """Run the scenario's robot as a MAVLink vehicle for its duration.
 
     Parameters
@@ -170,6 +171,9 @@ def run_sitl(scenario, link, *, faults=None, time_scale=1.0, reply_wait=0.005, l
         Longest wait for the reply to a pose [wall s] (at most 80% of a period).
     log : str or Path, optional
         MCAP file (``/sitl/*`` topics).
+    foxglove : str or int, optional
+        Also publish the log's channels live on a Foxglove WebSocket server at
+        ``PORT`` or ``HOST:PORT`` (docs/foxglove.md).
     pose_message : {"ATT_POS_MOCAP", "VISION_POSITION_ESTIMATE"}
     start_delay : float
         Wall seconds between opening the link and the first period.
@@ -209,9 +213,9 @@ def run_sitl(scenario, link, *, faults=None, time_scale=1.0, reply_wait=0.005, l
     met = np.zeros(Km.N_MET)
     met[Km.M_DIVERGED_T] = np.nan
     writer = None
-    if log is not None:
+    if log is not None or foxglove is not None:
         from .mcaplog import LogWriter
-        writer = LogWriter(log, SITL_TOPICS, overwrite=overwrite)
+        writer = LogWriter(log, SITL_TOPICS, overwrite=overwrite, live=foxglove)
         writer.write("/sitl/meta", {"kind": "sitl", "version": __version__,
                                     "scenario": scenario.to_dict(), "config": faults.to_dict(),
                                     "options": {"link": str(link), "time_scale": clock.scale,
