@@ -152,7 +152,8 @@ def send_heartbeat(conn, robot, ok=True, send=True):
     from pymavlink.dialects.v20 import common as c
     kind = c.MAV_TYPE_SUBMARINE if robot else c.MAV_TYPE_ONBOARD_CONTROLLER
     status = c.MAV_STATE_ACTIVE if ok else c.MAV_STATE_CRITICAL
-    msg = conn.mav.heartbeat_encode(kind, c.MAV_AUTOPILOT_INVALID, 0, 0, status)
+    pilot = c.MAV_AUTOPILOT_GENERIC if robot else c.MAV_AUTOPILOT_INVALID  # GCSs: a vehicle
+    msg = conn.mav.heartbeat_encode(kind, pilot, 0, 0, status)
     return _out(conn, msg, send)
 
 
