@@ -49,7 +49,7 @@ def test_run_through_mavproxy_tracks_as_the_direct_one(tmp_path):
     out.mkdir()
     p_master, p_out, p_mon = free_udp_port(), free_udp_port(), free_udp_port()
     sets = [a for o in ON_PATH for a in ("--set", o)]
-    common = ["adrc-plus-circle", *sets, "--time-scale", "4.0", "--overwrite"]
+    common = ["adrc-plus-circle", *sets, "--time-scale", "2.0", "--overwrite"]
     serve = subprocess.Popen(
         [sys.executable, "-m", "bsrtrack", "serve", *common, "--link",
          f"udpin:127.0.0.1:{p_out}", "--log", str(out / "serve.mcap"), "--idle-stop", "5"],
@@ -66,10 +66,10 @@ def test_run_through_mavproxy_tracks_as_the_direct_one(tmp_path):
         while not stop.is_set():
             m = conn.recv_match(blocking=True, timeout=0.5)
             if m is not None and m.get_type() != "BAD_DATA":
-                key = (m.get_srcSystem(), m.get_type())
+                key = (m.get_srcSystem(), m.get_srcComponent(), m.get_type())
                 seen[key] = seen.get(key, 0) + 1
                 if m.get_type() == "HEARTBEAT":
-                    seen[("autopilot", m.get_srcSystem())] = m.autopilot
+                    seen[("autopilot", m.get_srcSystem(), m.get_srcComponent())] = m.autopilot
         conn.close()
 
     watcher = threading.Thread(target=monitor, daemon=True)
@@ -98,6 +98,6 @@ def test_run_through_mavproxy_tracks_as_the_direct_one(tmp_path):
     # The monitor sees the vehicle (the robot's heartbeat, autopilot GENERIC) and its poses.
     print("monitor saw", dict(sorted((str(k), v) for k, v in seen.items())))
     from pymavlink.dialects.v20 import common as c
-    robot_id = next(s for (s, t) in seen if t == "ATT_POS_MOCAP")
-    assert seen[("autopilot", robot_id)] == c.MAV_AUTOPILOT_GENERIC
-    assert seen[(robot_id, "ATT_POS_MOCAP")] > 1000
+    from bsrtrack.deploy.link import ROBOT_ID
+    assert seen[("autopilot", *ROBOT_ID)] == c.MAV_AUTOPILOT_GENERIC
+    assert seen[(*ROBOT_ID, "ATT_POS_MOCAP")] > 1000
