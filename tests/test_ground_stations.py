@@ -98,6 +98,7 @@ def test_run_through_mavproxy_tracks_as_the_direct_one(tmp_path):
     # The monitor sees the vehicle (the robot's heartbeat, autopilot GENERIC) and its poses.
     print("monitor saw", dict(sorted((str(k), v) for k, v in seen.items())))
     from pymavlink.dialects.v20 import common as c
+
     from bsrtrack.deploy.link import ROBOT_ID
     assert seen[("autopilot", *ROBOT_ID)] == c.MAV_AUTOPILOT_GENERIC
     assert seen[(*ROBOT_ID, "ATT_POS_MOCAP")] > 1000
