@@ -78,9 +78,14 @@ def test_quick_start_twice_then_the_cli_block(tmp_path):
     again = json.loads((tmp_path / "results" / "again" / "summary.json").read_text())
     assert mine["seed"] == again["seed"] == 3 and mine["metrics"] == again["metrics"]
     assert (tmp_path / "results" / "mine" / "yaw.pdf").read_bytes().startswith(b"%PDF-")
+    from strict_json_check import assert_strict_json
+    assert assert_strict_json(tmp_path) >= 8  # every JSON file the commands wrote
 
 
 @pytest.mark.slow
 def test_quick_start_twice_and_the_long_commands_as_written(tmp_path):
     _quick_start_twice(tmp_path)
     _run_block(tmp_path, long=True)
+    from strict_json_check import assert_strict_json
+    assert assert_strict_json(tmp_path) >= 10  # reproduce, compare, sweep, tune, protocol...
+
