@@ -13,18 +13,20 @@ import time
 import numpy as np
 
 
-def rate(venv, n, seconds, seed=0):
+def rate(venv, n, seconds, seed=0, cpu=False):
+    """Robot-steps per wall second (``cpu``: also per CPU-second of this process)."""
     acts = np.random.default_rng(seed).uniform(-1, 1, (64, n, 2)).astype(np.float32)
     venv.seed(seed)
     venv.reset()
     for k in range(20):  # warm up
         venv.step(acts[k % 64])
-    steps, t0 = 0, time.perf_counter()
+    steps, t0, c0 = 0, time.perf_counter(), time.process_time()
     while time.perf_counter() - t0 < seconds:
         for k in range(64):
             venv.step(acts[k])
         steps += 64 * n
-    return steps / (time.perf_counter() - t0)
+    wall = steps / (time.perf_counter() - t0)
+    return (wall, steps / (time.process_time() - c0)) if cpu else wall
 
 
 def main():
@@ -39,10 +41,13 @@ def main():
     from bsrtrack.gym.sb3 import TrackSB3VecEnv
     dummy = DummyVecEnv([lambda: TrackEnv("paper-circle") for _ in range(args.dummy)])
     fast = TrackSB3VecEnv(args.robots, scenario="paper-circle")
-    r_dummy = rate(dummy, args.dummy, args.seconds)
-    r_fast = rate(fast, args.robots, args.seconds)
-    print(f"cores {os.cpu_count()}; DummyVecEnv x{args.dummy}: {r_dummy:,.0f} steps/s; "
-          f"TrackSB3VecEnv x{args.robots}: {r_fast:,.0f} steps/s; ratio {r_fast / r_dummy:.1f}x")
+    d_wall, d_cpu = rate(dummy, args.dummy, args.seconds, cpu=True)
+    f_wall, f_cpu = rate(fast, args.robots, args.seconds, cpu=True)
+    load = os.getloadavg()[0]
+    print(f"cores {os.cpu_count()}, load average {load:.1f}; robot-steps per wall second "
+          f"(per CPU-second): DummyVecEnv x{args.dummy} {d_wall:,.0f} ({d_cpu:,.0f}), "
+          f"TrackSB3VecEnv x{args.robots} {f_wall:,.0f} ({f_cpu:,.0f}); ratio "
+          f"{f_wall / d_wall:.1f}x ({f_cpu / d_cpu:.1f}x)")
 
 
 if __name__ == "__main__":

@@ -112,4 +112,6 @@ def test_adapter_is_at_least_20_times_dummy_vec_env():
     spec.loader.exec_module(bench)
     dummy = DummyVecEnv([lambda: TrackEnv("paper-circle") for _ in range(16)])
     fast = TrackSB3VecEnv(1024, scenario="paper-circle")
-    assert bench.rate(fast, 1024, 3.0) >= 20 * bench.rate(dummy, 16, 3.0)
+    # Per CPU-second of this process: what other work on the machine distorts least.
+    assert bench.rate(fast, 1024, 3.0, cpu=True)[1] >= 20 * bench.rate(dummy, 16, 3.0,
+                                                                        cpu=True)[1]
