@@ -49,6 +49,8 @@ nav:
       - Reinforcement learning: rl.md
       - On the robot: robot.md
       - Deployment details: deploy.md
+      - Foxglove: foxglove.md
+      - Ground stations: ground-stations.md
       - Soak test: soak.md
   - Reference:
       - Scenario keys: reference/scenario.md
@@ -56,6 +58,7 @@ nav:
       - Python API guide: python-api.md
       - Results files: results-files.md
   - Paper notes: paper-notes.md
+  - Analysis notes: analysis-notes.md
   - Architecture: architecture.md
   - Performance: performance.md
   - Benchmarks: benchmarks.md

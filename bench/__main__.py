@@ -31,6 +31,8 @@ SUITE = {
               ["--out", "BENCHMARKS.md"], "11 min"),
     "gym_vector": ("Gymnasium robot-steps per second, vector against SyncVectorEnv "
                    "(BENCHMARKS.md, Gymnasium environments)", ["--out", "BENCHMARKS.md"], "5 s"),
+    "sb3_vec": ("Stable-Baselines3: TrackSB3VecEnv against DummyVecEnv, robot-steps/s "
+                "(docs/rl.md)", [], "30 s"),
     "nmpc_speed": ("the compiled NMPC against CasADi/IPOPT per solve "
                    "(BENCHMARKS.md, Compiled NMPC)", [], "20 s"),
     "nmpc_agreement": ("the compiled NMPC against IPOPT, cell by cell "

@@ -61,6 +61,9 @@ def cmd_run(args):
     from .simulation import check_memory, simulate
 
     _check_dpi(args)
+    if args.foxglove is not None:
+        from .deploy.foxglove import parse_address
+        parse_address(args.foxglove)  # a bad address before the run, not after
     scenario = load_scenario(args.scenario, args.set)
     if args.seed is not None:  # recorded in scenario.toml: the folder re-runs as it ran
         scenario = load_scenario(args.scenario, [*args.set, f"simulation.seed={args.seed}"])
@@ -73,9 +76,17 @@ def cmd_run(args):
         summary = write_run(staging, res, seed=scenario.simulation.seed,
                             figures=not args.no_figures, fmt=args.format, dpi=args.dpi,
                             csv=args.csv, unwrap_heading=args.unwrap_heading)
+        if args.mcap:  # the run as an MCAP log with Foxglove's channels (bsrtrack[deploy])
+            from .deploy.mcaplog import write_run_log
+            write_run_log(staging / "run.mcap", res)
     for k, v in res.summary().items():
         print(f"  {k:20s} {v}")
     print(f"wrote {_written(args.out, scenario.name)}")
+    if args.foxglove is not None:
+        from .deploy.mcaplog import write_run_log
+        _progress(f"publishing the run on Foxglove WebSocket {args.foxglove} "
+                  f"({scenario.simulation.duration:g} s; Ctrl-C stops)")
+        write_run_log(None, res, live=args.foxglove)
     return exit_code(summary["status"])
 
 
@@ -167,6 +178,10 @@ def build_parser():
     s.add_argument("--seed", type=int, help="disturbance seed (overrides simulation.seed)")
     _figure_options(s)
     s.add_argument("--csv", action="store_true", help="also write trace.csv")
+    s.add_argument("--mcap", action="store_true",
+                   help="also write run.mcap (MCAP log with Foxglove channels)")
+    s.add_argument("--foxglove", metavar="[HOST:]PORT",
+                   help="then publish the run to Foxglove live, at the simulated pace")
     s.add_argument("--overwrite", action="store_true", help="replace the results in --out")
     s.set_defaults(fn=cmd_run)
 

@@ -87,7 +87,7 @@ def cmd_serve(args):
                     time_scale=args.time_scale,
                     idle_stop=args.idle_stop, progress=_print, overwrite=args.overwrite,
                     robot_id=_ident(args.robot_id, "--robot-id"), ground_ids=ground,
-                    key=_key(args), link_id=args.link_id)
+                    key=_key(args), link_id=args.link_id, foxglove=args.foxglove)
     _write_json(args.summary, summary)
     return 0 if StopReason(summary["stopped"]).ok else 1
 
@@ -119,7 +119,8 @@ def cmd_sitl(args):
     result = run_sitl(scenario, args.link, faults=faults, time_scale=args.time_scale,
                       reply_wait=args.reply_wait, log=args.log, pose_message=args.pose_message,
                       progress=_print, overwrite=args.overwrite, key=_key(args),
-                      link_id=args.link_id, wait_serve=args.wait_serve)
+                      link_id=args.link_id, wait_serve=args.wait_serve,
+                      foxglove=args.foxglove)
     _write_json(args.summary, result)
     for k in ("ed_ss", "etheta_ss_mean", "surge_ss"):
         _print(f"  {k:20s} {result['metrics'][k]}")
@@ -192,6 +193,8 @@ def add_commands(sub):
     s.add_argument("--link", required=True,
                    help="udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT or /dev/ttyUSB0:115200")
     s.add_argument("--log", help="MCAP log to write (FILE.mcap)")
+    s.add_argument("--foxglove", metavar="[HOST:]PORT",
+                   help="also publish the log's channels live to Foxglove (WebSocket server)")
     s.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario value (repeatable)")
     s.add_argument("--failsafe", action="append", default=[], metavar="KEY=VALUE",
@@ -252,6 +255,8 @@ def add_commands(sub):
     s.add_argument("--truncate-every", type=float, default=0.0, metavar="S",
                    help="one pose's datagram cut short every S s")
     s.add_argument("--log", help="MCAP log of the plant side")
+    s.add_argument("--foxglove", metavar="[HOST:]PORT",
+                   help="also publish the log's channels live to Foxglove (WebSocket server)")
     s.add_argument("--summary", help="write metrics and link statistics JSON here")
     s.add_argument("--overwrite", action="store_true", help="replace an existing log")
     s.add_argument("--wait-serve", type=float, default=300.0, metavar="S",
