@@ -100,10 +100,14 @@ def _true_errors(tracked, sitl_periods):
     """``(t_ref, e_d, t_sent)`` of each pose the controller tracked: the SITL's true position at
     the pose's instant against the reference the controller used for it (matched by
     stamp), as ``simulate`` defines e_d."""
-    by_stamp = {p["stamp_us"]: p for p in tracked}
+    from collections import defaultdict, deque
+    by_stamp = defaultdict(deque)  # a robot clock that steps back repeats stamps: in order
+    for p in tracked:
+        by_stamp[p["stamp_us"]].append(p)
     out = []
     for r in sitl_periods:
-        p = by_stamp.get(r["stamp_us"])
+        q = by_stamp.get(r["stamp_us"])
+        p = q.popleft() if q else None
         if p is not None:
             out.append((p["t_ref"], math.hypot(p["reference"][0] - r["state"][0],
                                                p["reference"][1] - r["state"][1]),
