@@ -1,5 +1,5 @@
 """Command line: ``bsrtrack list | run | reproduce | compare | adrc-plus | animate | sweep |
-sweep-report | tune | analyze | serve | sitl | log-report | replay``.
+sweep-report | tune | analyze | serve | sitl | log-report | replay | keygen | warm-up``.
 
 Exit status: 0 when the run tracks, 3 when it finished but lost the path, 1
 when it diverged or failed (`EXIT_STATUS`), 2 for a user error (unknown
@@ -222,7 +222,7 @@ def build_parser():
     s.add_argument("--no-figures", action="store_true", help="skip the Bode and Nyquist PNGs")
     s.add_argument("--overwrite", action="store_true", help="replace earlier results in --out")
     s.set_defaults(fn=cmd_analyze)
-    from .deploy.cli import add_commands  # serve, sitl, log-report, replay
+    from .deploy.cli import add_commands  # serve, sitl, log-report, replay, keygen, warm-up
     add_commands(sub)
     return p
 

@@ -21,7 +21,11 @@ Conventions (the Interface of docs/deploy.md):
   as in eq. 5), ``controls[4..7] = 0``, ``time_usec`` echoing the pose it
   answers;
 - ``HEARTBEAT`` at 1 Hz both ways, ``STATUSTEXT`` on every failsafe entry and
-  exit.
+  exit, the safe output and a ``STATUSTEXT`` at the end and on SIGTERM/SIGINT;
+- only the robot's ids (``--robot-id``, at its address) drive the
+  controller, only ground stations' (``--ground-id``) start it, and with
+  ``--key`` (``bsrtrack keygen``) every packet is MAVLink 2 signed
+  (`link.Link`).
 
 Importing this package needs pymavlink and mcap only when a link or a log
 is opened (``pip install "bsrtrack[deploy]"``).
