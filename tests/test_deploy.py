@@ -607,3 +607,22 @@ def test_warm_up_fills_an_empty_cache(tmp_path):
     again = subprocess.run([sys.executable, "-m", "bsrtrack", "warm-up", "paper-straight-los"],
                            env=env, capture_output=True, text=True, timeout=600)
     assert again.returncode == 0 and time.monotonic() - t < 20
+
+
+def test_log_times_are_monotonic_anchored_to_the_wall_clock(tmp_path, monkeypatch):
+    import time
+
+    from mcap.reader import make_reader
+
+    from bsrtrack.deploy.mcaplog import LogWriter
+    w = LogWriter(tmp_path / "t.mcap", ["/bsrtrack/event"])
+    wall0 = w.wall_start_ns
+    real = time.time_ns
+    monkeypatch.setattr(time, "time_ns", lambda: real() - 3600 * 10**9)  # NTP steps back 1 h
+    for k in range(3):
+        w.write("/bsrtrack/event", {"t": k, "cause": "c", "action": "enter", "since": 0,
+                                    "detail": "", "text": ""})
+    w.close()
+    with open(tmp_path / "t.mcap", "rb") as fh:
+        times = [m.log_time for _, _, m in make_reader(fh).iter_messages(log_time_order=False)]
+    assert times == sorted(times) and wall0 <= times[0] < wall0 + 10**9

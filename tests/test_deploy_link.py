@@ -183,7 +183,10 @@ def test_heartbeat_lost_fires_though_others_send_heartbeats(tmp_path):
                   "pose_timeout=50")
     attackers = [_Attacker(port, (42, 77)), _Attacker(port, (1, 1))]
     _, text = _robot(port, 150, heartbeat_until=0.5, attackers=attackers)
-    _finish(proc)
+    out = _finish(proc)
+    import re
+    shown = re.search(r"t = (\d+\.\d+) s: FAILSAFE ENTER heartbeat_lost", out)
+    assert shown and float(shown.group(1)) < 10, out  # seconds since the start
     log = read_log(tmp_path / "serve.mcap")
     last_hb = max(e["t"] for e in log["/bsrtrack/input"] if e["kind"] == "heartbeat")
     enter = [e for e in log["/bsrtrack/event"] if e["cause"] == "heartbeat_lost"

@@ -279,10 +279,12 @@ class CsvTrajectory(_Trajectory):
         if not p.is_file():
             raise ConfigError(f"trajectory.path: CSV file {self.path!r} does not exist")
         try:
-            with p.open(newline="", encoding="utf-8") as fh:
+            with p.open(newline="", encoding="utf-8-sig") as fh:
                 rows = list(csv.reader(fh))
         except (OSError, UnicodeDecodeError) as exc:
             raise ConfigError(f"trajectory.path: cannot read {self.path!r}: {exc}") from None
+        except csv.Error as exc:  # a field over csv's 131,072-character limit, a stray NUL
+            raise ConfigError(f"{self.path}: not a CSV of numbers ({exc})") from None
         header = [h.strip().lower() for h in rows[0]] if rows else []
         if header[:3] != ["t", "x", "y"] or len(header) not in (3, 4) or (
                 len(header) == 4 and header[3] != "psi"):

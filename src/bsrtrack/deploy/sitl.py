@@ -317,7 +317,8 @@ def run_sitl(scenario, link, *, faults=None, time_scale=1.0, reply_wait=0.005, l
              "late_or_missing": 0, "statustext": 0, "stray_bytes": 0, "truncated": 0,
              "serve_done": False}
     ref_origin = {}  # serve's reference origin: "stamp0" [us] and "held" [us]
-    rtts = []
+    from .serve import Quantiles
+    rtts = Quantiles()  # fixed memory however long the run
     k0 = None  # period of the first pose delivered: the reference's t = 0
     k_done = 0
     ok = True
@@ -363,7 +364,7 @@ def run_sitl(scenario, link, *, faults=None, time_scale=1.0, reply_wait=0.005, l
                     cmd_stamp = got[0]
                     cmd_k, t_sent = sent_at[cmd_stamp]
                     cmd[:4] = got[1]
-                    rtts.append(now - t_sent)
+                    rtts.add(now - t_sent)
             if want_k is not None and cmd_k >= want_k:
                 return True
             if now >= until:
@@ -458,10 +459,9 @@ def run_sitl(scenario, link, *, faults=None, time_scale=1.0, reply_wait=0.005, l
         status, message = run_status(outcome, met, sim)
     metrics = {name: (float(val) if math.isfinite(val) else None)
                for name, val in zip(Km.METRIC_NAMES, met, strict=True)}
-    from .report import percentiles
     stats.update({
         "ok": ok, "k0": k0, "packets_lost_out": net.lost_out, "packets_lost_in": net.lost_in,
-        "reply_rtt_s": percentiles(rtts),
+        "reply_rtt_s": rtts.summary(),
         "on_time_rate": stats["on_time"] / max(stats["on_time"] + stats["late_or_missing"], 1)})
     if progress:
         progress(f"sitl: {message}; {k_done} periods, ed_ss = {metrics['ed_ss']}, replies on "
