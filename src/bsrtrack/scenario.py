@@ -175,7 +175,8 @@ class Scenario:
         # Rules that tie sections together (the sections check themselves).
         # Messages name full key paths: they are not rewritten.
         check_camera_rate(self.camera.rate, self.simulation.control_rate)
-        _check_reference_finite(self.trajectory, self.simulation.duration)
+        from .trajectories import check_finite_reference
+        check_finite_reference(self.trajectory, self.simulation.duration)
 
     @property
     def nominal_model(self):
@@ -359,20 +360,6 @@ def list_scenarios():
     return sorted(p.name[:-5] for p in _builtin_dir().iterdir() if p.name.endswith(".toml"))
 
 
-def _check_reference_finite(trajectory, duration):
-    """Refuse a trajectory whose reference (position, velocity, acceleration, heading)
-    overflows somewhere in [0, duration] (``omega = 1e300``: finite, but its square is not)."""
-    import numpy as np
-    t = np.linspace(0.0, float(duration), 2001)
-    with np.errstate(all="ignore"):
-        table = np.asarray(trajectory.table(t), dtype=float)
-    bad = ~np.isfinite(table).all(axis=1)
-    if bad.any():
-        raise ConfigError(f"trajectory gives a non-finite reference at t = {t[bad][0]:g} s "
-                          "(a position, velocity or acceleration overflows); check its "
-                          "parameters")
-
-
 def _read_toml(text, source):
     try:
         return tomllib.loads(text)
@@ -476,20 +463,6 @@ def _shallow(obj):
     return out
 
 
-def _path_kind(path):
-    """``"file"``, ``"dir"``, ``"other"`` or None (absent); raises OSError for a bad path."""
-    import stat
-    try:
-        mode = path.stat().st_mode
-    except FileNotFoundError:
-        return None
-    except NotADirectoryError:
-        return None
-    if stat.S_ISREG(mode):
-        return "file"
-    return "dir" if stat.S_ISDIR(mode) else "other"
-
-
 def load_scenario(name_or_path, overrides=None):
     """Load a shipped scenario by name, or a TOML file by path.
 
@@ -507,25 +480,17 @@ def load_scenario(name_or_path, overrides=None):
     """
     name = str(name_or_path)
     path = Path(name)
-    try:
-        kind = _path_kind(path)
-    except OSError as exc:  # a name too long for the file system, a symlink loop, ...
-        raise ConfigError(f"scenario path {show(name)}: {exc.strerror}") from None
-    if kind == "dir" and (path / "scenario.toml").is_file():  # a results folder
+    if path.is_dir() and (path / "scenario.toml").is_file():  # a results folder
         path = path / "scenario.toml"
         name = str(path)
-        kind = "file"
     if path.suffix == ".json":
         raise ConfigError(f"scenario files are TOML, got {name!r}; a results folder's "
                           "scenario.toml re-runs it")
-    if path.suffix == ".toml" or kind is not None:
-        if kind != "file":
-            what = {None: "does not exist", "dir": "is a folder (without a scenario.toml)",
-                    "other": "is not a regular file (a FIFO, socket or device)"}[kind]
-            raise ConfigError(f"scenario file {show(name)} {what}")
+    if path.suffix == ".toml" or path.exists():
+        if not path.is_file():
+            raise ConfigError(f"scenario file {show(name)} does not exist")
         try:
-            # utf-8-sig: a byte-order mark (Windows editors write one) is not TOML's
-            text = path.read_text(encoding="utf-8-sig")
+            text = path.read_text(encoding="utf-8")
         except UnicodeDecodeError as exc:
             raise ConfigError(f"scenario file {show(name)} is not UTF-8 text (byte "
                               f"{exc.start}); save it as UTF-8 TOML") from None

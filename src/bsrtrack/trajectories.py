@@ -437,3 +437,17 @@ def feasible_or_scaled(traj, duration, plant, thrusters, margin=0.8, scale=False
             math.sqrt(np.abs(rdot).max() / (margin * a_lim)))
     k *= 1.0 + 1e-6
     return TimeScaled(traj, float(k)), f"time-scaled {k:.2f}x: {msg}"
+
+
+def check_finite_reference(trajectory, duration):
+    """Refuse a trajectory whose reference (position, velocity, acceleration, heading)
+    overflows somewhere in ``[0, duration]`` [s] (``omega = 1e300``: finite, but its square
+    is not); raises `ConfigError` with the first such time."""
+    t = np.linspace(0.0, float(duration), 2001)
+    with np.errstate(all="ignore"):
+        table = np.asarray(trajectory.table(t), dtype=float)
+    bad = ~np.isfinite(table).all(axis=1)
+    if bad.any():
+        raise ConfigError(f"trajectory gives a non-finite reference at t = {t[bad][0]:g} s "
+                          "(a position, velocity or acceleration overflows); check its "
+                          "parameters")
