@@ -88,7 +88,7 @@ class _Attacker(threading.Thread):
 
 
 def _robot(port, n, *, heartbeat_until=None, ground_at=None, attackers=(), key=None,
-           seen=None):
+           seen=None, base=10**9):
     """Send ``n`` poses at 50 Hz (stamps on the robot's own clock), wait for each reply;
     returns the controls answered, by pose index, and the STATUSTEXTs (``seen`` receives
     every message in order)."""
@@ -96,7 +96,6 @@ def _robot(port, n, *, heartbeat_until=None, ground_at=None, attackers=(), key=N
     gcs = _mav(port, (255, 190), key, link_id=2)
     replies, text = {}, []
     t0 = time.monotonic()
-    base = 10**9
     started = []
     for k in range(n):
         now = time.monotonic() - t0
@@ -423,3 +422,28 @@ def test_a_killed_serve_leaves_a_log_readable_to_its_last_period(tmp_path):
                  "--no-figures"]) == 0
     assert (tmp_path / "rep" / "REPORT.md").exists()
     assert main(["replay", str(tmp_path / "serve.mcap")]) == 0
+
+
+@pytest.mark.timeout(60)
+def test_a_signed_robot_may_come_back_from_another_port(tmp_path):
+    """With a key, the robot's address follows its signed packets (a reboot changes its
+    source port); without one it is pinned, and the other port's poses are dropped."""
+    import json
+    key = tmp_path / "k.key"
+    write_key(key)
+    for signed in (True, False):
+        port = free_udp_port()
+        extra = ["--key", str(key)] if signed else []
+        proc = _serve(tmp_path, port, "--failsafe", "pose_timeout=50", *extra,
+                      name=f"s{signed}")
+        k = read_key(key) if signed else None
+        first, _ = _robot(port, 30, key=k)
+        # A new socket (another source port), its clock going on.
+        second, _ = _robot(port, 30, key=k, base=10**9 + 32 * US)
+        _finish(proc)
+        assert len(first) >= 15
+        dropped = json.loads((tmp_path / f"s{signed}.json").read_text())["dropped"]
+        if signed:
+            assert len(second) >= 15 and not dropped
+        else:
+            assert not second and dropped["robot_id_from_another_address"] >= 30

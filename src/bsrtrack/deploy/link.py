@@ -423,9 +423,14 @@ class Link:
             self.mav.signing.timestamp = max(self.mav.signing.timestamp, _now_sign_ts())
         return msg.pack(self.mav)
 
+    @property
+    def pinnable(self):
+        """Whether `pin` sets the peer (``udpin``; ``udpout`` and streams have a fixed one)."""
+        return self._sock is not None and not self.url.startswith("udpout:")
+
     def pin(self, addr):
         """Send replies to ``addr`` from now on (``udpin``: the robot's address)."""
-        if self._sock is not None and not self.url.startswith("udpout:"):
+        if self.pinnable:
             self.peer = addr
 
     # --- receiving ---------------------------------------------------------

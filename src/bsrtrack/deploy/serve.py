@@ -322,8 +322,14 @@ def _handle(r, ctx):
                 ctx.progress(f"serve: robot {_sender(r)}")
             ctx.next_hb = clock.now()  # answer at once: the robot may be waiting for it
         elif r.addr != conn.peer:
-            conn.drop("robot_id_from_another_address", _sender(r))
-            return
+            if conn.signing is None or not conn.pinnable:
+                conn.drop("robot_id_from_another_address", _sender(r))
+                return
+            # Signed with the key: it is the robot, come back from another address
+            # (a reboot picks a new source port).
+            conn.pin(r.addr)
+            if ctx.progress:
+                ctx.progress(f"serve: robot now at {_sender(r)} (signed)")
         if kind == "HEARTBEAT":
             t = clock.now()
             rec.event("heartbeat", t)
