@@ -88,7 +88,7 @@ class _Attacker(threading.Thread):
 
 
 def _robot(port, n, *, heartbeat_until=None, ground_at=None, attackers=(), key=None,
-           seen=None):
+           seen=None, base=10**9):
     """Send ``n`` poses at 50 Hz (stamps on the robot's own clock), wait for each reply;
     returns the controls answered, by pose index, and the STATUSTEXTs (``seen`` receives
     every message in order)."""
@@ -96,7 +96,6 @@ def _robot(port, n, *, heartbeat_until=None, ground_at=None, attackers=(), key=N
     gcs = _mav(port, (255, 190), key, link_id=2)
     replies, text = {}, []
     t0 = time.monotonic()
-    base = 10**9
     started = []
     for k in range(n):
         now = time.monotonic() - t0
@@ -183,7 +182,10 @@ def test_heartbeat_lost_fires_though_others_send_heartbeats(tmp_path):
                   "pose_timeout=50")
     attackers = [_Attacker(port, (42, 77)), _Attacker(port, (1, 1))]
     _, text = _robot(port, 150, heartbeat_until=0.5, attackers=attackers)
-    _finish(proc)
+    out = _finish(proc)
+    import re
+    shown = re.search(r"t = (\d+\.\d+) s: FAILSAFE ENTER heartbeat_lost", out)
+    assert shown and float(shown.group(1)) < 10, out  # seconds since the start
     log = read_log(tmp_path / "serve.mcap")
     last_hb = max(e["t"] for e in log["/bsrtrack/input"] if e["kind"] == "heartbeat")
     enter = [e for e in log["/bsrtrack/event"] if e["cause"] == "heartbeat_lost"
@@ -421,3 +423,28 @@ def test_a_killed_serve_leaves_a_log_readable_to_its_last_period(tmp_path):
                  "--no-figures"]) == 0
     assert (tmp_path / "rep" / "REPORT.md").exists()
     assert main(["replay", str(tmp_path / "serve.mcap")]) == 0
+
+
+@pytest.mark.timeout(60)
+def test_a_signed_robot_may_come_back_from_another_port(tmp_path):
+    """With a key, the robot's address follows its signed packets (a reboot changes its
+    source port); without one it is pinned, and the other port's poses are dropped."""
+    import json
+    key = tmp_path / "k.key"
+    write_key(key)
+    for signed in (True, False):
+        port = free_udp_port()
+        extra = ["--key", str(key)] if signed else []
+        proc = _serve(tmp_path, port, "--failsafe", "pose_timeout=50", *extra,
+                      name=f"s{signed}")
+        k = read_key(key) if signed else None
+        first, _ = _robot(port, 30, key=k)
+        # A new socket (another source port), its clock going on.
+        second, _ = _robot(port, 30, key=k, base=10**9 + 32 * US)
+        _finish(proc)
+        assert len(first) >= 15
+        dropped = json.loads((tmp_path / f"s{signed}.json").read_text())["dropped"]
+        if signed:
+            assert len(second) >= 15 and not dropped
+        else:
+            assert not second and dropped["robot_id_from_another_address"] >= 30

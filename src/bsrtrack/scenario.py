@@ -190,6 +190,8 @@ class Scenario:
         # Rules that tie sections together (the sections check themselves).
         # Messages name full key paths: they are not rewritten.
         check_camera_rate(self.camera.rate, self.simulation.control_rate)
+        from .trajectories import check_finite_reference
+        check_finite_reference(self.trajectory, self.simulation.duration)
 
     @property
     def nominal_model(self):

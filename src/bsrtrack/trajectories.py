@@ -280,10 +280,12 @@ class CsvTrajectory(_Trajectory):
         if not p.is_file():
             raise ConfigError(f"trajectory.path: CSV file {self.path!r} does not exist")
         try:
-            with p.open(newline="", encoding="utf-8") as fh:
+            with p.open(newline="", encoding="utf-8-sig") as fh:
                 rows = list(csv.reader(fh))
         except (OSError, UnicodeDecodeError) as exc:
             raise ConfigError(f"trajectory.path: cannot read {self.path!r}: {exc}") from None
+        except csv.Error as exc:  # a field over csv's 131,072-character limit, a stray NUL
+            raise ConfigError(f"{self.path}: not a CSV of numbers ({exc})") from None
         header = [h.strip().lower() for h in rows[0]] if rows else []
         if header[:3] != ["t", "x", "y"] or len(header) not in (3, 4) or (
                 len(header) == 4 and header[3] != "psi"):
@@ -436,3 +438,17 @@ def feasible_or_scaled(traj, duration, plant, thrusters, margin=0.8, scale=False
             math.sqrt(np.abs(rdot).max() / (margin * a_lim)))
     k *= 1.0 + 1e-6
     return TimeScaled(traj, float(k)), f"time-scaled {k:.2f}x: {msg}"
+
+
+def check_finite_reference(trajectory, duration):
+    """Refuse a trajectory whose reference (position, velocity, acceleration, heading)
+    overflows somewhere in ``[0, duration]`` [s] (``omega = 1e300``: finite, but its square
+    is not); raises `ConfigError` with the first such time."""
+    t = np.linspace(0.0, float(duration), 2001)
+    with np.errstate(all="ignore"):
+        table = np.asarray(trajectory.table(t), dtype=float)
+    bad = ~np.isfinite(table).all(axis=1)
+    if bad.any():
+        raise ConfigError(f"trajectory gives a non-finite reference at t = {t[bad][0]:g} s "
+                          "(a position, velocity or acceleration overflows); check its "
+                          "parameters")
