@@ -28,6 +28,7 @@ from .camera import Camera, check_camera_rate
 from .controller import ADRCConfig, ADRCPlusConfig
 from .disturbances import Disturbance, ForceEvent
 from .errors import ConfigError
+from .missions import MISSION_PARTS, Mission
 from .model import BSRParams
 from .thrusters import Propellers, ThrusterParams
 from .trajectories import TRAJECTORIES, CsvTrajectory, Straight
@@ -184,8 +185,7 @@ class Scenario:
     def to_dict(self):
         """Plain nested dict (trajectory ``kind``, controller ``type``), TOML/JSON-ready."""
         out = {f.name: _plain(getattr(self, f.name)) for f in dataclasses.fields(self)}
-        kind = next(k for k, cls in TRAJECTORIES.items() if type(self.trajectory) is cls)
-        out["trajectory"] = {"kind": kind, **out["trajectory"]}
+        out["trajectory"] = _tagged_trajectory(self.trajectory, out["trajectory"])
         ctype = next(k for k, cls in CONTROLLERS.items() if type(self.controller) is cls())
         out["controller"] = {"type": ctype, **out["controller"]}
         if out["model"] is None:
@@ -197,6 +197,14 @@ class Scenario:
         to an equal scenario (floats written to the last bit)."""
         from ._toml import dumps
         return dumps(self.to_dict())
+
+
+def _tagged_trajectory(traj, plain):
+    """A trajectory's plain dict with its ``kind`` (and its parts', for a mission)."""
+    kind = next(k for k, cls in TRAJECTORIES.items() if type(traj) is cls)
+    if isinstance(traj, Mission):
+        plain = {"parts": [_tagged_trajectory(p, _plain(p)) for p in traj.parts]}
+    return {"kind": kind, **plain}
 
 
 def _plain(obj):
@@ -296,6 +304,8 @@ def _build(cls, data, path):
             kwargs[name] = _build_trajectory(value, key)
         elif cls is Scenario and name == "controller":
             kwargs[name] = _build_controller(value, key)
+        elif cls is Mission and name == "parts":
+            kwargs[name] = tuple(value)  # built by _build_trajectory
         elif cls is Scenario and name == "model":
             kwargs[name] = _build(BSRParams, value, key)
         elif cls is Disturbance and name == "events":
@@ -329,11 +339,27 @@ def _build_tagged(data, path, tag, registry, default):
     return name, data
 
 
-def _build_trajectory(data, path):
-    kind, data = _build_tagged(data, path, "kind", TRAJECTORIES, "straight")
+#: Fields of the mission kinds that take one number or a list of them.
+_NUMBER_OR_LIST = ("radius", "dwell")
+
+
+def _build_trajectory(data, path, registry=TRAJECTORIES):
+    kind, data = _build_tagged(data, path, "kind", registry, "straight")
     base = data.pop("_base_dir", None)
     if TRAJECTORIES[kind] is CsvTrajectory and base and "path" in data:
         data["path"] = str(Path(base) / data["path"])
+    hints = _schema(TRAJECTORIES[kind])[0]
+    for key in _NUMBER_OR_LIST:
+        if hints.get(key) is tuple and key in data and not isinstance(
+                data[key], (list, tuple, bool, str, dict)):
+            data[key] = [data[key]]
+    if TRAJECTORIES[kind] is Mission:
+        parts = data.get("parts", [])
+        if not isinstance(parts, (list, tuple)):
+            raise ConfigError(f"{path}.parts must be an array of tables ([[{path}.parts]])")
+        data["parts"] = tuple(p if not isinstance(p, dict) else _build_trajectory(
+            {**p, "_base_dir": base} if base else p, f"{path}.parts[{i}]", MISSION_PARTS)
+            for i, p in enumerate(parts))
     return _build(TRAJECTORIES[kind], data, path)
 
 

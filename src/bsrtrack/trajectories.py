@@ -4,7 +4,9 @@ Each kind is a frozen dataclass whose ``table(t)`` gives the reference rows
 (``bsrtrack.kernels.reference``: position, velocity, acceleration, path
 heading and its rate) at the times ``t``; the simulator samples it at the
 control instants.  Kinds by their name in scenario files: ``straight``,
-``circle``, ``figure-eight``, ``sinusoid``, ``waypoints`` and ``csv``.
+``circle``, ``figure-eight``, ``sinusoid``, ``waypoints`` and ``csv``, and
+the missions of `bsrtrack.missions` (``route``, ``lawnmower``, ``polygon``,
+``station``, ``mission``).
 """
 
 import csv
@@ -14,66 +16,25 @@ from pathlib import Path
 
 import numpy as np
 
+from ._refbase import (  # noqa: F401  (re-exported)
+    MAX_COORDINATE,
+    _check_points,
+    _Trajectory,
+    reference_table,
+    trapezoid,
+)
 from ._validate import finite, length, nonnegative, positive
 from .errors import ConfigError
-from .kernels.reference import AXR, AYR, N_REF, PSIR, RR, VXR, VYR, XR, YR
+from .kernels.reference import AXR, AYR, PSIR, RR, VXR, VYR
 
 __all__ = ["Straight", "Circle", "FigureEight", "Sinusoid", "Waypoints", "CsvTrajectory",
            "TRAJECTORIES", "reference_table", "TimeScaled", "yaw_limits", "check_feasible",
-           "feasible_or_scaled"]
-
-
-#: Largest coordinate a trajectory may reach [m]: far beyond any workspace, far
-#: below where splines and differences of float64 overflow.
-MAX_COORDINATE = 1e6
-
-
-def _check_points(values, what):
-    """Raise ConfigError unless every value is finite and within +-MAX_COORDINATE."""
-    if not np.all(np.isfinite(values)) or np.any(np.abs(values) > MAX_COORDINATE):
-        raise ConfigError(f"{what} must be finite and within +-{MAX_COORDINATE:g} m")
-
-
-def reference_table(x, y, vx, vy, ax, ay):
-    """Assemble reference rows from position, velocity and acceleration arrays.
-
-    The path heading is ``atan2(vy, vx)`` (held where the speed is below
-    1e-9 m/s) and its rate ``(vx ay - vy ax) / (vx^2 + vy^2)``.
-    """
-    n = len(x)
-    tab = np.empty((n, N_REF))
-    tab[:, XR], tab[:, YR], tab[:, VXR], tab[:, VYR], tab[:, AXR], tab[:, AYR] = (
-        x, y, vx, vy, ax, ay)
-    speed2 = vx * vx + vy * vy
-    moving = speed2 > 1e-18
-    heading = np.arctan2(vy, vx)
-    if not moving.all():
-        idx = np.where(moving, np.arange(n), 0)
-        np.maximum.accumulate(idx, out=idx)
-        heading = heading[idx]
-    tab[:, PSIR] = heading
-    tab[:, RR] = np.where(moving, (vx * ay - vy * ax) / np.where(moving, speed2, 1.0), 0.0)
-    return tab
+           "feasible_or_scaled", "violations", "Violation", "trapezoid"]
 
 
 def _check_pair(obj, name):
     length(obj, name, 2, "[x, y] (2 numbers)")
     _check_points(getattr(obj, name), f"{type(obj).__name__}.{name}")
-
-
-class _Trajectory:
-    def table(self, t):
-        """Reference rows, shape (len(t), N_REF), at times ``t`` [s]."""
-        raise NotImplementedError
-
-    def __call__(self, t):
-        """``(xr, yr, xr', yr')`` at time ``t`` [s]."""
-        row = self.table(np.array([float(t)]))[0]
-        return row[XR], row[YR], row[VXR], row[VYR]
-
-    def path_heading(self, t):
-        """Path heading ``psi_r = atan2(yr', xr')`` [rad] at time ``t``."""
-        return float(self.table(np.array([float(t)]))[0, PSIR])
 
 
 @dataclass(frozen=True)
@@ -179,12 +140,12 @@ class Sinusoid(_Trajectory):
                                V * c - dlat * sn + z, V * sn + dlat * c, -ddlat * sn, ddlat * c)
 
 
-def _spline(x, y, what):
+def _spline(x, y, what, bc_type="natural"):
     try:
         from scipy.interpolate import CubicSpline
     except ImportError:  # pragma: no cover - scipy is a dependency
         raise ConfigError(f"{what} trajectories need scipy: pip install scipy") from None
-    return CubicSpline(x, y, axis=0, bc_type="natural")
+    return CubicSpline(x, y, axis=0, bc_type=bc_type)
 
 
 @dataclass(frozen=True)
@@ -228,22 +189,7 @@ class Waypoints(_Trajectory):
         return float(self._geom[2][-1])
 
     def _profile(self, t):
-        L, V, a = self.length, self.speed, self.accel
-        t_acc = V / a
-        if a * t_acc * t_acc > L:  # triangular profile
-            t_acc = math.sqrt(L / a)
-            V = a * t_acc
-        d_acc = 0.5 * a * t_acc * t_acc
-        t_cruise = (L - 2 * d_acc) / V
-        T = 2 * t_acc + t_cruise
-        t = np.clip(t, 0.0, T)
-        s = np.where(t < t_acc, 0.5 * a * t * t,
-                     np.where(t < t_acc + t_cruise, d_acc + V * (t - t_acc),
-                              L - 0.5 * a * (T - t) ** 2))
-        ds = np.where(t < t_acc, a * t, np.where(t < t_acc + t_cruise, V, a * (T - t)))
-        dds = np.where(t < t_acc, a, np.where(t < t_acc + t_cruise, 0.0, -a))
-        dds = np.where(t >= T, 0.0, dds)
-        return s, ds, dds
+        return trapezoid(t, self.length, self.speed, self.accel)[:3]
 
     def table(self, t):
         sp, u_grid, arc = self._geom
@@ -263,12 +209,19 @@ class Waypoints(_Trajectory):
 @dataclass(frozen=True)
 class CsvTrajectory(_Trajectory):
     """A trajectory read from a CSV file with a header ``t, x, y`` and optionally
-    ``psi`` [s, m, m, rad]; interpolated by a C2 cubic spline in time.
+    ``psi`` [s, m, m, rad]; interpolated by C2 cubic splines in time.
 
     ``path`` is relative to the scenario file.  Times must increase
-    strictly; after the last one the reference holds the last point.  A
-    ``psi`` column, when present, replaces the velocity direction as the
-    path heading.
+    strictly; after the last one the reference holds the last point.  Where
+    consecutive samples repeat a position the robot is stopped: the
+    reference holds that point with zero velocity, the splines of the moving
+    stretches on either side come to rest there (first derivative zero), and
+    the path heading stays the last moving one through the stop.  At the
+    file's first and last samples the splines are not-a-knot (the end
+    derivatives follow from the samples, one-sided, rather than being set to
+    zero), so a file sampled from a smooth path has that path's acceleration
+    at its ends.  A ``psi`` column, when present, replaces the velocity
+    direction as the path heading.
     """
 
     path: str = "trajectory.csv"
@@ -303,17 +256,31 @@ class CsvTrajectory(_Trajectory):
             raise ConfigError(f"{self.path}: values must be finite, times within +-1e9 s")
         if np.any(np.diff(data[:, 0]) <= 0):
             raise ConfigError(f"{self.path}: times in column t must increase strictly")
-        object.__setattr__(self, "_data", (data, _spline(data[:, 0], data[:, 1:3], "csv")))
+        object.__setattr__(self, "_data", (data, _moving_splines(data[:, 0], data[:, 1:3])))
 
     def table(self, t):
-        data, sp = self._data
+        data, (starts, splines) = self._data
         t = np.asarray(t, dtype=float)
         tc = np.clip(t, data[0, 0], data[-1, 0])
-        p, v, a = sp(tc), sp(tc, 1), sp(tc, 2)
+        p = np.empty((len(t), 2))
+        v, a = np.zeros((len(t), 2)), np.zeros((len(t), 2))
+        # Interval j of the samples; a stop (a repeated position) has no spline.
+        j = np.clip(np.searchsorted(data[:, 0], tc, side="right") - 1, 0, len(data) - 2)
+        seg = np.searchsorted(starts, j, side="right") - 1
+        for i in np.unique(seg):
+            m = seg == i
+            sp = splines[i]
+            if sp is None:
+                p[m] = data[j[m], 1:3]
+            else:
+                p[m], v[m], a[m] = sp(tc[m]), sp(tc[m], 1), sp(tc[m], 2)
         after = (t > data[-1, 0])[:, None]
         v = np.where(after, 0.0, v)
         a = np.where(after, 0.0, a)
         tab = reference_table(p[:, 0], p[:, 1], v[:, 0], v[:, 1], a[:, 0], a[:, 1])
+        moving = v[:, 0] ** 2 + v[:, 1] ** 2 > 1e-18
+        if moving.any() and not moving[0]:  # resting before it first moves: that heading
+            tab[:np.argmax(moving), PSIR] = tab[np.argmax(moving), PSIR]
         if data.shape[1] == 4:
             tab[:, PSIR] = np.interp(tc, data[:, 0], np.unwrap(data[:, 3]))
             tab[:, PSIR] = (tab[:, PSIR] + np.pi) % (2 * np.pi) - np.pi
@@ -322,7 +289,38 @@ class CsvTrajectory(_Trajectory):
         return tab
 
 
-#: Trajectory kinds by their name in scenario files.
+def _moving_splines(t, p):
+    """Splines of the moving stretches of samples ``p`` at times ``t``.
+
+    Returns ``(starts, splines)``: stretch ``i`` covers the sample intervals
+    from ``starts[i]``; its spline is None for a stop (the interval's two
+    samples at the same position), else a cubic spline through the stretch,
+    at rest (first derivative zero) where it meets a stop and not-a-knot at
+    the file's ends.
+    """
+    step = np.hypot(*np.diff(p, axis=0).T)
+    still = step <= 1e-12 * np.maximum(1.0, np.abs(p[1:]).max(axis=1))
+    starts, splines = [], []
+    j, n = 0, len(step)
+    while j < n:
+        k = j
+        while k + 1 < n and still[k + 1] == still[j]:
+            k += 1
+        starts.append(j)
+        if still[j]:
+            splines.append(None)
+        else:
+            rest = (1, np.zeros(2))
+            bc = (rest if j > 0 else "not-a-knot", rest if k + 1 < n else "not-a-knot")
+            if k == j and bc == ("not-a-knot", "not-a-knot"):
+                bc = "not-a-knot"  # two samples: the straight line between them
+            splines.append(_spline(t[j:k + 2], p[j:k + 2], "csv", bc))
+        j = k + 1
+    return np.array(starts), splines
+
+
+#: Trajectory kinds by their name in scenario files (the mission kinds of
+#: `bsrtrack.missions` are added at the end of this module).
 TRAJECTORIES = {"straight": Straight, "circle": Circle, "figure-eight": FigureEight,
                 "sinusoid": Sinusoid, "waypoints": Waypoints, "csv": CsvTrajectory}
 
@@ -376,6 +374,56 @@ def _heading_profile(traj, duration, h, current=(0.0, 0.0)):
     return r, np.gradient(r, h)
 
 
+@dataclass(frozen=True)
+class Violation:
+    """One stretch of time where a path asks for more than a yaw limit allows.
+
+    Attributes
+    ----------
+    limit : {"yaw rate", "yaw acceleration"}
+    t_start, t_end, t_peak : float
+        First and last sample beyond the bound, and the worst one [s].
+    value : float
+        The worst absolute value [rad/s or rad/s^2].
+    bound : float
+        ``margin`` times the limit, what the path may use.
+    """
+
+    limit: str
+    t_start: float
+    t_end: float
+    t_peak: float
+    value: float
+    bound: float
+
+    def __str__(self):
+        unit = "rad/s" if self.limit == "yaw rate" else "rad/s^2"
+        return (f"{self.limit} {self.value:.4g} {unit} > {self.bound:.4g} {unit} from t = "
+                f"{self.t_start:.2f} to {self.t_end:.2f} s (worst at {self.t_peak:.2f} s)")
+
+
+def violations(traj, duration, plant, thrusters, margin=0.8, h=0.05, current=(0.0, 0.0)):
+    """Every stretch where the heading's rate or acceleration exceeds ``margin`` times
+    the yaw limits (`yaw_limits`), as `Violation` s in order of time (rate first).
+
+    The heading's rate and acceleration are sampled every ``h`` [s] over
+    ``[0, duration]`` (see `check_feasible` for the parameters).
+    """
+    r_lim, a_lim = yaw_limits(plant, thrusters)
+    r, rdot = _heading_profile(traj, duration, h, current)
+    out = []
+    for name, v, bound in (("yaw rate", np.abs(r), margin * r_lim),
+                           ("yaw acceleration", np.abs(rdot), margin * a_lim)):
+        over = v > bound
+        if not over.any():
+            continue
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], over.astype(np.int8), [0]])))
+        for lo, hi in zip(edges[::2], edges[1::2], strict=True):
+            k = lo + int(np.argmax(v[lo:hi]))
+            out.append(Violation(name, lo * h, (hi - 1) * h, k * h, float(v[k]), bound))
+    return out
+
+
 def check_feasible(traj, duration, plant, thrusters, margin=0.8, h=0.05, current=(0.0, 0.0)):
     """Whether the path heading's rate and acceleration stay within the yaw limits.
 
@@ -399,22 +447,29 @@ def check_feasible(traj, duration, plant, thrusters, margin=0.8, h=0.05, current
     Returns
     -------
     (bool, str)
-        ``(True, "")``, or ``(False, message)`` naming the limit broken, the
-        value and the time.
+        ``(True, "")``, or ``(False, message)`` naming the limit broken, its
+        worst value and when, and how many stretches of the run break a
+        limit (`violations` lists them all).
     """
     r_lim, a_lim = yaw_limits(plant, thrusters)
-    r, rdot = _heading_profile(traj, duration, h, current)
-    i, j = int(np.argmax(np.abs(r))), int(np.argmax(np.abs(rdot)))
+    found = violations(traj, duration, plant, thrusters, margin, h, current)
+    if not found:
+        return True, ""
     who = ("the path" if current[0] == 0.0 and current[1] == 0.0 else
            f"in a ({current[0]:g}, {current[1]:g}) m/s current the course through the water")
-    if abs(r[i]) > margin * r_lim:
-        return False, (f"{who} turns at {abs(r[i]):.3f} rad/s at t = {i * h:.1f} s, above "
-                       f"{margin:g} x the yaw-rate limit {r_lim:.3f} rad/s (tau_r max / d33)")
-    if abs(rdot[j]) > margin * a_lim:
-        return False, (f"{who}: its turn rate changes at {abs(rdot[j]):.4f} rad/s^2 at t = "
-                       f"{j * h:.1f} s, above {margin:g} x the yaw-acceleration limit "
-                       f"{a_lim:.4f} rad/s^2 (tau_r max / m33)")
-    return True, ""
+    rate = [v for v in found if v.limit == "yaw rate"]
+    if rate:
+        w = max(rate, key=lambda v: v.value)
+        msg = (f"{who} turns at {w.value:.3f} rad/s at t = {w.t_peak:.1f} s, above "
+               f"{margin:g} x the yaw-rate limit {r_lim:.3f} rad/s (tau_r max / d33)")
+    else:
+        w = max(found, key=lambda v: v.value)
+        msg = (f"{who}: its turn rate changes at {w.value:.4f} rad/s^2 at t = "
+               f"{w.t_peak:.1f} s, above {margin:g} x the yaw-acceleration limit "
+               f"{a_lim:.4f} rad/s^2 (tau_r max / m33)")
+    if len(found) > 1:
+        msg += f"; {len(found)} stretches break a limit, the first: {found[0]}"
+    return False, msg
 
 
 def feasible_or_scaled(traj, duration, plant, thrusters, margin=0.8, scale=False):
@@ -435,3 +490,10 @@ def feasible_or_scaled(traj, duration, plant, thrusters, margin=0.8, scale=False
             math.sqrt(np.abs(rdot).max() / (margin * a_lim)))
     k *= 1.0 + 1e-6
     return TimeScaled(traj, float(k)), f"time-scaled {k:.2f}x: {msg}"
+
+
+# The mission kinds build on this module's helpers, so they come last.
+from .missions import Lawnmower, Mission, RoundedPolygon, Route, StationKeeping  # noqa: E402
+
+TRAJECTORIES.update({"route": Route, "lawnmower": Lawnmower, "polygon": RoundedPolygon,
+                     "station": StationKeeping, "mission": Mission})
