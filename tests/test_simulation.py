@@ -54,7 +54,7 @@ def test_as_printed_runs_to_the_end_without_converging(paper):
 
 def test_summary_has_the_documented_keys(paper):
     summary = paper["paper-circle"].summary()
-    assert set(summary) == {"status", "message", *SUMMARY_KEYS}
+    assert set(summary) == {"status", "message", "shaping", *SUMMARY_KEYS}
     assert summary["status"] == "tracking" and summary["message"].startswith("tracking: ")
 
 

@@ -18,6 +18,7 @@ from .scenario import MAX_SEED, Scenario, ScenarioEditor, load_scenario
 from .simulation import (
     SimulationResult,
     check_memory,
+    planned_trajectory,
     reference_for,
     run_status,
     scenario_vectors,
@@ -98,13 +99,17 @@ class BatchResult:
         Kept traces (``keep`` "decimated" or "full").
     record_every : int
         Control periods between kept trace rows (0: none kept).
+    shaping : bsrtrack.shaping.ShapingReport
+        What reference shaping did to the batch's trajectory (shared by every
+        run; also the metrics ``shaping_time_added`` and ``shaping_max_deviation``).
     """
 
     names = L.TRACE_NAMES
 
     def __init__(self, scenario, seeds, metrics, status, message, traces, record_every,
-                 scenarios, outcomes=None):
+                 scenarios, outcomes=None, shaping=None):
         self.scenario = scenario
+        self.shaping = shaping
         self.seeds = seeds
         self.metrics = metrics
         self.status = status
@@ -127,7 +132,7 @@ class BatchResult:
                for k, v in self.metrics.items()}
         outcome = None if self.outcomes is None else L.OUTCOME_NAMES[self.outcomes[i]]
         return SimulationResult(sc, self.traces[i], met, str(self.status[i]), str(self.message[i]),
-                                outcome)
+                                outcome, self.shaping)
 
     def summary(self):
         """Mean and standard deviation of each metric over the runs."""
@@ -239,8 +244,11 @@ def simulate_batch(scenario, seeds, overrides=None, keep="metrics", *, decimate=
     message = np.array([o[1] for o in outcome], dtype=object)
     metrics["converged"] = status == "tracking"
     metrics["duration"] = mets[:, M.M_STEPS_DONE] * scenario.simulation.period
+    shaping = planned_trajectory(scenario)[1]
+    metrics["shaping_time_added"] = np.full(n, shaping.time_added)
+    metrics["shaping_max_deviation"] = np.full(n, shaping.max_deviation)
     return BatchResult(scenario, seeds, metrics, status, message, recs if n_rec else None,
-                       record_every, scenarios, outcomes)
+                       record_every, scenarios, outcomes, shaping)
 
 
 def _seeds(seeds):

@@ -84,6 +84,14 @@ class SimulationConfig:
     diverge_speed : float
         ... or when a body velocity ``u``, ``v`` [m/s] or ``r`` [rad/s] is
         larger than this.
+    shaping : bool
+        Shape an infeasible trajectory before any controller sees it
+        (`bsrtrack.shaping`: clothoid corners, local time-scaling), the same
+        for every controller; a feasible one is used as it is.  False: the
+        controllers get the path as written.
+    shaping_margin : float
+        Fraction of each yaw limit the shaped path may use, and the margin
+        of the feasibility check that decides whether to shape (0 to 1].
     """
 
     duration: float = 150.0
@@ -95,10 +103,15 @@ class SimulationConfig:
     settle_tol: float = 0.1
     diverge_distance: float = 50.0
     diverge_speed: float = 10.0
+    shaping: bool = True
+    shaping_margin: float = 0.8
 
     def __post_init__(self):
         positive(self, "duration", "control_rate", "steady_window", "lost_distance",
-                 "settle_tol", "diverge_distance", "diverge_speed")
+                 "settle_tol", "diverge_distance", "diverge_speed", "shaping_margin")
+        if self.shaping_margin > 1.0:
+            fail(self, "shaping_margin", "must be in (0, 1] (a fraction of the yaw limits)",
+                 self.shaping_margin)
         integer(self, "substeps", 1, MAX_SUBSTEPS)
         integer(self, "seed", 0, MAX_SEED)
         periods = self.duration * self.control_rate

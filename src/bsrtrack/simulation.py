@@ -11,11 +11,12 @@ from .kernels import metrics as M
 from .scenario import Scenario
 
 __all__ = ["simulate", "SimulationResult", "SUMMARY_KEYS", "STATUSES", "scenario_vectors",
-           "run_status"]
+           "run_status", "planned_trajectory"]
 
 #: The metrics written to summary.json for each scenario.
 SUMMARY_KEYS = ("ed_ss", "etheta_ss_mean", "etheta_ss_max", "surge_ss", "v_ref",
-                "converged", "saturated_fraction", "duration")
+                "converged", "saturated_fraction", "duration", "shaping_time_added",
+                "shaping_max_deviation")
 
 #: What became of a run: finished within ``simulation.lost_distance`` of the
 #: reference over the steady window, finished farther, diverged (non-finite
@@ -109,16 +110,39 @@ class LoopVectors:
     seed: int
 
 
+def planned_trajectory(scenario):
+    """The trajectory every controller of ``scenario`` follows, and how it was shaped.
+
+    With ``simulation.shaping`` (the default) an infeasible trajectory is
+    shaped by `bsrtrack.shaping.shape` against the yaw limits of the robot the
+    controllers assume (``scenario.nominal_model``) over the run and any
+    preview; a feasible one, or any with shaping off, is the scenario's own.
+
+    Returns
+    -------
+    (trajectory, bsrtrack.shaping.ShapingReport)
+    """
+    from .shaping import ShapingReport, shape
+    s = scenario.simulation
+    if not s.shaping:
+        return scenario.trajectory, ShapingReport(message="shaping off (simulation.shaping)")
+    span = (s.n_steps + _preview_rows(scenario)) * s.period
+    return shape(scenario.trajectory, span, scenario.nominal_model, scenario.thrusters,
+                 s.shaping_margin)
+
+
 def reference_for(scenario):
     """The scenario's reference table at its control instants, shape (n_steps, N_REF).
 
-    A controller that predicts (``preview`` [s], the NMPC's horizon) gets the
-    rows it reads beyond the run's end too; the loop reads only the first
-    ``n_steps``.
+    Rows of `planned_trajectory` (the shaped path when the scenario's is
+    infeasible).  A controller that predicts (``preview`` [s], the NMPC's
+    horizon) gets the rows it reads beyond the run's end too; the loop reads
+    only the first ``n_steps``.
     """
     s = scenario.simulation
     n = s.n_steps + _preview_rows(scenario)
-    return np.ascontiguousarray(scenario.trajectory.table(np.arange(n) * s.period))
+    traj = planned_trajectory(scenario)[0]
+    return np.ascontiguousarray(traj.table(np.arange(n) * s.period))
 
 
 def _preview_rows(scenario):
@@ -149,12 +173,16 @@ def scenario_vectors(scenario, record_every=1, reference=None):
         controller=cp, sim=sp, seed=s.seed)
 
 
-def metrics_dict(met, scenario, status):
-    """Named metrics from the kernel's metric vector."""
+def metrics_dict(met, scenario, status, shaping=None):
+    """Named metrics from the kernel's metric vector (and the shaping's figures)."""
     # Non-finite values (no steady window, no divergence) become None (JSON null).
-    out = {name: float(v) if math.isfinite(v) else None for name, v in zip(M.METRIC_NAMES, met, strict=False)}
+    out = {name: float(v) if math.isfinite(v) else None
+           for name, v in zip(M.METRIC_NAMES, met, strict=False)}
     out["converged"] = status == "tracking"
     out["duration"] = out["steps_done"] * scenario.simulation.period
+    shaping = shaping if shaping is not None else planned_trajectory(scenario)[1]
+    out["shaping_time_added"] = shaping.time_added
+    out["shaping_max_deviation"] = shaping.max_deviation
     return out
 
 
@@ -186,6 +214,10 @@ class SimulationResult:
         ``status == "tracking"``.
     outcome : str or None
         How the loop ended (``bsrtrack.kernels.loop.OUTCOME_NAMES``).
+    shaping : bsrtrack.shaping.ShapingReport
+        What reference shaping did (`planned_trajectory`); its time added
+        [s] and largest deviation [m] are also the metrics
+        ``shaping_time_added`` and ``shaping_max_deviation``.
     """
 
     names = L.TRACE_NAMES
@@ -196,10 +228,11 @@ class SimulationResult:
     input_labels = ("tau_u", "tau_r", "tau_du", "tau_dv", "tau_dr")
     output_labels = ("x_meas", "y_meas", "psi_meas")
 
-    def __init__(self, scenario, trace, metrics, status, message, outcome=None):
+    def __init__(self, scenario, trace, metrics, status, message, outcome=None, shaping=None):
         if status not in STATUSES:
             raise ValueError(f"status must be one of {STATUSES}, got {status!r}")
         self.scenario = scenario
+        self.shaping = shaping if shaping is not None else planned_trajectory(scenario)[1]
         self.trace = trace
         self.metrics = metrics
         self.status = status
@@ -259,7 +292,7 @@ class SimulationResult:
     def summary(self):
         """The summary.json entry: status, message and ``SUMMARY_KEYS`` of ``metrics``."""
         return {"status": self.status, "message": self.message,
-                **{k: self.metrics[k] for k in SUMMARY_KEYS}}
+                **{k: self.metrics[k] for k in SUMMARY_KEYS}, "shaping": self.shaping.message}
 
     def to_pandas(self):
         """The trace as a `pandas.DataFrame` indexed by time (needs pandas)."""
@@ -322,6 +355,7 @@ def simulate(scenario, *, seed=None, record_every=1, controller=None, progress=T
         raise ConfigError(f"record_every must be an integer >= 0, got {record_every!r}")
     record_every = int(record_every)
     check_memory(scenario, record_every)
+    planned, shaping = planned_trajectory(scenario)
     v = scenario_vectors(scenario, record_every)
     n = scenario.simulation.n_steps
     n_rec = -(-n // record_every) if record_every > 0 else 0
@@ -348,11 +382,11 @@ def simulate(scenario, *, seed=None, record_every=1, controller=None, progress=T
             if controller is None:
                 controller = scenario.controller.make(scenario.thrusters,
                                                       scenario.simulation.period,
-                                                      scenario.nominal_model, scenario.trajectory)
+                                                      scenario.nominal_model, planned)
             outcome, error = run_python_loop(v, controller, seed, rec, met, report)
     ok = outcome == L.OUTCOME_COMPLETED
     status, message = run_status(outcome, met, scenario.simulation, error)
-    metrics = metrics_dict(met, scenario, status)
+    metrics = metrics_dict(met, scenario, status, shaping)
     if getattr(controller, "solve_times", None):
         metrics["solve_time_mean"] = float(np.mean(controller.solve_times))
         metrics["solve_time_max"] = float(np.max(controller.solve_times))
@@ -365,7 +399,8 @@ def simulate(scenario, *, seed=None, record_every=1, controller=None, progress=T
         metrics["controller_us_per_step"] = controller.compute_time / max(
             metrics["steps_done"], 1) * 1e6
     rows = rec if ok else rec[: int(math.ceil(metrics["steps_done"] / max(record_every, 1)))]
-    return SimulationResult(scenario, rows, metrics, status, message, L.OUTCOME_NAMES[outcome])
+    return SimulationResult(scenario, rows, metrics, status, message, L.OUTCOME_NAMES[outcome],
+                            shaping)
 
 
 def run_python_loop(v, controller, seed, rec, met, progress=None):
