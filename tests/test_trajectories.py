@@ -82,3 +82,48 @@ def test_missing_csv_and_bad_waypoints():
         CsvTrajectory(path="/no/such.csv")
     with pytest.raises(ConfigError, match="at least two"):
         Waypoints(points=((0, 0),))
+
+
+def _write_csv(path, t, x, y, psi=None):
+    cols = "t,x,y" + (",psi" if psi is not None else "")
+    rows = zip(t, x, y, *(() if psi is None else (psi,)), strict=True)
+    path.write_text(cols + "\n" + "\n".join(",".join(repr(float(v)) for v in r) for r in rows))
+    return CsvTrajectory(path=str(path))
+
+
+def test_csv_stop_keeps_the_last_moving_heading(tmp_path):
+    # West at 0.1 m/s for 20 s, a 30 s stop (the position repeated), then north.
+    t = np.arange(0.0, 71.0)
+    x = np.where(t < 20, -0.1 * t, -2.0)
+    y = np.where(t < 50, 0.0, 0.1 * (t - 50))
+    tr = _write_csv(tmp_path / "stop.csv", t, x, y)
+    tab = tr.table(np.arange(0.0, 70.0, 0.02))
+    hold = (np.arange(0.0, 70.0, 0.02) > 20.0) & (np.arange(0.0, 70.0, 0.02) < 50.0)
+    assert_allclose(tab[hold][:, [XR, YR, VXR, VYR, AXR, AYR]],
+                    np.tile([-2.0, 0, 0, 0, 0, 0], (hold.sum(), 1)), atol=0)
+    assert_allclose(np.abs(tab[hold, PSIR]), np.pi, atol=1e-12)  # still facing west
+    moving = np.arange(0.0, 70.0, 0.02) < 19.0
+    assert np.all(tab[moving, VXR] < 0) and np.all(np.abs(tab[moving, PSIR]) > 3.1)
+    assert tab[-1, PSIR] == pytest.approx(np.pi / 2)  # north after the stop
+    # A psi column is the heading, through the stop too.
+    tp = _write_csv(tmp_path / "psi.csv", t, x, y, np.full(len(t), 0.3))
+    assert_allclose(tp.table(np.array([30.0, 40.0]))[:, PSIR], 0.3)
+
+
+@pytest.mark.parametrize("radius,omega", [(1.0, 0.1), (0.5, 0.2), (1.0, 0.3), (0.5, 0.8)])
+def test_csv_of_a_circle_is_feasible_exactly_when_the_circle_is(tmp_path, radius, omega):
+    from bsrtrack.model import BSRParams
+    from bsrtrack.thrusters import ThrusterParams
+    from bsrtrack.trajectories import check_feasible
+    circle = Circle(radius=radius, omega=omega)
+    t = np.arange(0.0, 150.0 + 0.25, 0.5)
+    tab = circle.table(t)
+    tr = _write_csv(tmp_path / "circle.csv", t, tab[:, XR], tab[:, YR])
+    P, T = BSRParams(), ThrusterParams()
+    assert check_feasible(tr, 150.0, P, T)[0] == check_feasible(circle, 150.0, P, T)[0]
+    # The end derivatives come from the samples (not-a-knot), not set to zero:
+    # the centripetal acceleration R w^2 at the first and last samples, to the
+    # end spline's O((w dt)^2) (dt = 0.5 s).
+    ends = tr.table(np.array([0.0, 150.0]))
+    assert_allclose(np.hypot(ends[:, AXR], ends[:, AYR]), radius * omega ** 2,
+                    rtol=3 * (omega * 0.5) ** 2)
