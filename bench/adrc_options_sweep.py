@@ -31,7 +31,7 @@ def main(n, variants, paths=("figure-eight-1.5", "sinusoid-0.3", "circle-0.5"),
                 sc = P.base_scenario(path, traj, cond, ctrl)
                 b = simulate_batch(sc, idx, P.cell_overrides(sc, path, cond, d, idx),
                                    progress=None)
-                s = P.distribution(b.metrics["ed_ss"], P.completed(b.status))
+                s = P.batch_distribution(b)
                 row.append(f"{path}/{cond} {1e3 * s['median']:.1f} / {1e3 * s['p99']:.1f} mm, "
                            f"{100 * s['lost']:.1f}%")
         print(json.dumps(kw), " | ".join(row), flush=True)

@@ -124,7 +124,7 @@ def test_sideslip_rate_feedforward_removes_the_yaw_lag_on_a_held_out_sinusoid():
         d, idx = P.draws(20), np.arange(20)
         b = simulate_batch(sc, idx, P.cell_overrides(sc, "sinusoid-0.5", "nominal", d, idx),
                            progress=None)
-        return P.distribution(b.metrics["ed_ss"], P.completed(b.status))["median"]
+        return P.batch_distribution(b)["median"]
     assert median(True) < 0.5 * median(False)
 
 
@@ -244,7 +244,7 @@ def _lost(path, n, **kw):
     sc = P.base_scenario(path, traj, "mismatch", ctrl)
     d, idx = P.draws(n), np.arange(n)
     b = simulate_batch(sc, idx, P.cell_overrides(sc, path, "mismatch", d, idx), progress=None)
-    return P.distribution(b.metrics["ed_ss"], P.completed(b.status))["lost"]
+    return P.batch_distribution(b)["lost"]
 
 
 def test_no_loss_on_the_losing_curved_paths_under_mismatch():

@@ -153,7 +153,7 @@ def _cell(path, condition, n, **change):
     idx = np.arange(n)
     b = simulate_batch(sc, idx, P.cell_overrides(sc, path, condition, P.draws(n), idx),
                        progress=False)
-    return P.distribution(b.metrics["ed_ss"], P.completed(b.status))
+    return P.batch_distribution(b)
 
 
 def _check_current_targets(n):

@@ -15,9 +15,21 @@ from bsrtrack.trajectories import Circle
 def test_distribution_by_hand():
     ed = np.array([0.001, 0.002, 0.003, 0.2, np.nan])
     ok = np.array([True, True, True, True, False])
-    d = P.distribution(ed, ok)
+    lost = np.array([False, True, False, True, True])  # from the statuses, not from ed
+    whole = {"settle_time": np.array([10.0, 20.0, 30.0, np.nan, np.nan]),
+             "ed_p95_settled": np.array([0.001, 0.003, 0.002, np.nan, np.nan]),
+             "ed_max_settled": np.array([0.002, 0.2, 0.004, np.nan, np.nan]),
+             "iae": np.array([1.0, 2.0, 3.0, 4.0, np.nan]),
+             "off_path_fraction": np.array([0.0, 0.1, 0.0, 0.5, np.nan])}
+    d = P.distribution(ed, ok, lost, whole)
     assert d["n"] == 5 and d["median"] == pytest.approx(0.0025) and d["max"] == 0.2
-    assert d["lost"] == pytest.approx(2 / 5) and d["diverged"] == pytest.approx(1 / 5)
+    assert d["lost"] == pytest.approx(3 / 5) and d["diverged"] == pytest.approx(1 / 5)
+    # Two never settled: they count as settling at infinity in the settle quantiles
+    # (inverted CDF: the 3rd of 5 is the median).
+    assert d["settle_median"] == 30.0 and d["settle_p95"] == np.inf
+    assert d["never_settled"] == pytest.approx(2 / 5)
+    assert d["p95_settled_median"] == 0.002 and d["max_settled_median"] == 0.004
+    assert d["iae_median"] == 2.5 and d["off_path_median"] == 0.05
 
 
 def test_draws_are_deterministic_and_span_both_directions():
@@ -34,7 +46,8 @@ def test_draws_are_deterministic_and_span_both_directions():
 
 def test_design_and_held_out_are_disjoint_and_feasible():
     assert not set(P.DESIGN) & set(P.HELD_OUT)
-    P.check_paths({**P.DESIGN, **P.HELD_OUT})
+    assert not set(P.DESIGN) & set(P.MISSIONS) and not set(P.HELD_OUT) & set(P.MISSIONS)
+    P.check_paths({**P.DESIGN, **P.HELD_OUT, **P.MISSIONS})  # missions: labelled, not refused
     with pytest.raises(ConfigError, match="'spin'.*yaw-rate"):
         P.check_paths({"spin": Circle(radius=0.3, omega=0.5)})
 
@@ -72,7 +85,9 @@ def test_current_feasibility_per_draw():
 def test_current_split_by_hand():
     ed = np.array([0.01, 0.2, 0.02, 0.3])
     ok = np.array([True, True, True, False])
-    results = {("adrc-plus", "p", "current"): (ed, ok), ("adrc-plus", "p", "nominal"): (ed, ok)}
+    whole = {"lost": np.array([False, True, False, True])}
+    results = {("adrc-plus", "p", "current"): (ed, ok, whole),
+               ("adrc-plus", "p", "nominal"): (ed, ok, whole)}
     split = P.current_split(results, {"p": np.array([True, True, False, False])})
     assert list(split) == ["adrc-plus|p"]
     v = split["adrc-plus|p"]
@@ -83,25 +98,40 @@ def test_current_split_by_hand():
 def test_short_protocol_run_in_two_parts(tmp_path, monkeypatch):
     monkeypatch.setattr(P, "DESIGN", {"straight": P.DESIGN["straight"]})
     monkeypatch.setattr(P, "HELD_OUT", {"figure-eight-1.0": P.HELD_OUT["figure-eight-1.0"]})
+    monkeypatch.setattr(P, "MISSIONS", {"rounded-square": P.MISSIONS["rounded-square"]})
+    monkeypatch.setattr(P, "SETS", (("held-out", P.HELD_OUT), ("missions", P.MISSIONS),
+                                    ("design", P.DESIGN)))
+    monkeypatch.setattr(P, "MISSION_DURATION", 40.0)
     monkeypatch.setattr(P, "DURATION", 40.0)
     monkeypatch.setattr(P, "WINDOW", 10.0)
     a = P.evaluate(tmp_path / "a", draws_n=8, nmpc=False, paths="design", progress=None)
     b = P.evaluate(tmp_path / "b", draws_n=8, nmpc=False, paths="held-out", progress=None)
     s = P.merge(tmp_path / "a", tmp_path / "b", progress=None)
-    assert s["cells"] == {**a["cells"], **b["cells"]}
+    # (as JSON: a cell where no draw settled has NaN medians, which == never matches)
+    assert json.dumps(s["cells"], sort_keys=True) == json.dumps({**a["cells"], **b["cells"]},
+                                                                sort_keys=True)
     saved = json.loads((tmp_path / "a" / "protocol.json").read_text())
-    assert saved["cells"] == s["cells"] and "held-out|adrc-plus|camera" in saved["pooled"]
+    assert json.dumps(saved["cells"], sort_keys=True) == json.dumps(s["cells"], sort_keys=True)
+    assert "held-out|adrc-plus|camera" in saved["pooled"]
     assert "adrc-plus|figure-eight-1.0|camera" in s["cells"]
     assert "adrc-plus|straight|mismatch-paper-pose" in s["cells"]
     assert "figure-eight-1.0|mismatch-paper-pose" not in " ".join(s["cells"])
+    assert "adrc-plus|rounded-square|camera" in s["cells"]
+    assert not saved["feasibility"]["rounded-square"]["feasible"]
+    assert saved["feasibility"]["rounded-square"]["shaping"]["feasible"]
+    assert "settle_median" in s["cells"]["nmpc|rounded-square|nominal".replace("nmpc", "pid")]
     text = (tmp_path / "a" / "PROTOCOL.md").read_text()
     assert text.index("## Held-out paths pooled") < text.index("## Design paths pooled")
     assert "## Where the current makes the path infeasible" in text
     assert set(saved["current_split"]) == {"adrc-plus|straight", "adrc-plus|figure-eight-1.0",
                                            "adrc|straight", "adrc|figure-eight-1.0",
                                            "pid|straight", "pid|figure-eight-1.0",
-                                           "smc|straight", "smc|figure-eight-1.0"}
+                                           "smc|straight", "smc|figure-eight-1.0",
+                                           *(f"{c}|rounded-square"
+                                             for c in ("adrc", "adrc-plus", "pid", "smc"))}
     assert (tmp_path / "a" / "ecdf-held-out.png").stat().st_size > 0
+    assert (tmp_path / "a" / "ecdf-settle-missions.png").stat().st_size > 0
+    assert "## Held-out missions pooled" in text and "## Missions: feasibility and shaping" in text
     with pytest.raises(ConfigError, match="different draw sets"):
         P.evaluate(tmp_path / "c", draws_n=4, nmpc=False, paths="held-out", progress=None)
         P.merge(tmp_path / "a", tmp_path / "c", progress=None)
@@ -115,7 +145,7 @@ def test_adrc_plus_keeps_the_path_under_random_mismatch(path):
     idx = np.arange(60)
     sc = P.base_scenario(path, P.DESIGN[path], "mismatch", P.controllers()["adrc-plus"])
     b = simulate_batch(sc, idx, P.cell_overrides(sc, path, "mismatch", d, idx))
-    dist = P.distribution(b.metrics["ed_ss"], P.completed(b.status))
+    dist = P.batch_distribution(b)
     assert dist["lost"] == 0.0 and dist["max"] < 0.05
 
 
@@ -131,7 +161,7 @@ def test_without_surge_shaping_adrc_plus_loses_the_tight_circle():
                                                                     speed_margin=0.0))):
         sc = P.base_scenario("circle-0.5", P.DESIGN["circle-0.5"], "mismatch", c)
         b = simulate_batch(sc, idx, P.cell_overrides(sc, "circle-0.5", "mismatch", d, idx))
-        lost[name] = P.distribution(b.metrics["ed_ss"], P.completed(b.status))["lost"]
+        lost[name] = P.batch_distribution(b)["lost"]
     assert lost["plain"] >= 0.02 and lost["shaped"] <= 0.005
 
 
@@ -147,7 +177,7 @@ def test_adrc_plus_targets_over_1000_draws(path, condition, max_lost, max_p99):
     idx = np.arange(1000)
     sc = P.base_scenario(path, P.DESIGN[path], condition, P.controllers()["adrc-plus"])
     b = simulate_batch(sc, idx, P.cell_overrides(sc, path, condition, d, idx))
-    dist = P.distribution(b.metrics["ed_ss"], P.completed(b.status))
+    dist = P.batch_distribution(b)
     assert dist["lost"] <= max_lost
     if max_p99 is not None:
         assert dist["p99"] <= max_p99
@@ -160,7 +190,7 @@ def test_adrc_plus_in_a_current_on_the_circle_over_1000_draws():
     d, idx = P.draws(1000), np.arange(1000)
     sc = P.base_scenario("circle", P.DESIGN["circle"], "current", P.controllers()["adrc-plus"])
     b = simulate_batch(sc, idx, P.cell_overrides(sc, "circle", "current", d, idx))
-    dist = P.distribution(b.metrics["ed_ss"], P.completed(b.status))
+    dist = P.batch_distribution(b)
     assert dist["lost"] == 0.0 and dist["max"] <= 0.010
 
 

@@ -28,6 +28,7 @@ from .camera import Camera, check_camera_rate
 from .controller import ADRCConfig, ADRCPlusConfig
 from .disturbances import Disturbance, ForceEvent
 from .errors import ConfigError
+from .kernels import metrics as KM
 from .missions import MISSION_PARTS, Mission
 from .model import BSRParams
 from .thrusters import Propellers, ThrusterParams
@@ -75,9 +76,18 @@ class SimulationConfig:
         least one control period.
     lost_distance : float
         A finished run is ``"tracking"`` when e_d stays at most this over
-        the steady window, ``"lost"`` when it does not [m].
+        the steady window, ``"lost"`` when it does not [m]
+        (`bsrtrack.simulation.run_status`: the one definition of lost, used
+        by the status, the exit code and the protocol); the
+        ``off_path_fraction`` metric is the share of the run above it.
     settle_tol : float
-        Threshold of the settling time metric [m].
+        Threshold of the ``settling_time`` metric (the last time e_d was
+        above it) [m].
+    settle_band, settle_hold : float
+        The ``settle_time`` metric: the first time after which e_d stays at
+        most ``settle_band`` [m] for ``settle_hold`` [s] (5 cm for 10 s);
+        ``ed_max_settled`` and ``ed_p95_settled`` are over the run from then
+        (`bsrtrack.kernels.metrics`).
     diverge_distance : float
         A run has diverged when the robot is farther than this from the
         reference point [m].
@@ -99,8 +109,10 @@ class SimulationConfig:
     substeps: int = 2
     seed: int = 0
     steady_window: float = 30.0
-    lost_distance: float = 0.15
+    lost_distance: float = KM.LOST_DISTANCE
     settle_tol: float = 0.1
+    settle_band: float = KM.SETTLE_BAND
+    settle_hold: float = KM.SETTLE_HOLD
     diverge_distance: float = 50.0
     diverge_speed: float = 10.0
     shaping: bool = True
@@ -108,7 +120,8 @@ class SimulationConfig:
 
     def __post_init__(self):
         positive(self, "duration", "control_rate", "steady_window", "lost_distance",
-                 "settle_tol", "diverge_distance", "diverge_speed", "shaping_margin")
+                 "settle_tol", "diverge_distance", "diverge_speed", "shaping_margin",
+                 "settle_band", "settle_hold")
         if self.shaping_margin > 1.0:
             fail(self, "shaping_margin", "must be in (0, 1] (a fraction of the yaw limits)",
                  self.shaping_margin)

@@ -11,17 +11,29 @@ from .kernels import metrics as M
 from .scenario import Scenario
 
 __all__ = ["simulate", "SimulationResult", "SUMMARY_KEYS", "STATUSES", "scenario_vectors",
-           "run_status", "planned_trajectory"]
+           "run_status", "planned_trajectory", "is_lost"]
 
 #: The metrics written to summary.json for each scenario.
 SUMMARY_KEYS = ("ed_ss", "etheta_ss_mean", "etheta_ss_max", "surge_ss", "v_ref",
-                "converged", "saturated_fraction", "duration", "shaping_time_added",
-                "shaping_max_deviation")
+                "converged", "saturated_fraction", "duration", "settle_time",
+                "ed_max_settled", "ed_p95_settled", "iae", "off_path_fraction",
+                "shaping_time_added", "shaping_max_deviation")
 
 #: What became of a run: finished within ``simulation.lost_distance`` of the
 #: reference over the steady window, finished farther, diverged (non-finite
 #: or absurd state), or failed (a controller or solver error).
 STATUSES = ("tracking", "lost", "diverged", "failed")
+
+
+def is_lost(status):
+    """Whether runs lost the path: the one definition, used by `run_status` (and so
+    ``bsrtrack run``'s exit code) and by the protocol.
+
+    A run is lost unless its status is ``"tracking"``: it finished with e_d
+    at most ``simulation.lost_distance`` at every control instant of the
+    final ``steady_window`` (not on average).  ``status`` may be an array.
+    """
+    return np.asarray(status) != "tracking"
 
 
 def run_status(outcome, met, sim, error=None):
@@ -162,7 +174,8 @@ def scenario_vectors(scenario, record_every=1, reference=None):
         "h": s.period, "substeps": s.substeps, "n_steps": n,
         "ss_start": max(n - ss_steps, 0), "rec_every": record_every,
         "settle_tol": s.settle_tol, "diverge_distance": s.diverge_distance,
-        "diverge_speed": s.diverge_speed})
+        "diverge_speed": s.diverge_speed, "settle_band": s.settle_band,
+        "settle_hold": s.settle_hold, "lost_distance": s.lost_distance})
     ctrl = scenario.controller
     cp = ctrl.as_array(s.period, scenario.nominal_model) if ctrl.compiled else np.zeros(0)
     return LoopVectors(
@@ -435,6 +448,8 @@ def run_python_loop(v, controller, seed, rec, met, progress=None):
     pose = work[L.W_POSE:L.W_POSE + 3]
     cs = work[L.W_CS:L.W_CS + Kc.N_CAMERA_STATE]
     M.metrics_reset(work[L.W_ACC:L.W_ACC + M.N_ACC])
+    M.metrics_configure(work[L.W_ACC:L.W_ACC + M.N_ACC], sp[L.SP_SETTLE_BAND],
+                        sp[L.SP_SETTLE_HOLD], sp[L.SP_LOST])
     met[M.M_DIVERGED_T] = np.nan
     diagnostics = getattr(controller, "diagnostics", None)
     outcome, error, k_done = L.OUTCOME_COMPLETED, None, 0

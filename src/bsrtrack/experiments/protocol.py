@@ -18,10 +18,22 @@ disturbances, 50 Hz) over
   in any direction, any heading), and the paper's start poses as their own
   condition (``mismatch-paper-pose``) on the paper's two paths.
 
+The held-out set also holds ``MISSIONS``: a lawnmower survey with
+line-arc U-turns, a rounded square (90 degree turns), a waypoint route
+with line-arc corners and station keeping after a 2 m approach, each
+labelled feasible or not (`bsrtrack.trajectories.check_feasible`) and
+shaped as every run shapes an infeasible path (`bsrtrack.shaping`, the same
+for every controller), over ``MISSION_DURATION``.
+
 Draw ``i`` of a cell uses seed ``i`` and the same plant factors, pose and
 current direction for every controller.  A run *loses the path* when its
-mean e_d over the final window is above ``LOST`` (0.15 m) or it diverges.
-Reported per cell: median, p95, p99, max, fraction lost, fraction diverged.
+status is not ``tracking`` (`bsrtrack.simulation.is_lost`): e_d above
+``LOST`` (0.15 m, ``simulation.lost_distance``) at any control instant of
+the final window, or diverged or failed.  Reported per cell: median, p95,
+p99, max of the final-window mean e_d, fraction lost, fraction diverged,
+and the whole run: the settle time (e_d within 5 cm for 10 s), the
+largest e_d and its p95 after settling, the integral of e_d and the
+fraction of the run off the path (``WHOLE_RUN``).
 Compiled controllers run as batches (in this process, or as Dask tasks on a
 given scheduler); the compiled NMPC (``solver = "rti"``) runs every cell on
 ``nmpc_draws`` draws; a CasADi NMPC runs draw by draw in worker processes,
@@ -42,9 +54,23 @@ from ..errors import ConfigError
 from ..io import atomic_savefig, atomic_write_json, atomic_write_text, provenance, results_dir
 from ..model import BSRParams
 from ..scenario import load_scenario
-from ..trajectories import Circle, FigureEight, Sinusoid, Straight, Waypoints, check_feasible
+from ..simulation import is_lost
+from ..trajectories import (
+    Circle,
+    FigureEight,
+    Lawnmower,
+    RoundedPolygon,
+    Route,
+    Sinusoid,
+    StationKeeping,
+    Straight,
+    Waypoints,
+    check_feasible,
+)
 
-LOST = 0.15  # [m] final-window mean e_d above which a run has lost the path
+LOST = 0.15  # [m] simulation.lost_distance: e_d above it in the final window is lost
+#: Whole-run metrics kept per draw (see `bsrtrack.kernels.metrics`).
+WHOLE_RUN = ("settle_time", "ed_p95_settled", "ed_max_settled", "iae", "off_path_fraction")
 PLANT_FIELDS = ("m11", "m22", "m33", "d11", "d22", "d33")
 DURATION, WINDOW = 150.0, 30.0
 
@@ -76,6 +102,18 @@ HELD_OUT = {
     "spline-a": Waypoints(points=_random_waypoints(101), speed=0.1, accel=0.01),
     "spline-b": Waypoints(points=_random_waypoints(202), speed=0.08, accel=0.01),
 }
+#: Missions nobody tuned on (held out): line-arc corners, surveys, holds.
+MISSIONS = {
+    "lawnmower": Lawnmower(origin=(0.0, 0.0), width=4.0, height=2.0, spacing=1.0,
+                           turn_radius=0.4, speed=0.1, accel=0.01),
+    "rounded-square": RoundedPolygon(vertices=((0.0, 0.0), (3.0, 0.0), (3.0, 3.0), (0.0, 3.0)),
+                                     radius=(0.5,), laps=1, speed=0.1, accel=0.01),
+    "waypoint-route": Route(points=((0.0, 0.0), (3.0, 0.0), (4.5, 2.0), (2.0, 3.5), (0.0, 2.5)),
+                            radius=(0.6, 0.5, 0.6), speed=0.1, accel=0.01),
+    "station-keeping": StationKeeping(points=((-2.0, 0.0), (0.0, 0.0)), dwell=(0.0, 240.0),
+                                      speed=0.1, accel=0.01),
+}
+MISSION_DURATION = 240.0  # [s] long enough for the shaped missions to end and hold
 CONDITIONS = ("nominal", "mismatch", "current", "camera", "mismatch-paper-pose")
 PAPER_POSE_PATHS = ("straight", "circle")  # where the paper gives start poses
 
@@ -119,13 +157,36 @@ def controllers(tuned=True, nmpc=False, presets=None):
     return out
 
 
+def duration_of(path):
+    """Run length of a path's cells [s]."""
+    return MISSION_DURATION if path in MISSIONS else DURATION
+
+
 def check_paths(paths, duration=DURATION):
-    """Refuse (ConfigError naming the path and the limit) any infeasible path."""
+    """Refuse (ConfigError naming the path and the limit) any infeasible smooth path
+    (missions are labelled instead: `feasibility`)."""
     sc = load_scenario("adrc-plus-straight")
     for name, traj in paths.items():
+        if name in MISSIONS:
+            continue
         ok, msg = check_feasible(traj, duration, sc.plant, sc.thrusters)
         if not ok:
             raise ConfigError(f"path {name!r}: {msg}")
+
+
+def feasibility(paths):
+    """Per mission: its feasibility label (``check_feasible`` over the run) and what
+    shaping did to it (`bsrtrack.shaping.ShapingReport.as_dict`)."""
+    from ..simulation import planned_trajectory
+    out = {}
+    for name in paths:
+        if name not in MISSIONS:
+            continue
+        sc = base_scenario(name, paths[name], "nominal", ADRCPlusConfig())
+        ok, msg = check_feasible(paths[name], sc.simulation.duration, sc.plant, sc.thrusters)
+        out[name] = {"feasible": bool(ok), "message": msg,
+                     "shaping": planned_trajectory(sc)[1].as_dict()}
+    return out
 
 
 DRAW_SEED = 12345  # the protocol's draws; tuning draws its own runs (experiments.tuning)
@@ -150,7 +211,7 @@ def draws(n, seed=DRAW_SEED, lo=0.5, hi=1.5):
 def base_scenario(path, traj, condition, controller):
     """The scenario of one cell (before per-draw overrides)."""
     name = "adrc-plus-circle" if path.startswith("circle") else "adrc-plus-straight"
-    sets = [f"simulation.duration={DURATION}", f"simulation.steady_window={WINDOW}"]
+    sets = [f"simulation.duration={duration_of(path)}", f"simulation.steady_window={WINDOW}"]
     if condition == "camera":
         sets += ["camera.noise=[0.003, 0.003, 0.005]", "camera.latency=2"]
     sc = load_scenario(name, sets)
@@ -190,7 +251,7 @@ def current_feasible(paths, d, n):
     """
     sc = load_scenario("adrc-plus-straight")
     cur = CURRENT_SPEED * np.c_[np.cos(d["current_dir"][:n]), np.sin(d["current_dir"][:n])]
-    return {name: np.array([check_feasible(traj, DURATION, sc.plant, sc.thrusters,
+    return {name: np.array([check_feasible(traj, duration_of(name), sc.plant, sc.thrusters,
                                            current=(float(cx), float(cy)))[0]
                             for cx, cy in cur])
             for name, traj in paths.items()}
@@ -200,11 +261,11 @@ def current_split(results, feasible):
     """Per current cell, the fraction of draws the current makes infeasible and the
     fraction lost among the feasible and among the infeasible draws."""
     out = {}
-    for (c, p, cond), (ed, ok) in results.items():
+    for (c, p, cond), (ed, ok, whole) in results.items():
         if cond != "current" or p not in feasible:
             continue
         f = feasible[p][:len(ed)]
-        lost = ~np.asarray(ok, dtype=bool) | ~(np.asarray(ed, dtype=float) <= LOST)
+        lost = np.asarray(whole["lost"], dtype=bool)
         out[f"{c}|{p}"] = {"n": int(len(ed)), "infeasible": float((~f).mean()),
                            "lost_feasible": float(lost[f].mean()) if f.any() else float("nan"),
                            "lost_infeasible": float(lost[~f].mean()) if (~f).any()
@@ -220,43 +281,84 @@ def completed(status):
     return (status == "tracking") | (status == "lost")
 
 
-def distribution(ed, ok):
-    """Median, p95, p99, max [m] of final-window e_d, fraction lost and diverged.
+def _median(v):
+    v = np.asarray(v, dtype=float)
+    v = v[np.isfinite(v)]
+    return float(np.median(v)) if v.size else float("nan")
 
-    ``ok``: the runs that completed (`completed`); the others count as lost
-    and as diverged (which includes failed).
+
+def distribution(ed, ok, lost, whole=None):
+    """Median, p95, p99, max [m] of final-window e_d, fraction lost and diverged,
+    and (``whole``: arrays of ``WHOLE_RUN`` per draw) the whole-run figures.
+
+    ``ok``: the runs that completed (`completed`); the others count as
+    diverged (which includes failed).  ``lost``: per run, `is_lost` of its
+    status.  Whole run: median and p95 of the settle time over the draws
+    that settled (a draw that never settles counts as settling at infinity
+    in ``settle_p95`` and ``settle_median``) and the fraction that never
+    did; medians of the p95 and the largest e_d after settling, of the
+    integral of e_d and of the fraction of the run off the path.
     """
     ed = np.asarray(ed, dtype=float)
     ok = np.asarray(ok, dtype=bool)
-    lost = ~ok | ~(ed <= LOST)
+    lost = np.asarray(lost, dtype=bool)
     fin = ed[ok & np.isfinite(ed)]
     q = np.percentile(fin, [50, 95, 99]) if fin.size else [np.nan] * 3
-    return {"n": int(len(ed)), "median": float(q[0]), "p95": float(q[1]), "p99": float(q[2]),
-            "max": float(fin.max()) if fin.size else float("nan"),
-            "lost": float(lost.mean()), "diverged": float((~ok).mean())}
+    out = {"n": int(len(ed)), "median": float(q[0]), "p95": float(q[1]), "p99": float(q[2]),
+           "max": float(fin.max()) if fin.size else float("nan"),
+           "lost": float(lost.mean()), "diverged": float((~ok).mean())}
+    if whole is not None:
+        st = np.asarray(whole["settle_time"], dtype=float)
+        st = np.where(np.isfinite(st), st, np.inf)
+        # Inverted-CDF quantiles: no interpolation toward a draw that never settled (inf).
+        sm, s95 = (np.quantile(st, [0.5, 0.95], method="inverted_cdf") if st.size
+                   else (np.nan, np.nan))
+        out.update({"settle_median": float(sm), "settle_p95": float(s95),
+                    "never_settled": float(np.isinf(st).mean()),
+                    "p95_settled_median": _median(whole["ed_p95_settled"]),
+                    "max_settled_median": _median(whole["ed_max_settled"]),
+                    "iae_median": _median(whole["iae"]),
+                    "off_path_median": _median(whole["off_path_fraction"])})
+    return out
+
+
+def batch_distribution(batch):
+    """`distribution` of a `bsrtrack.BatchResult` (its statuses decide what is lost)."""
+    return distribution(batch.metrics["ed_ss"], completed(batch.status), is_lost(batch.status),
+                        batch.metrics)
 
 
 def cells(paths):
     for p in paths:
+        if p in DESIGN and p in MISSIONS:  # pragma: no cover - the sets are disjoint
+            raise ConfigError(f"{p!r} is both a design path and a mission")
         for c in CONDITIONS:
             if c == "mismatch-paper-pose" and p not in PAPER_POSE_PATHS:
                 continue
             yield p, c
 
 
+def _whole(metrics, status):
+    """The per-draw arrays a cell keeps besides e_d: lost (`is_lost`) and ``WHOLE_RUN``."""
+    return {"lost": is_lost(status),
+            **{k: np.asarray(metrics[k], dtype=float) for k in WHOLE_RUN}}
+
+
 def _cell(cfg, p, traj, c, n, d):
-    """One cell's batch: ``(ed, ok, failed_solves, seconds)`` of draws ``0 .. n-1``."""
+    """One cell's batch: ``(ed, ok, whole, failed_solves, seconds)`` of draws ``0 .. n-1``."""
     idx = np.arange(n)
     t0 = time.perf_counter()
     sc = base_scenario(p, traj, c, cfg)
     b = simulate_batch(sc, idx, cell_overrides(sc, p, c, d, idx), progress=False)
     failed = b.metrics.get("nmpc_failed_solves")
     failed = int(np.nansum(failed)) if failed is not None else 0
-    return b.metrics["ed_ss"], completed(b.status), failed, time.perf_counter() - t0
+    return (b.metrics["ed_ss"], completed(b.status), _whole(b.metrics, b.status), failed,
+            time.perf_counter() - t0)
 
 
 def run_compiled(paths, n, d, progress=None, presets=None, nmpc_n=0, scheduler=None):
-    """Every compiled controller on every cell; returns ``({(ctrl, path, cond): (ed, ok)},
+    """Every compiled controller on every cell; returns ``({(ctrl, path, cond): (ed, ok,
+    whole)},
     {ctrl: {"seconds", "runs", "failed_solves"}})``.
 
     ``nmpc_n`` > 0 adds the NMPC when its configuration is compiled (``solver =
@@ -282,10 +384,10 @@ def run_compiled(paths, n, d, progress=None, presets=None, nmpc_n=0, scheduler=N
             if progress and last:
                 done = [o for (cn, *_), o in zip(jobs, outs, strict=False) if cn == jobs[j][0]]
                 progress(f"  {jobs[j][0]}: {jobs[j][3]} draws x {len(done)} cells "
-                         f"({sum(o[3] for o in done):.0f} s)")
+                         f"({sum(o[4] for o in done):.0f} s)")
     out, cost = {}, {}
-    for (cname, p, c, m), (ed, ok, failed, sec) in zip(jobs, outs, strict=True):
-        out[(cname, p, c)] = (ed, ok)
+    for (cname, p, c, m), (ed, ok, whole, failed, sec) in zip(jobs, outs, strict=True):
+        out[(cname, p, c)] = (ed, ok, whole)
         k = cost.setdefault(cname, {"seconds": 0.0, "runs": 0, "failed_solves": 0})
         k["seconds"] += sec
         k["runs"] += m
@@ -314,7 +416,9 @@ def _nmpc_job(args):
     m = res.metrics
     return (m["ed_ss"] if m["ed_ss"] is not None else float("nan"), bool(completed(res.status)),
             m.get("solve_time_p50", np.nan), m.get("solve_time_p95", np.nan),
-            m.get("solve_time_max", np.nan), m.get("nmpc_failed_solves", 0), m.get("solves", 0))
+            m.get("solve_time_max", np.nan), m.get("nmpc_failed_solves", 0), m.get("solves", 0),
+            bool(is_lost(res.status)),
+            *(np.nan if m[k] is None else m[k] for k in WHOLE_RUN))
 
 
 def run_nmpc(paths, n, d, config=None, workers=2, progress=None, cells=None):
@@ -339,7 +443,9 @@ def run_nmpc(paths, n, d, config=None, workers=2, progress=None, cells=None):
     out = {}
     for p, c, lo, hi in keys:
         chunk = np.array(res[lo:hi], dtype=float)
-        out[("nmpc", p, c)] = (chunk[:, 0], chunk[:, 1].astype(bool), chunk[:, 2:])
+        whole = {"lost": chunk[:, 7].astype(bool),
+                 **{k: chunk[:, 8 + j] for j, k in enumerate(WHOLE_RUN)}}
+        out[("nmpc", p, c)] = (chunk[:, 0], chunk[:, 1].astype(bool), chunk[:, 2:7], whole)
     return out
 
 
@@ -365,7 +471,9 @@ def write_run(out, summary, results, paths, overwrite=False, folder=None):
         np.savez_compressed(dest / "draws.npz",
                             **{"|".join(k): np.asarray(v[0], dtype=float) for k, v in results.items()},
                             **{"ok|" + "|".join(k): np.asarray(v[1], dtype=bool)
-                               for k, v in results.items()})
+                               for k, v in results.items()},
+                            **{f"{w}|" + "|".join(k): np.asarray(v[2][w])
+                               for k, v in results.items() for w in ("lost", *WHOLE_RUN)})
         atomic_write_text(dest / "PROTOCOL.md", render(summary))
         _ecdf(dest, results, paths)
     if folder is not None:
@@ -396,11 +504,16 @@ def merge(out, other, progress=print):
     for folder in (out, other):
         with np.load(folder / "draws.npz") as z:
             for k in z.files:
-                if not k.startswith("ok|"):
-                    results[tuple(k.split("|"))] = (z[k], z["ok|" + k])
-    paths = {p: t for p, t in {**DESIGN, **HELD_OUT}.items()
-             if p in summary["design"] + summary["held_out"]}
-    summary["cells"] = {"|".join(k): distribution(*v) for k, v in results.items()}
+                if k.count("|") == 2:
+                    results[tuple(k.split("|"))] = (z[k], z["ok|" + k], {
+                        w: z[f"{w}|{k}"] for w in ("lost", *WHOLE_RUN)})
+    summary["missions"] = [p for p in MISSIONS
+                           if p in summary.get("missions", []) + extra.get("missions", [])]
+    summary.setdefault("feasibility", {}).update(extra.get("feasibility", {}))
+    paths = {p: t for p, t in {**DESIGN, **HELD_OUT, **MISSIONS}.items()
+             if p in summary["design"] + summary["held_out"] + summary["missions"]}
+    summary["cells"] = {"|".join(k): distribution(v[0], v[1], v[2]["lost"], v[2])
+                        for k, v in results.items()}
     summary["pooled"] = pool(results, paths)
     summary["current_split"] = current_split(
         results, current_feasible(paths, draws(summary["draws"], summary.get(
@@ -421,7 +534,8 @@ def evaluate(out, draws_n=1000, nmpc_draws=100, nmpc=True, paths="all", overwrit
              draw_seed=DRAW_SEED):
     """Run the protocol; writes protocol.json, PROTOCOL.md, draws.npz and ECDF figures.
 
-    ``paths``: "all", "design" or "held-out".  ``compiled=False`` runs the
+    ``paths``: "all", "design", "held-out" (the smooth held-out paths and the
+    missions) or "missions".  ``compiled=False`` runs the
     NMPC only (to `merge` into a run of the compiled controllers).  ``presets``:
     a folder of ``tuned-<name>.toml`` to compare instead of the shipped presets.
     The compiled NMPC (``solver = "rti"``) runs every cell on ``nmpc_draws``
@@ -430,7 +544,8 @@ def evaluate(out, draws_n=1000, nmpc_draws=100, nmpc=True, paths="all", overwrit
     scheduler.
     """
     t_start = time.perf_counter()
-    paths = {"all": {**DESIGN, **HELD_OUT}, "design": dict(DESIGN), "held-out": dict(HELD_OUT)}[paths]
+    paths = {"all": {**DESIGN, **HELD_OUT, **MISSIONS}, "design": dict(DESIGN),
+             "held-out": {**HELD_OUT, **MISSIONS}, "missions": dict(MISSIONS)}[paths]
     check_paths(paths)
     d = draws(draws_n, seed=draw_seed)
     nmpc_n = min(nmpc_draws, draws_n) if nmpc else 0
@@ -443,23 +558,29 @@ def evaluate(out, draws_n=1000, nmpc_draws=100, nmpc=True, paths="all", overwrit
     solve = {}
     if nmpc_cfg is not None and not nmpc_cfg.compiled:
         nres = run_nmpc(paths, nmpc_n, d, nmpc_cfg, workers=workers, progress=progress)
-        for key, (ed, ok, st) in nres.items():
-            results[key] = (ed, ok)
+        for key, (ed, ok, st, whole) in nres.items():
+            results[key] = (ed, ok, whole)
             solve[key] = solve_stats(st)
     elapsed = time.perf_counter() - t_start
-    table = {"|".join(k): distribution(*v) for k, v in results.items()}
+    table = {"|".join(k): distribution(v[0], v[1], v[2]["lost"], v[2]) for k, v in results.items()}
     pooled = pool(results, paths)
     split = current_split(results, current_feasible(paths, d, draws_n))
     summary = {"draws": draws_n, "draw_seed": draw_seed, "nmpc_draws": nmpc_n,
                "lost_threshold_m": LOST,
                "duration_s": DURATION, "window_s": WINDOW, "elapsed_s": elapsed,
                "compiled_s": t_compiled, "design": list(DESIGN), "held_out": list(HELD_OUT),
+               "missions": [p for p in MISSIONS if p in paths],
+               "mission_duration_s": MISSION_DURATION, "feasibility": feasibility(paths),
                "cells": table, "pooled": pooled, "current_split": split, "cost": cost,
                "nmpc_solve": {"|".join(k): v for k, v in solve.items()}}
     write_run(out, summary, results, paths, overwrite)
     if progress:
         progress(f"wrote {out}/PROTOCOL.md in {elapsed:.0f} s")
     return summary
+
+
+#: The path sets of the tables, in the order shown.
+SETS = (("held-out", HELD_OUT), ("missions", MISSIONS), ("design", DESIGN))
 
 
 def pool(results, paths):
@@ -469,7 +590,7 @@ def pool(results, paths):
     number of runs pooled is part of each entry.
     """
     out = {}
-    for set_name, names in (("held-out", HELD_OUT), ("design", DESIGN)):
+    for set_name, names in SETS:
         for c in sorted({k[0] for k in results}):
             for cond in CONDITIONS:
                 keys = [(c, p, cond) for p in names if p in paths and (c, p, cond) in results]
@@ -477,7 +598,9 @@ def pool(results, paths):
                     continue
                 ed = np.concatenate([np.asarray(results[k][0], dtype=float) for k in keys])
                 ok = np.concatenate([np.asarray(results[k][1], dtype=bool) for k in keys])
-                out[f"{set_name}|{c}|{cond}"] = {**distribution(ed, ok),
+                whole = {w: np.concatenate([np.asarray(results[k][2][w]) for k in keys])
+                         for w in ("lost", *WHOLE_RUN)}
+                out[f"{set_name}|{c}|{cond}"] = {**distribution(ed, ok, whole["lost"], whole),
                                                  "paths": [k[1] for k in keys]}
     return out
 
@@ -491,35 +614,56 @@ def render(s):
     lines = ["# Evaluation protocol", "",
              f"{s['draws']} draws (seed {s.get('draw_seed', DRAW_SEED)}) per cell for the compiled "
              f"controllers, {s['nmpc_draws']} for "
-             f"the NMPC; {s['duration_s']:g} s runs, e_d is the mean over the "
-             f"final {s['window_s']:g} s; lost: e_d > {s['lost_threshold_m']} m or diverged. "
+             f"the NMPC; {s['duration_s']:g} s runs ({s.get('mission_duration_s', 0):g} s for "
+             f"missions), e_d is the mean over the final {s['window_s']:g} s; lost: status not "
+             f"tracking (e_d > {s['lost_threshold_m']} m at any instant of the final window, or "
+             f"diverged). Whole run: settle time (e_d within 5 cm for 10 s, from the drawn start "
+             f"pose), p95 and max of e_d after settling, integral of e_d. "
              f"Generated in {s['elapsed_s']:.0f} s of wall time (per controller: \"Cost of the "
              f"runs\").", ""]
     pooled = s.get("pooled", {})
-    for set_name in ("held-out", "design"):
-        lines += [f"## {set_name.capitalize()} paths pooled: median / p99 / max [mm], lost", "",
-                  "| controller | " + " | ".join(CONDITIONS) + " |",
+    sets = [("held-out", "Held-out paths"), ("missions", "Held-out missions"),
+            ("design", "Design paths")]
+    for set_name, title in sets:
+        keys = sorted({k.split("|")[1] for k in pooled if k.startswith(set_name + "|")})
+        if not keys:
+            continue
+        lines += [f"## {title} pooled: final window median / p99 / max [mm], lost; whole run",
+                  "", "| controller | " + " | ".join(CONDITIONS) + " |",
                   "|---|" + "---|" * len(CONDITIONS)]
-        for c in sorted({k.split("|")[1] for k in pooled if k.startswith(set_name + "|")}):
-            row = []
+        for c in keys:
+            row, whole = [], []
             for cond in CONDITIONS:
                 v = pooled.get(f"{set_name}|{c}|{cond}")
                 row.append("" if v is None else f"{_fmt(v['median'])} / {_fmt(v['p99'])} / "
                            f"{_fmt(v['max'])}, {100 * v['lost']:.1f}% (n={v['n']})")
+                whole.append("" if v is None else _whole_cell(v))
             lines.append(f"| {c} | " + " | ".join(row) + " |")
-        lines.append("")
+            lines.append(f"| {c}, whole run | " + " | ".join(whole) + " |")
+        lines += ["", "Whole-run rows: median settle time [s] (p95; never settled), median of the "
+                  "p95 and of the largest e_d after settling [mm].", ""]
+    lines += _render_feasibility(s.get("feasibility", {}))
     lines += _versus(s, "adrc-plus", "nmpc")
-    for set_name, names in (("Held-out paths", s["held_out"]), ("Design paths", s["design"])):
+    for set_name, names in (("Held-out paths", s["held_out"]),
+                            ("Held-out missions", s.get("missions", [])),
+                            ("Design paths", s["design"])):
+        if not names:
+            continue
         lines += [f"## {set_name}", "",
                   "| path | condition | controller | n | median [mm] | p95 [mm] | p99 [mm] | "
-                  "max [mm] | lost | diverged |", "|---|---|---|---|---|---|---|---|---|---|"]
+                  "max [mm] | lost | diverged | settle median / p95 [s], never | p95 after "
+                  "settle, median [mm] | integral of e_d, median [m s] |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for key, v in s["cells"].items():
             c, p, k = key.split("|")
             if p not in names:
                 continue
             lines.append(f"| {p} | {k} | {c} | {v['n']} | {_fmt(v['median'])} | {_fmt(v['p95'])} "
                          f"| {_fmt(v['p99'])} | {_fmt(v['max'])} | {100 * v['lost']:.1f}% | "
-                         f"{100 * v['diverged']:.1f}% |")
+                         f"{100 * v['diverged']:.1f}% | {_sec(v.get('settle_median'))} / "
+                         f"{_sec(v.get('settle_p95'))}, {_pct(v.get('never_settled', np.nan))} | "
+                         f"{_fmt(v.get('p95_settled_median', np.nan))} | "
+                         f"{v.get('iae_median', np.nan):.2f} |")
         lines.append("")
     lines += _render_split(s.get("current_split", {}))
     if s.get("cost"):
@@ -542,6 +686,35 @@ def render(s):
 
 def _pct(v):
     return "n/a" if v != v else f"{100 * v:.1f}%"
+
+
+def _sec(v):
+    return "n/a" if v is None or v != v else ("never" if v == np.inf else f"{v:.1f}")
+
+
+def _whole_cell(v):
+    """A pooled cell's whole-run figures: settle median (p95; never), p95 / max after."""
+    if "settle_median" not in v:
+        return ""
+    return (f"{_sec(v['settle_median'])} s ({_sec(v['settle_p95'])}; "
+            f"{_pct(v['never_settled'])}), {_fmt(v['p95_settled_median'])} / "
+            f"{_fmt(v['max_settled_median'])}")
+
+
+def _render_feasibility(feas):
+    """Lines of the missions' feasibility labels and what shaping did."""
+    if not feas:
+        return []
+    rows = [f"| {p} | {'feasible' if v['feasible'] else 'infeasible'} | "
+            f"{', '.join(v['shaping']['steps']) or '-'} | {v['shaping']['time_added_s']:.1f} | "
+            f"{1e3 * v['shaping']['max_deviation_m']:.1f} | "
+            f"{'yes' if v['shaping']['feasible'] else 'no'} | {v['message'] or '-'} |"
+            for p, v in feas.items()]
+    return ["## Missions: feasibility and shaping", "",
+            "Every controller is given the same shaped reference (`bsrtrack.shaping`, on by "
+            "default).", "",
+            "| mission | as planned | shaping | time added [s] | max deviation [mm] | "
+            "feasible after | why |", "|---|---|---|---|---|---|---|", *rows, ""]
 
 
 def _render_split(split):
@@ -569,32 +742,43 @@ def _versus(s, a, b):
     cell both ran: medians, their ratio, p99, max and fraction lost."""
     cells = s["cells"]
     rows = []
-    for set_name in ("held_out", "design"):
-        for p in s[set_name]:
+
+    def ratio(x, y):
+        return f"{x / y:.2f}" if y > 0 and math.isfinite(x) and math.isfinite(y) else "n/a"
+    for set_name in ("held_out", "missions", "design"):
+        for p in s.get(set_name, []):
             for cond in CONDITIONS:
                 va, vb = cells.get(f"{a}|{p}|{cond}"), cells.get(f"{b}|{p}|{cond}")
                 if va is None or vb is None:
                     continue
-                ratio = va["median"] / vb["median"] if vb["median"] > 0 else float("nan")
+                sa, sb = va.get("settle_median", np.nan), vb.get("settle_median", np.nan)
+                qa, qb = (va.get("p95_settled_median", np.nan),
+                          vb.get("p95_settled_median", np.nan))
                 rows.append(f"| {set_name.replace('_', '-')} | {p} | {cond} | {_fmt(va['median'])} "
-                            f"({va['n']}) | {_fmt(vb['median'])} ({vb['n']}) | {ratio:.2f} | "
+                            f"({va['n']}) | {_fmt(vb['median'])} ({vb['n']}) | "
+                            f"{ratio(va['median'], vb['median'])} | "
                             f"{_fmt(va['p99'])} / {_fmt(va['max'])}, {100 * va['lost']:.1f}% | "
-                            f"{_fmt(vb['p99'])} / {_fmt(vb['max'])}, {100 * vb['lost']:.1f}% |")
+                            f"{_fmt(vb['p99'])} / {_fmt(vb['max'])}, {100 * vb['lost']:.1f}% | "
+                            f"{_sec(sa)} / {_sec(sb)} ({ratio(sa, sb)}) | "
+                            f"{_fmt(qa)} / {_fmt(qb)} ({ratio(qa, qb)}) |")
     if not rows:
         return []
-    return [f"## {a} against {b}: medians [mm] (n), ratio, p99 / max [mm] and lost", "",
+    return [f"## {a} against {b}: medians [mm] (n), ratio, p99 / max [mm] and lost; settle "
+            "time and p95 after settling (medians, ratio)", "",
             f"| set | path | condition | {a} median | {b} median | {a} / {b} | {a} p99 / max, "
-            f"lost | {b} p99 / max, lost |", "|---|---|---|---|---|---|---|---|", *rows, ""]
+            f"lost | {b} p99 / max, lost | settle [s] {a} / {b} | p95 after settle [mm] "
+            f"{a} / {b} |", "|---|---|---|---|---|---|---|---|---|---|", *rows, ""]
 
 
 def _ecdf(out, results, paths):
     """ECDF of final-window e_d per controller, one panel per condition, per path set."""
     from ..plots import _plt
     plt = _plt()
-    for set_name, names in (("held-out", HELD_OUT), ("design", DESIGN)):
+    for set_name, names in SETS:
         names = [p for p in names if p in paths]
         if not names:
             continue
+        _ecdf_settle(plt, out, results, names, set_name)
         fig, axs = plt.subplots(1, len(CONDITIONS) - 1, figsize=(16, 3.8), sharey=True)
         fig.subplots_adjust(left=0.05, right=0.99, top=0.86, bottom=0.14, wspace=0.08)
         ctrls = sorted({k[0] for k in results})
@@ -619,6 +803,31 @@ def _ecdf(out, results, paths):
         fig.suptitle(f"{set_name} paths: ECDF over draws (all paths of the set pooled)")
         atomic_savefig(fig, out / f"ecdf-{set_name}.png", dpi=80)
         plt.close(fig)
+
+
+def _ecdf_settle(plt, out, results, names, set_name):
+    """ECDF of the settle time per controller, one panel per condition (never
+    settled: off the right edge, so a curve ends below 1)."""
+    fig, axs = plt.subplots(1, len(CONDITIONS) - 1, figsize=(16, 3.8), sharey=True)
+    fig.subplots_adjust(left=0.05, right=0.99, top=0.86, bottom=0.14, wspace=0.08)
+    for ax, cond in zip(axs, CONDITIONS[:-1], strict=True):
+        for c in sorted({k[0] for k in results}):
+            st = [np.asarray(results[(c, p, cond)][2]["settle_time"], dtype=float)
+                  for p in names if (c, p, cond) in results]
+            if not st:
+                continue
+            st = np.sort(np.concatenate(st))
+            ax.step(np.where(np.isfinite(st), st, 1e9), np.arange(1, len(st) + 1) / len(st),
+                    where="post", label=f"{c} ({len(st)})", lw=1.0)
+        ax.set_xlim(0, MISSION_DURATION)
+        ax.set_title(cond)
+        ax.set_xlabel("settle time [s] (5 cm for 10 s)")
+        ax.grid(True, lw=0.3)
+    axs[0].set_ylabel("fraction of draws settled")
+    axs[0].legend(fontsize=7, loc="lower right")
+    fig.suptitle(f"{set_name}: ECDF of the settle time over draws (paths pooled)")
+    atomic_savefig(fig, out / f"ecdf-settle-{set_name}.png", dpi=80)
+    plt.close(fig)
 
 
 #: NMPC ingredients, one changed at a time from the default (label, options).
@@ -652,8 +861,8 @@ def nmpc_ablation(out, n=10, workers=2, progress=print, overwrite=False, variant
                        cells=[(p, "mismatch", 1.0) for p in paths])
         row = {"variant": label, "options": opts, "config": cfg}
         for p in paths:
-            ed, ok, st = res[("nmpc", p, "mismatch")]
-            row[p] = {**distribution(ed, ok),
+            ed, ok, st, whole = res[("nmpc", p, "mismatch")]
+            row[p] = {**distribution(ed, ok, whole["lost"], whole),
                       **{f"solve_{k}": v for k, v in solve_stats(st).items() if k.endswith("ms")},
                       "failures": int(st[:, 3].sum()), "solves": int(st[:, 4].sum())}
         rows.append(row)
@@ -700,7 +909,9 @@ def add_arguments(parser):
                         help="NMPC draws on its target cells (30%% of them on held-out cells)")
     parser.add_argument("--no-nmpc", action="store_true", help="skip the NMPC (no CasADi)")
     group = parser.add_mutually_exclusive_group()
-    group.add_argument("--held-out-only", action="store_true", help="only the held-out paths")
+    group.add_argument("--held-out-only", action="store_true",
+                       help="only the held-out paths and missions")
+    group.add_argument("--missions-only", action="store_true", help="only the held-out missions")
     group.add_argument("--design-only", action="store_true", help="only the design paths")
     parser.add_argument("--nmpc-ablation", action="store_true",
                         help="instead: the NMPC ingredients' ablation (--nmpc-draws per path)")
@@ -760,7 +971,8 @@ def run_from_args(args, progress=print, notice=None):
     if args.nmpc_ablation:
         nmpc_ablation(args.out, max(args.nmpc_draws, 1), args.workers, progress, args.overwrite)
         return 0
-    paths = "held-out" if args.held_out_only else ("design" if args.design_only else "all")
+    paths = ("held-out" if args.held_out_only else "design" if args.design_only else
+             "missions" if args.missions_only else "all")
     evaluate(args.out, args.draws, args.nmpc_draws, not args.no_nmpc, paths, args.overwrite,
              progress, args.workers, compiled=not args.nmpc_only, presets=args.presets,
              scheduler=args.scheduler, draw_seed=args.seed)

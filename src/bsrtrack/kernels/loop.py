@@ -38,6 +38,7 @@ from .metrics import (  # noqa: F401
     METRIC_NAMES,
     N_ACC,
     N_MET,
+    metrics_configure,
     metrics_finalize,
     metrics_reset,
     metrics_update,
@@ -68,10 +69,14 @@ SIM = Layout("simulation", [
     "settle_tol",        # [m] threshold of the settling time
     "diverge_distance",  # [m] farther than this from the reference: diverged
     "diverge_speed",     # [m/s, rad/s] faster than this (u, v or r): diverged
+    "settle_band",       # [m] band of the settle time
+    "settle_hold",       # [s] how long e_d must stay in it
+    "lost_distance",     # [m] e_d above this is off the path
 ])
 SP_H, SP_SUBSTEPS, SP_N_STEPS, SP_SS_START, SP_REC_EVERY, SP_SETTLE_TOL = SIM.at(
     "h substeps n_steps ss_start rec_every settle_tol")
 SP_DIV_DIST, SP_DIV_SPEED = SIM.at("diverge_distance diverge_speed")
+SP_SETTLE_BAND, SP_SETTLE_HOLD, SP_LOST = SIM.at("settle_band settle_hold lost_distance")
 N_SIM = SIM.size
 
 #: How a run ended (the loop's return value).  ``OUTCOME_NAMES[code]``.
@@ -291,6 +296,8 @@ def _loop(work, p, q, dp, cam, ap, ref, cp, sp, seed, rec, met):
     pose = work[W_POSE:W_POSE + 3]
     cs = work[W_CS:W_CS + N_CAMERA_STATE]
     metrics_reset(work[W_ACC:W_ACC + N_ACC])
+    metrics_configure(work[W_ACC:W_ACC + N_ACC], sp[SP_SETTLE_BAND], sp[SP_SETTLE_HOLD],
+                      sp[SP_LOST])
     met[M_DIVERGED_T] = np.nan
     outcome = OUTCOME_COMPLETED
     k_done = 0
