@@ -52,9 +52,12 @@ def test_p95_after_settling_is_within_a_bin():
     m = _run(ed, 0.02, 0.05, 1.0, 0.15)
     assert m["settle_time"] == pytest.approx(5 * 0.02)
     exact = np.percentile(ed[5:], 95)
-    ratio = np.exp((np.log(M.HIST_HI) - np.log(M.HIST_LO)) / M.N_BINS)  # 1.144
+    ratio = 1 + 1 / M.SUB  # the widest bin, relative to its lower edge
     assert exact / ratio <= m["ed_p95_settled"] <= exact * ratio
-    assert abs(m["ed_p95_settled"] / exact - 1) < 0.02  # geometric interpolation
+    assert abs(m["ed_p95_settled"] / exact - 1) < 0.02  # interpolated within the bin
+    # The bins: SUB per octave, equal widths within it.
+    assert M.bin_edge(0) == M.HIST_LO and M.bin_edge(M.SUB) == 2 * M.HIST_LO
+    assert M.bin_edge(M.SUB + 4) == pytest.approx(3 * M.HIST_LO)
 
 
 def test_simulate_whole_run_metrics_match_the_trace():

@@ -195,7 +195,11 @@ def shape(traj, duration, plant, thrusters, margin=0.8):
     (trajectory, ShapingReport)
         ``traj`` itself when it is feasible.
     """
-    shaped, report = _shape(traj, float(duration), plant, thrusters, float(margin))
+    from .trajectories import CsvTrajectory
+    # A CSV path is equal to another of the same file name, whatever the file
+    # held when it was read: never from the cache.
+    run = _shape.__wrapped__ if isinstance(traj, CsvTrajectory) else _shape
+    shaped, report = run(traj, float(duration), plant, thrusters, float(margin))
     return (shaped if report.applied else traj), report
 
 

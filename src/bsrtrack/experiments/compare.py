@@ -40,7 +40,8 @@ from ..simulation import simulate
 
 #: Metrics reported for every cell (names of SimulationResult.metrics).
 METRICS = ("ed_ss", "ed_ss_max", "ed_rmse", "iae", "itae", "etheta_max", "etheta_ss_max",
-           "settling_time", "effort", "smoothness", "saturated_fraction", "compute_us_per_step")
+           "settling_time", "effort", "smoothness", "saturated_fraction", "compute_us_per_step",
+           "settle_time", "ed_max_settled", "ed_p95_settled", "off_path_fraction")
 
 _ALLOWED = {"compare", "controllers", "trajectories", "conditions"}
 

@@ -14,7 +14,7 @@ from ..kernels.adrc import ESO_ZOH, eso_gains
 from ..kernels.envstep import OBS_NAMES
 from ..kernels.loop import SP_SS_START
 from ..scenario import Scenario, load_scenario
-from ..simulation import metrics_dict, run_status, scenario_vectors
+from ..simulation import metrics_dict, planned_trajectory, run_status, scenario_vectors
 
 __all__ = ["TrackEnv", "OBS_NAMES", "ACTIONS"]
 
@@ -52,7 +52,8 @@ class _Setup:
         ahead = [int(round(a * s.control_rate)) for a in lookahead]
         # Rows past the end: the observation after the last period, and the look-ahead.
         t = np.arange(s.n_steps + max(ahead) + 1) * h
-        self.ref = np.ascontiguousarray(scenario.trajectory.table(t))
+        # The shaped path when the scenario's is infeasible, as in every simulation.
+        self.ref = np.ascontiguousarray(planned_trajectory(scenario)[0].table(t))
         self.v = scenario_vectors(scenario, record_every=0, reference=self.ref)
         self.ep = KE.ENV_PARAMS.pack({
             "lost_distance": lost_distance, "w_d": w[0], "w_theta": w[1], "w_effort": w[2],

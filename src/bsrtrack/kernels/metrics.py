@@ -16,11 +16,11 @@ Whole-run metrics (the options are set by ``metrics_configure`` after
   ``settle_hold`` of the last entry into the band).
 - ``ed_max_settled``, ``ed_p95_settled`` [m]: the largest and the 95th
   percentile of e_d from ``t_s`` to the end (NaN when not settled).  The
-  percentile comes from a histogram of ``N_BINS`` logarithmic bins from
-  ``HIST_LO`` to ``HIST_HI`` (each bin 14% wide), interpolated
-  geometrically within its bin and capped at the exact maximum: within
-  one bin's width of the exact order statistic, so that a batch needs no
-  trace to report it.
+  percentile comes, so that a batch needs no trace, from a histogram of
+  ``N_BINS`` bins (``SUB`` per octave, each at most 12.5% wide) from
+  ``HIST_LO`` (1 um) to ``HIST_HI`` (16 m), interpolated linearly within its
+  bin and capped at the exact maximum: within one bin of the exact
+  percentile.
 - ``iae`` [m s]: the integral of e_d over the whole run.
 - ``off_path_fraction``: the fraction of control periods with e_d above
   ``lost_distance``.
@@ -36,10 +36,13 @@ from .layout import Layout
 from .outputs import O_F1, O_SCALE
 from .reference import PSIR, VXR, VYR, XR, YR
 
-#: The e_d histogram of the settled part of a run: logarithmic bins [m].
-N_BINS, HIST_LO, HIST_HI = 120, 1e-6, 10.0
-_LOG_LO = math.log(HIST_LO)
-_BIN_W = (math.log(HIST_HI) - _LOG_LO) / N_BINS
+#: The e_d histogram of the settled part of a run: ``SUB`` bins per octave (each
+#: at most 1 / SUB = 12.5% wide, equal widths within an octave) from
+#: ``HIST_LO = 2^E_LO`` to ``HIST_HI`` [m]; the bin comes from the float's exponent
+#: and mantissa (``frexp``), which costs a fraction of a logarithm.
+SUB, E_LO, OCTAVES = 8, -20, 24
+N_BINS = SUB * OCTAVES
+HIST_LO, HIST_HI = 2.0 ** E_LO, 2.0 ** (E_LO + OCTAVES)
 #: Defaults of the whole-run options (those of ``SimulationConfig``) [m, s, m].
 SETTLE_BAND, SETTLE_HOLD, LOST_DISTANCE = 0.05, 10.0, 0.15
 
@@ -105,9 +108,17 @@ def _hist_add(acc, ed):
     if ed <= HIST_LO:
         b = 0
     else:
-        b = min(int((math.log(ed) - _LOG_LO) / _BIN_W), N_BINS - 1)
+        m, e = math.frexp(ed)  # ed = m 2^e, m in [0.5, 1)
+        b = min((e - 1 - E_LO) * SUB + int((2.0 * m - 1.0) * SUB), N_BINS - 1)
     acc[A_HIST + b] += 1.0
     acc[A_N_SETTLED] += 1.0
+
+
+@njit(cache=True, error_model="numpy")
+def bin_edge(b):
+    """Lower edge of histogram bin ``b`` (a float bin number: interpolates within) [m]."""
+    octave = math.floor(b / SUB)
+    return 2.0 ** (E_LO + octave) * (1.0 + (b - octave * SUB) / SUB)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -137,8 +148,8 @@ def _whole_run(acc, ed, t, h):
 
 @njit(cache=True, error_model="numpy")
 def hist_quantile(acc, q):
-    """Quantile ``q`` of the settled histogram [m] (geometric within the bin,
-    at most the settled maximum); NaN when empty."""
+    """Quantile ``q`` of the settled histogram [m] (linear within the bin, at
+    most the settled maximum); NaN when empty."""
     n = acc[A_N_SETTLED]
     if n <= 0.0:
         return np.nan
@@ -148,7 +159,7 @@ def hist_quantile(acc, q):
         c = acc[A_HIST + b]
         if c > 0.0 and cum + c >= target:
             f = (target - cum) / c
-            return min(math.exp(_LOG_LO + _BIN_W * (b + f)), acc[A_MAX_SETTLED])
+            return min(bin_edge(b + f), acc[A_MAX_SETTLED])
         cum += c
     return acc[A_MAX_SETTLED]
 
