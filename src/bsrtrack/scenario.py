@@ -27,6 +27,8 @@ from .config import MAX_SEED, build, coerce, parse_value, read_toml, read_toml_f
 from .controller import ADRCConfig, ADRCPlusConfig
 from .disturbances import Disturbance, ForceEvent
 from .errors import ConfigError
+from .kernels import metrics as KM
+from .missions import MISSION_PARTS, Mission
 from .model import BSRParams
 from .thrusters import Propellers, ThrusterParams
 from .trajectories import TRAJECTORIES, CsvTrajectory, Straight
@@ -72,15 +74,32 @@ class SimulationConfig:
         least one control period.
     lost_distance : float
         A finished run is ``"tracking"`` when e_d stays at most this over
-        the steady window, ``"lost"`` when it does not [m].
+        the steady window, ``"lost"`` when it does not [m]
+        (`bsrtrack.simulation.run_status`: the one definition of lost, used
+        by the status, the exit code and the protocol); the
+        ``off_path_fraction`` metric is the share of the run above it.
     settle_tol : float
-        Threshold of the settling time metric [m].
+        Threshold of the ``settling_time`` metric (the last time e_d was
+        above it) [m].
+    settle_band, settle_hold : float
+        The ``settle_time`` metric: the first time after which e_d stays at
+        most ``settle_band`` [m] for ``settle_hold`` [s] (5 cm for 10 s);
+        ``ed_max_settled`` and ``ed_p95_settled`` are over the run from then
+        (`bsrtrack.kernels.metrics`).
     diverge_distance : float
         A run has diverged when the robot is farther than this from the
         reference point [m].
     diverge_speed : float
         ... or when a body velocity ``u``, ``v`` [m/s] or ``r`` [rad/s] is
         larger than this.
+    shaping : bool
+        Shape an infeasible trajectory before any controller sees it
+        (`bsrtrack.shaping`: clothoid corners, local time-scaling), the same
+        for every controller; a feasible one is used as it is.  False: the
+        controllers get the path as written.
+    shaping_margin : float
+        Fraction of each yaw limit the shaped path may use, and the margin
+        of the feasibility check that decides whether to shape (0 to 1].
     """
 
     duration: float = 150.0
@@ -88,14 +107,22 @@ class SimulationConfig:
     substeps: int = 2
     seed: int = 0
     steady_window: float = 30.0
-    lost_distance: float = 0.15
+    lost_distance: float = KM.LOST_DISTANCE
     settle_tol: float = 0.1
+    settle_band: float = KM.SETTLE_BAND
+    settle_hold: float = KM.SETTLE_HOLD
     diverge_distance: float = 50.0
     diverge_speed: float = 10.0
+    shaping: bool = True
+    shaping_margin: float = 0.8
 
     def __post_init__(self):
         positive(self, "duration", "control_rate", "steady_window", "lost_distance",
-                 "settle_tol", "diverge_distance", "diverge_speed")
+                 "settle_tol", "diverge_distance", "diverge_speed", "shaping_margin",
+                 "settle_band", "settle_hold")
+        if self.shaping_margin > 1.0:
+            fail(self, "shaping_margin", "must be in (0, 1] (a fraction of the yaw limits)",
+                 self.shaping_margin)
         integer(self, "substeps", 1, MAX_SUBSTEPS)
         integer(self, "seed", 0, MAX_SEED)
         periods = self.duration * self.control_rate
@@ -201,8 +228,7 @@ class Scenario:
     def to_dict(self):
         """Plain nested dict (trajectory ``kind``, controller ``type``), TOML/JSON-ready."""
         out = {f.name: _plain(getattr(self, f.name)) for f in dataclasses.fields(self)}
-        kind = next(k for k, cls in TRAJECTORIES.items() if type(self.trajectory) is cls)
-        out["trajectory"] = {"kind": kind, **out["trajectory"]}
+        out["trajectory"] = _tagged_trajectory(self.trajectory, out["trajectory"])
         ctype = next(k for k, cls in CONTROLLERS.items() if type(self.controller) is cls())
         out["controller"] = {"type": ctype, **out["controller"]}
         if out["model"] is None:
@@ -214,6 +240,14 @@ class Scenario:
         to an equal scenario (floats written to the last bit)."""
         from ._toml import dumps
         return dumps(self.to_dict())
+
+
+def _tagged_trajectory(traj, plain):
+    """A trajectory's plain dict with its ``kind`` (and its parts', for a mission)."""
+    kind = next(k for k, cls in TRAJECTORIES.items() if type(traj) is cls)
+    if isinstance(traj, Mission):
+        plain = {"parts": [_tagged_trajectory(p, _plain(p)) for p in traj.parts]}
+    return {"kind": kind, **plain}
 
 
 def _plain(obj):
@@ -238,6 +272,8 @@ def _special(cls, name, value, key):
         return _build_trajectory(value, key)
     if cls is Scenario and name == "controller":
         return _build_controller(value, key)
+    if cls is Mission and name == "parts":
+        return tuple(value)  # built by _build_trajectory
     if cls is Scenario and name == "model":
         return _build(BSRParams, value, key)
     if cls is Disturbance and name == "events":
@@ -263,11 +299,27 @@ def _build_tagged(data, path, tag, registry, default):
     return name, data
 
 
-def _build_trajectory(data, path):
-    kind, data = _build_tagged(data, path, "kind", TRAJECTORIES, "straight")
+#: Fields of the mission kinds that take one number or a list of them.
+_NUMBER_OR_LIST = ("radius", "dwell")
+
+
+def _build_trajectory(data, path, registry=TRAJECTORIES):
+    kind, data = _build_tagged(data, path, "kind", registry, "straight")
     base = data.pop("_base_dir", None)
     if TRAJECTORIES[kind] is CsvTrajectory and base and "path" in data:
         data["path"] = str(Path(base) / data["path"])
+    hints = _schema(TRAJECTORIES[kind])[0]
+    for key in _NUMBER_OR_LIST:
+        if hints.get(key) is tuple and key in data and not isinstance(
+                data[key], (list, tuple, bool, str, dict)):
+            data[key] = [data[key]]
+    if TRAJECTORIES[kind] is Mission:
+        parts = data.get("parts", [])
+        if not isinstance(parts, (list, tuple)):
+            raise ConfigError(f"{path}.parts must be an array of tables ([[{path}.parts]])")
+        data["parts"] = tuple(p if not isinstance(p, dict) else _build_trajectory(
+            {**p, "_base_dir": base} if base else p, f"{path}.parts[{i}]", MISSION_PARTS)
+            for i, p in enumerate(parts))
     return _build(TRAJECTORIES[kind], data, path)
 
 

@@ -21,7 +21,9 @@ def add_arguments(parser):
                         help="NMPC draws on its target cells (30%% of them on held-out cells)")
     parser.add_argument("--no-nmpc", action="store_true", help="skip the NMPC (no CasADi)")
     group = parser.add_mutually_exclusive_group()
-    group.add_argument("--held-out-only", action="store_true", help="only the held-out paths")
+    group.add_argument("--held-out-only", action="store_true",
+                       help="only the held-out paths and missions")
+    group.add_argument("--missions-only", action="store_true", help="only the held-out missions")
     group.add_argument("--design-only", action="store_true", help="only the design paths")
     parser.add_argument("--nmpc-ablation", action="store_true",
                         help="instead: the NMPC ingredients' ablation (--nmpc-draws per path)")
@@ -81,7 +83,8 @@ def run_from_args(args, progress=print, notice=None):
     if args.nmpc_ablation:
         nmpc_ablation(args.out, max(args.nmpc_draws, 1), args.workers, progress, args.overwrite)
         return 0
-    paths = "held-out" if args.held_out_only else ("design" if args.design_only else "all")
+    paths = ("held-out" if args.held_out_only else "design" if args.design_only else
+             "missions" if args.missions_only else "all")
     evaluate(args.out, args.draws, args.nmpc_draws, not args.no_nmpc, paths, args.overwrite,
              progress, args.workers, compiled=not args.nmpc_only, presets=args.presets,
              scheduler=args.scheduler, draw_seed=args.seed)
