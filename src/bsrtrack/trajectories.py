@@ -367,7 +367,8 @@ def _heading_profile(traj, duration, h, current=(0.0, 0.0)):
     (world frame [m/s]) the course through the water, of ``v_ref - current``,
     which an underactuated robot must point along (its sway is small).
     """
-    t = np.arange(0.0, duration + h / 2, h)
+    # At least three samples: a one-period run (a sweep's validation) still has derivatives.
+    t = np.arange(0.0, max(duration, 2 * h) + h / 2, h)
     tab = traj.table(t)
     if current[0] == 0.0 and current[1] == 0.0:
         r = tab[:, RR]
