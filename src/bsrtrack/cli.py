@@ -1,5 +1,5 @@
 """Command line: ``bsrtrack list | run | reproduce | compare | adrc-plus | animate | sweep |
-sweep-report | tune | analyze | serve | sitl | log-report | replay``.
+sweep-report | tune | analyze | serve | sitl | log-report | replay | excite | identify``.
 
 Exit status: 0 when the run tracks, 3 when it finished but lost the path, 1
 when it diverged or failed (`EXIT_STATUS`), 2 for a user error (unknown
@@ -224,6 +224,8 @@ def build_parser():
     s.set_defaults(fn=cmd_analyze)
     from .deploy.cli import add_commands  # serve, sitl, log-report, replay
     add_commands(sub)
+    from .ident.cli import register as add_ident  # excite, identify
+    add_ident(sub)
     return p
 
 
