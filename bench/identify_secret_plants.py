@@ -44,8 +44,10 @@ def main(argv=None):
               f"{100 * s['max_abs_error']:.2f}%, within 5% {s['within_5pct']}/{summary['plants']}"
               f", within 10% {s['within_10pct']}/{summary['plants']}, 95% coverage "
               f"{100 * s['coverage']:.0f}%")
-    print(f"coverage of all intervals {100 * summary['coverage']:.1f}%; identify time median "
-          f"{summary['seconds']['median']:.1f} s, max {summary['seconds']['max']:.1f} s")
+    print(f"coverage of all intervals {100 * summary['coverage']:.1f}%; identify wall time "
+          f"median {summary['seconds']['median']:.1f} s, max {summary['seconds']['max']:.1f} s; "
+          f"CPU median {summary['cpu_seconds']['median']:.1f} s, max "
+          f"{summary['cpu_seconds']['max']:.1f} s")
     return 0
 
 

@@ -76,7 +76,7 @@ def evaluate(plan_scenario, plants, folder, prior, *, seed=0, camera=CAMERA, lat
         row = {"truth": plant.tolist(), "estimate": est.tolist(),
                "rel_error": (est / plant - 1).tolist(), "ci95": ci.tolist(),
                "covered": ((ci[:, 0] <= plant) & (plant <= ci[:, 1])).tolist(),
-               "latency": r["latency_samples"], "seconds": sec,
+               "latency": r["latency_samples"], "seconds": sec, "cpu_seconds": r["cpu_seconds"],
                "validation_rms_xy": r.get("validation", {}).get("rms_xy")}
         out.append(row)
         if progress:
@@ -104,4 +104,6 @@ def summarize(rows):
         "latency_found": [r["latency"] for r in rows],
         "seconds": {"median": float(np.median([r["seconds"] for r in rows])),
                     "max": float(np.max([r["seconds"] for r in rows]))},
+        "cpu_seconds": {"median": float(np.median([r["cpu_seconds"] for r in rows])),
+                        "max": float(np.max([r["cpu_seconds"] for r in rows]))},
     }

@@ -26,7 +26,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from ..errors import BsrtrackError
 from ..kernels.common import wrap_angle
@@ -133,7 +133,7 @@ def _state_jacobian(p, a, x, fs, ps, w, h, substeps, vcx, vcy, sim, r, rt, J):
             J[i, j] = (rt[i] - r[i]) / _STATE_STEP[j]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", parallel=True)
 def _project(p, a, states, starts, lengths, offsets, forces, pose, w, h, substeps, vcx, vcy,
              out, max_iter):
     """For parameters ``p``, fit every segment's initial state (in place) and write the
@@ -146,8 +146,8 @@ def _project(p, a, states, starts, lengths, offsets, forces, pose, w, h, substep
     the outer solver's finite differences).  Returns the number of segments that did not
     converge, or -1 if one diverged.
     """
-    n_bad = 0
-    for s in range(starts.shape[0]):
+    flags = np.zeros(starts.shape[0], dtype=np.int64)  # 1: not converged, -1: diverged
+    for s in prange(starts.shape[0]):  # segments are independent: one per thread
         i0, n, o = starts[s], lengths[s], offsets[s]
         fs = forces[i0:i0 + n]
         ps = pose[i0:i0 + n]
@@ -158,7 +158,8 @@ def _project(p, a, states, starts, lengths, offsets, forces, pose, w, h, substep
         x = states[s].copy()
         cost = _segment_residual(p, a, x, fs, ps, w, h, substeps, vcx, vcy, sim, r)
         if not np.isfinite(cost):
-            return -1
+            flags[s] = -1
+            continue
         lam = 0.0
         converged = False
         fresh = False
@@ -190,10 +191,12 @@ def _project(p, a, states, starts, lengths, offsets, forces, pose, w, h, substep
             else:
                 lam = 1e-3 if lam == 0.0 else 10.0 * lam
         if not converged:
-            n_bad += 1
+            flags[s] = 1
         states[s] = x
         out[o:o + 3 * n] = r
-    return n_bad
+    if np.any(flags < 0):
+        return -1
+    return int(np.sum(flags))
 
 
 @dataclass(frozen=True)
@@ -442,9 +445,9 @@ def refuse(bad, limit=REL_SE_LIMIT, hint="log longer or excite it more"):
     same = [b for b in bad if CHANNELS[b[0]] == ch]
     who = " and ".join(b[0] for b in same)
     rels = [b[1] for b in same]
-    if all(b[2] for b in same) or min(rels) > NEVER_EXCITED:
+    if all(b[2] for b in same) or max(rels) > NEVER_EXCITED:
         raise NotIdentifiable(f"{who} not identifiable: {ch.split(' ')[0]} was never excited "
-                              f"(relative standard error {_pct(min(rels))})")
+                              f"(relative standard error {_pct(max(rels))})")
     raise NotIdentifiable(f"{who} not identifiable: {ch} excited too little (relative standard "
                           f"error {_pct(max(rels))}, limit {limit:.0%}); {hint}")
 
@@ -479,7 +482,7 @@ def check_identifiable(data, p0, a, substeps, sigma=SIGMA0, fit_current=False, s
 
 
 def fit(data, p0, a, substeps=2, fit_current=False, sigma=None, states=None, check=True,
-        max_nfev=100):
+        max_nfev=100, precheck=None):
     """Fit the plant to ``data`` from the prior ``p0`` (see the module docstring).
 
     The residual weights start at ``sigma`` (default `SIGMA0`) for a first,
@@ -490,13 +493,13 @@ def fit(data, p0, a, substeps=2, fit_current=False, sigma=None, states=None, che
     Raises
     ------
     NotIdentifiable
-        With ``check``, a parameter the data cannot determine (at ``p0``
-        and at the result).
+        With ``check``, a parameter the data cannot determine (at ``p0``,
+        unless ``precheck`` is False, and at the result).
     IdentError
         least_squares did not converge, or the model diverges.
     """
     sigma = np.asarray(SIGMA0 if sigma is None else sigma, dtype=np.float64)
-    if check:
+    if check if precheck is None else precheck:
         check_identifiable(data, p0, a, substeps, sigma, fit_current, states)
     z = _pack(p0, (0.0, 0.0) if fit_current else None)
     for i in range(3):

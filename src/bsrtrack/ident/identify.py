@@ -78,7 +78,7 @@ def identify(paths, scenario, *, scenario_given=True, segment=10.0, latency=None
         raise ConfigError(f"--segment must be > 0 s, got {segment}")
     if holdout == 1 or holdout < 0:
         raise ConfigError(f"--holdout must be 0 (none) or >= 2, got {holdout}")
-    t_start = time.perf_counter()
+    t_start, cpu_start = time.perf_counter(), time.process_time()
     logs = [read_log_file(p) for p in paths]
     thrusters = _thrusters_of(logs, scenario, scenario_given)
     min_duration = 3 * segment
@@ -152,6 +152,8 @@ def identify(paths, scenario, *, scenario_given=True, segment=10.0, latency=None
     else:
         val = val0 = None
     result["seconds"] = time.perf_counter() - t_start
+    # CPU seconds of this process (all threads): the work, whatever else shares the cores.
+    result["cpu_seconds"] = time.process_time() - cpu_start
     result["_figures"] = (fitres, data, val, val0) if figures else None
     return result
 
@@ -171,11 +173,16 @@ def _fit_training(logs, h, segment, p0, a, substeps, latency, max_latency, fit_c
     if latency is not None:
         data = restrict(F.prepare(logs, h, segment, latency))
         return F.fit(data, p0, a, substeps, fit_current), data, latency, None
-    d, tried, costs, best = 0, {}, None, 0
+    d, tried, costs, best, start = 0, {}, None, 0, None
     for _ in range(3):
         data = restrict(F.prepare(logs, h, segment, d))
-        r = F.fit(data, p0, a, substeps, fit_current)
+        if start is None:
+            r = F.fit(data, p0, a, substeps, fit_current)
+        else:  # from the last fit: its plant and noise levels, checked at the result
+            r = F.fit(data, start.p, a, substeps, fit_current, sigma=start.sigma,
+                      precheck=False)
         tried[d] = (r, data)
+        start = r
         costs = []
         for dd in range(max_latency + 1):
             prob = F._Problem(restrict(F.prepare(logs, h, segment, dd)), a, substeps, F.SIGMA0)
