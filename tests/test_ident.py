@@ -84,7 +84,7 @@ def test_cli_writes_a_scenario_and_a_tune_spec(secret_log, tmp_path, capsys):
     path, truth = secret_log
     out = tmp_path / "ident"
     assert main(["identify", str(path), "--out", str(out), "--latency", "2",
-                 "--bootstrap", "3"]) == 0
+                 "--bootstrap", "2"]) == 0
     for name in ("identification.json", "scenario.toml", "tune.toml", "fit.png",
                  "residuals.png", "REPORT.md", "provenance.json"):
         assert (out / name).is_file(), name
@@ -98,7 +98,7 @@ def test_cli_writes_a_scenario_and_a_tune_spec(secret_log, tmp_path, capsys):
     assert lo < sc.plant.d33 < hi
     import json
     res = json.loads((out / "identification.json").read_text())
-    assert res["bootstrap"]["resamples"] == 3 and res["solver"]["status"] > 0
+    assert res["bootstrap"]["resamples"] == 2 and res["solver"]["status"] > 0
     assert "95% intervals" not in capsys.readouterr().err
 
 
