@@ -52,6 +52,8 @@ nav:
       - Foxglove: foxglove.md
       - Ground stations: ground-stations.md
       - Soak test: soak.md
+      - Identifying a robot: identify.md
+      - Missions: missions.md
   - Reference:
       - Scenario keys: reference/scenario.md
       - Python API: reference/api.md

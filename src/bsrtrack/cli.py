@@ -1,5 +1,6 @@
 """Command line: ``bsrtrack list | run | reproduce | compare | adrc-plus | animate | sweep |
-sweep-report | tune | analyze | serve | sitl | log-report | replay | keygen | warm-up``.
+sweep-report | tune | analyze | serve | sitl | log-report | replay | keygen | warm-up |
+excite | identify``.
 
 Exit status: 0 when the run tracks, 3 when it finished but lost the path, 1
 when it diverged or failed (`bsrtrack.status.RunStatus.exit_code`), 2 for a user error (unknown
@@ -237,6 +238,8 @@ def build_parser():
     s.set_defaults(fn=cmd_analyze)
     from .deploy.cli import add_commands  # serve, sitl, log-report, replay, keygen, warm-up
     add_commands(sub)
+    from .ident.cli import register as add_ident  # excite, identify
+    add_ident(sub)
     return p
 
 

@@ -273,7 +273,8 @@ def _radii(radius, n, what):
 
 @dataclass(frozen=True)
 class Route(_PiecewisePath):
-    """Waypoints joined by straight legs and, at each corner, a circular arc of
+    """The waypoints ``points`` [[x, y], ...] [m] joined by straight legs and, at each
+    corner, a circular arc of
     ``radius`` [m] (one number, or one per corner) tangent to both legs,
     travelled at ``speed`` [m/s] (trapezoidal profile of ``accel`` [m/s^2]).
 
@@ -338,7 +339,8 @@ def _closed_route(vertices, radius, laps):
 class RoundedPolygon(_PiecewisePath):
     """``laps`` laps of the closed polygon ``vertices`` [[x, y], ...] [m] with each
     corner rounded by a circular arc of ``radius`` [m] (one, or one per vertex),
-    from the middle of the first side back to it, at ``speed`` [m/s]."""
+    from the middle of the first side back to it, at ``speed`` [m/s] (trapezoidal
+    profile of ``accel`` [m/s^2])."""
 
     vertices: tuple = ((0.0, 0.0), (3.0, 0.0), (3.0, 3.0), (0.0, 3.0))
     radius: tuple = (0.5,)
@@ -375,7 +377,7 @@ class Lawnmower(_PiecewisePath):
     ``origin`` [m], ``spacing`` [m] apart to the left, over a strip ``height``
     [m] deep (``floor(height / spacing) + 1`` legs), joined by U-turns of two
     quarter arcs of ``turn_radius`` [m] (at most ``spacing / 2``; equal to it:
-    semicircles), at ``speed`` [m/s]."""
+    semicircles), at ``speed`` [m/s] (trapezoidal profile of ``accel`` [m/s^2])."""
 
     origin: tuple = (0.0, 0.0)
     width: float = 4.0
