@@ -274,9 +274,9 @@ def _radii(radius, n, what):
 @dataclass(frozen=True)
 class Route(_PiecewisePath):
     """The waypoints ``points`` [[x, y], ...] [m] joined by straight legs and, at each
-    corner, a circular arc of
-    ``radius`` [m] (one number, or one per corner) tangent to both legs,
-    travelled at ``speed`` [m/s] (trapezoidal profile of ``accel`` [m/s^2]).
+    corner, a circular arc of ``radius`` [m] (one number, or one per corner) tangent
+    to both legs, travelled at ``speed`` [m/s] (trapezoidal profile of ``accel``
+    [m/s^2]).
 
     The arc at corner ``i`` leaves the incoming leg ``R tan(a / 2)`` before
     the waypoint (``a`` the turn angle) and has length ``R a``; the route
