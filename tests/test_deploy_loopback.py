@@ -240,7 +240,10 @@ def _after_recovery(r, cause, clean=None):
     win = [e for t, e, _ in eds if t0 <= t < t0 + 10.0]
     ref = {round(t / H): e for t, e, _ in clean}
     base = [ref[round(t / H)] for t, _, _ in eds if t0 <= t < t0 + 10.0 and round(t / H) in ref]
-    return max(win), float(np.mean(win)), e0 - ref[round(t0 / H)], max(base)
+    # The undisturbed run's error at the nearest reference time it answered (a loaded
+    # machine may have skipped that very period).
+    k0 = min(ref, key=lambda k: abs(k - round(t0 / H)))
+    return max(win), float(np.mean(win)), e0 - ref[k0], max(base)
 
 
 @pytest.fixture(scope="module")
