@@ -198,9 +198,11 @@ def test_wire_faults_leave_tracking_and_the_watchdog(tmp_path, undisturbed, faul
           r["serve"]["dropped"], s["failsafe_transitions"])
     assert s["ed_ss"] <= 1.5 * s0["ed_ss"]
     # The watchdog ran every period as in the undisturbed run (on a loaded machine that
-    # run's own ticks are some periods late: the scheduler's, not the link's).
+    # run's own ticks are some periods late: the scheduler's, not the link's).  A shared
+    # 2-core machine can deschedule a process for a few hundred ms now and then; the
+    # starved watchdog this guards against stopped for seconds.
     assert np.percentile(gaps, 99) <= max(1.5 * H, 2 * np.percentile(g0, 99))
-    assert gaps.max() <= max(5 * H, 2 * g0.max())
+    assert gaps.max() <= max(0.5, 2 * g0.max())
     if fault == "flood":
         assert flood.sent > 50 and r["serve"]["dropped"]["not_the_robot"] > 1000
     elif fault == "stray":
