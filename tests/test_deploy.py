@@ -314,10 +314,17 @@ def test_zero_quaternion_is_an_invalid_pose(scenario):
     assert math.isnan(pose_from_message(msg)[1][2])
 
 
-def test_nmpc_is_refused():
+def test_nmpc_runs_compiled_and_is_refused_with_casadi():
+    """As docs/deploy.md says: the compiled NMPC (solver = "rti") runs, the CasADi ones
+    (ipopt, sqp-rti) are refused in one line."""
     sc = bt.load_scenario("tuned-nmpc")
-    with pytest.raises(ConfigError, match="the NMPC is refused"):
-        Supervisor(sc)
+    assert sc.controller.solver == "rti"
+    sup = Supervisor(sc)
+    replies = _feed(sup, _poses(sc, 5))
+    assert all(r.tracking and np.isfinite(r.forces).all() for r in replies)
+    with pytest.raises(ConfigError, match="serve needs a compiled controller .* with solver = "
+                                          "'ipopt'"):
+        Supervisor(bt.load_scenario("tuned-nmpc", ['controller.solver="ipopt"']))
 
 
 def test_stale_pose_is_ignored_and_duration_ends(scenario):

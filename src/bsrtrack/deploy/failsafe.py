@@ -221,16 +221,12 @@ class Supervisor:
         self.h = sim.period
         self.duration = sim.duration
         if controller is None:
-            from ..nmpc import NMPCConfig
-            if isinstance(scenario.controller, NMPCConfig):
-                raise ConfigError(
-                    "serve runs adrc, adrc-plus, pid and smc; the NMPC is refused (its "
-                    "observer, solver state and warm start have no bumpless reset or replay "
-                    "here); try it against the simulator with `bsrtrack run`")
             if not scenario.controller.compiled:
                 raise ConfigError(
-                    f"serve needs a compiled controller (adrc, adrc-plus, pid, smc), not "
-                    f"{type(scenario.controller).__name__}")
+                    f"serve needs a compiled controller (adrc, adrc-plus, pid, smc, or nmpc "
+                    f"with solver = \"rti\"), not {type(scenario.controller).__name__}"
+                    + (f" with solver = {scenario.controller.solver!r}"
+                       if hasattr(scenario.controller, "solver") else ""))
             controller = scenario.controller.make(scenario.thrusters, self.h,
                                                   scenario.nominal_model, scenario.trajectory)
         self.controller = controller
