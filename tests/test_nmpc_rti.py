@@ -324,6 +324,18 @@ def test_config_messages_and_no_casadi():
     subprocess.run([sys.executable, "-c", code], check=True, timeout=300)
 
 
+def test_serve_supervisor_runs_the_compiled_nmpc():
+    """`bsrtrack serve` takes the scenario's compiled controller: the NMPC answers each
+    pose and reports its wrench like the others."""
+    from bsrtrack.deploy.failsafe import Supervisor
+    sc = bt.load_scenario("adrc-plus-straight", ['controller.type="nmpc"'])
+    sup = Supervisor(sc)
+    replies = [sup.pose(k * 0.02, k * 20_000, tuple(sc.initial.pose)) for k in range(25)]
+    assert all(r.tracking and np.isfinite(r.forces).all() for r in replies)
+    assert replies[-1].internals["scale"] == 1.0
+    assert sup.controller.solves == 3 and sup.controller.failed_solves == 0
+
+
 def test_tune_evaluates_the_compiled_nmpc_in_batches():
     """`tune` runs a compiled controller through `simulate_batch`: the NMPC's weights
     reach the kernel (a different q_pos, a different cost)."""
