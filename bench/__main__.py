@@ -37,6 +37,8 @@ SUITE = {
                    "(BENCHMARKS.md, Compiled NMPC)", [], "20 s"),
     "nmpc_agreement": ("the compiled NMPC against IPOPT, cell by cell "
                        "(BENCHMARKS.md, Compiled NMPC)", [], "1 min"),
+    "recovery": ("serve against sitl: the error after a blackout and a heartbeat gap, resume "
+                 "against hold (docs/deploy.md)", [], "3 min"),
     "soak": ("serve against sitl in real time with faults (docs/soak.md)",
              ["--duration", "600", "--time-scale", "1", "--figure", "docs/figures/soak.png",
               "--markdown", "docs/soak.md"], "10 min"),
