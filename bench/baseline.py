@@ -69,6 +69,11 @@ class Params:
         self.slip_rate_ff = sc.controller.slip_rate_feedforward
         self.slip_filter = sc.controller.slip_filter
         self.hold_radius = sc.controller.hold_radius
+        self.speed_gate = sc.controller.speed_gate
+        self.prog_d = sc.controller.progress_distance
+        self.prog_e = sc.controller.progress_heading
+        self.prog_t = sc.controller.progress_catchup
+        self.prog_max = sc.controller.progress_max
         self.yaw_pd = sc.controller.yaw.feedback == "pd"
         # ADRC+ current observer (only with the LOS reference).
         self.current = self.los and sc.controller.current_gain > 0
@@ -243,7 +248,12 @@ def controller_step(P, s, pose, ref):
     # ADRC+ surge shaping: gate on the heading error, cap above the reference speed.
     if tu > 0 and P.gate > 0:
         tu *= max(math.cos(wrap(r - s[18])), 0.0) ** P.gate
-    if tu > 0 and P.speed_margin > 0 and s[3] * c + s[8] * sn > math.hypot(ref[2], ref[3]) + P.speed_margin:
+    if P.speed_gate > 0 and P.speed_margin > 0:  # gated cap, kept by braking on the excess
+        u = s[3] * c + s[8] * sn
+        cap = (math.hypot(ref[2], ref[3]) + P.speed_margin) * max(math.cos(wrap(r - s[18])), 0.0) ** P.speed_gate
+        if u > cap:
+            tu = min(tu, P.channels[0][5] * (cap - u) / abs(P.channels[0][6]))
+    elif tu > 0 and P.speed_margin > 0 and s[3] * c + s[8] * sn > math.hypot(ref[2], ref[3]) + P.speed_margin:
         tu = 0.0
     if P.yaw_priority:
         tr = min(max(tr, -4 * margin * P.a), 4 * margin * P.a)
@@ -303,6 +313,37 @@ def reference(sc, t):
     return tr.start[0] + vx * t, tr.start[1] + vy * t, vx, vy, 0.0, 0.0, math.atan2(vy, vx), 0.0
 
 
+def ramp(v, limit):
+    return min(max(2.0 - 2.0 * v / limit, 0.0), 1.0)
+
+
+def progress_reference(P, g, sc, k, n, pose, s):
+    """The reference at the governed path time ``k h - lag``: linear between the rows of
+    the clock's grid, speed scaled by the chain rule; ``g = [lag, sigma]`` updated in place."""
+    h, (lag, sig) = P.h, g
+    pos = min(max(k - lag / h, 0.0), n - 1.0)
+    i0 = min(int(math.floor(pos)), max(n - 2, 0))
+    i1 = min(i0 + 1, n - 1)
+    f = pos - i0
+    r0, r1 = reference(sc, i0 * h), reference(sc, i1 * h)
+    row = [a + f * (b - a) for a, b in zip(r0, r1, strict=True)]
+    row[6] = r0[6] + f * wrap(r1[6] - r0[6])
+    gain = ramp(math.hypot(row[0] - pose[0], row[1] - pose[1]), P.prog_d)
+    if P.prog_e > 0:
+        heading = s[18] + wrap(pose[2] - s[17])  # this step's unwrapped heading
+        gain *= ramp(abs(wrap(s[16] - heading)), P.prog_e)
+    catch = 1.0 + lag / P.prog_t if P.prog_t > 0 else 1.0
+    goal = 0.2 + gain * (min(catch, P.prog_max) - 0.2)
+    new = sig + h / (1.0 + h) * (goal - sig)
+    dsig = (new - sig) / h
+    g[0], g[1] = max(lag + h * (1.0 - new), 0.0), new
+    vx, vy = row[2], row[3]
+    row[2], row[3] = sig * vx, sig * vy
+    row[4], row[5] = sig * sig * row[4] + dsig * vx, sig * sig * row[5] + dsig * vy
+    row[7] *= sig
+    return tuple(row)
+
+
 def disturbance(sc, key, k):
     d = sc.disturbance
     if d.kind == "none":
@@ -323,12 +364,15 @@ def simulate(sc, seed=None, n_steps=None):
     n = sc.simulation.n_steps if n_steps is None else n_steps
     states = []
     s = None
+    prog = [0.0, 1.0]  # governed path time: lag on the clock [s], rate
     for k in range(n):
         t = k * h
         ref = reference(sc, t)
         pose = (st[0], st[1], wrap(st[2]))
         if s is None:
             s = controller_reset(P, pose, ref)
+        if P.prog_d > 0:
+            ref = progress_reference(P, prog, sc, k, sc.simulation.n_steps, pose, s)
         _, tu, tr = controller_step(P, s, pose, ref)
         du, dv, dr = disturbance(sc, key, k)
         states.append(st)

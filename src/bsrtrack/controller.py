@@ -250,6 +250,12 @@ class ADRCConfig:
     speed_margin : float
         No forward surge while the ESO speed estimate along the heading
         exceeds the reference speed by more than this [m/s] (0: off).
+    speed_gate : float
+        With ``speed_margin``: exponent ``m`` of a gate on that speed cap,
+        ``(v_ref + speed_margin) max(cos(e_psi), 0)^m`` with ``e_psi`` the
+        heading error (0: off).  While the heading cannot follow its target
+        the robot slows, so the yaw rate it can reach turns it on a small
+        radius instead of a wide orbit.
     target_rate : float
         With ``yaw_feedforward``: add the rate at which the yaw target turns
         relative to the path heading (LOS correction, sideslip) to the rate
@@ -310,6 +316,26 @@ class ADRCConfig:
         point, which swings round as the robot wanders millimetres about it.
         In a current the vector stays long and the robot keeps facing
         upstream.
+    progress_distance : float
+        Path following [m] (0: off, the reference runs on the clock): the
+        reference runs on a path time whose rate the controller governs
+        (`bsrtrack.kernels.tracking.progress_row`).  It slows from half this
+        distance between the robot and the reference point and stops at it,
+        so the reference waits for a robot that fell behind.  Needs the whole
+        reference table (`bsrtrack.simulate`, `bsrtrack.simulate_batch`), not
+        a row at a time.
+    progress_heading : float
+        With ``progress_distance``: heading error [rad] (to the yaw target)
+        from half of which the path parameter slows, stopping at it, so the
+        reference waits where the yaw authority cannot turn the heading in
+        time (0: no heading condition).
+    progress_catchup : float
+        With ``progress_distance``: time constant [s] in which the path
+        parameter makes up its lag on the clock once the robot is on track
+        (0: it never catches up).
+    progress_max : float
+        With ``progress_distance``: the path parameter's largest rate against
+        the clock (>= 1) while it catches up.
     """
 
     x: ChannelGains = field(default_factory=ChannelGains)
@@ -336,6 +362,11 @@ class ADRCConfig:
     slip_rate_feedforward: bool = False
     slip_filter: float = 0.0
     hold_radius: float = 0.0
+    progress_distance: float = 0.0
+    progress_heading: float = 0.0
+    progress_catchup: float = 10.0
+    progress_max: float = 1.5
+    speed_gate: float = 0.0
 
     compiled = True
 
@@ -358,7 +389,13 @@ class ADRCConfig:
         choice(self, "td_init", tuple(_TD_INITS))
         nonnegative(self, "los_gain", "surge_gate", "speed_margin", "target_rate",
                     "current_gain", "sway_time", "current_filter", "slip_filter",
-                    "hold_radius")
+                    "hold_radius", "progress_distance", "progress_heading", "progress_catchup",
+                    "speed_gate")
+        finite(self, "progress_distance", "progress_heading", "progress_catchup",
+               "progress_max")
+        if self.progress_max < 1.0:
+            fail(self, "progress_max", "must be >= 1 (the path parameter's largest rate "
+                 "against the clock)", self.progress_max)
         positive(self, "current_max")
         nonnegative(self, "yaw_brake")
         if self.yaw_brake > 1.0:
@@ -385,7 +422,11 @@ class ADRCConfig:
                   "current_gain": self.current_gain, "current_max": self.current_max,
                   "sway_time": self.sway_time, "current_filter": self.current_filter,
                   "slip_rate_ff": float(self.slip_rate_feedforward),
-                  "slip_filter": self.slip_filter, "hold_radius": self.hold_radius}
+                  "slip_filter": self.slip_filter, "hold_radius": self.hold_radius,
+                  "progress_distance": self.progress_distance,
+                  "progress_heading": self.progress_heading,
+                  "progress_catchup": self.progress_catchup, "progress_max": self.progress_max,
+                  "speed_gate": self.speed_gate}
         for name in ("x", "y", "yaw"):
             for f, v in getattr(self, name).as_fields(period).items():
                 values[f"{name}_{f}"] = v
@@ -421,6 +462,11 @@ class CompiledController:
     def __init__(self, config, thrusters=None, period=0.02, model=None):
         if not (isinstance(period, (int, float)) and period > 0):
             raise ConfigError(f"control period must be > 0 s, got {period!r}")
+        if getattr(config, "progress_distance", 0.0) > 0.0:
+            raise ConfigError(
+                "progress_distance needs the whole reference table (bsrtrack.simulate, "
+                "simulate_batch); a controller stepped a row at a time cannot govern the "
+                "path parameter: set progress_distance = 0")
         self.config = config
         self.thrusters = thrusters or ThrusterParams()
         self.period = float(period)

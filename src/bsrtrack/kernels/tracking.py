@@ -26,7 +26,7 @@ from .guidance import (
 )
 from .layout import Layout
 from .outputs import DIAGNOSTICS, O_DIAG, O_SCALE, O_TAU_R_DEM, O_TAU_U_DEM
-from .reference import AXR, AYR, PSIR, RR, VXR, VYR, XR, YR
+from .reference import AXR, AYR, N_REF, PSIR, RR, VXR, VYR, XR, YR
 from .thrust import A_ARM, F_MAX, F_MIN, F_STATIC
 
 # One channel's block (Table II); L1-L3 are the ESO gains, filled by `fill_eso_gains`.
@@ -62,6 +62,11 @@ ADRC_PARAMS = Layout("ADRC parameters", [
     "slip_filter",  # [s] > 0: sideslip = quasi-steady -sway_time rr plus the measured
                     # slip's deviation from it, low-passed with this time constant
     "hold_radius",  # [m] > 0: within this of a reference at rest, hold the path heading
+    "progress_distance",  # [m] > 0: path parameter governed by the controller (0: the clock)
+    "progress_heading",  # [rad] heading error at which the path parameter stops
+    "progress_catchup",  # [s] time constant in which the path parameter makes up its lag
+    "progress_max",  # largest rate of the path parameter against the clock (>= 1)
+    "speed_gate",  # n > 0: the speed margin's cap times max(cos(heading error), 0)^n (0: off)
 ])
 CH_X, CH_Y, CH_YAW = ADRC_PARAMS.at("x y yaw")
 (G_H, G_ESO_METHOD, G_ESO_INPUT, G_YAW_MODE, G_LOS_GAIN, G_TD_INIT, G_FEEDFORWARD, G_SIDESLIP,
@@ -73,6 +78,9 @@ G_YAW_BRAKE, G_YAW_ACCEL_FF = ADRC_PARAMS.at("yaw_brake yaw_accel_ff")
 G_CURRENT_GAIN, G_CURRENT_MAX, G_SWAY_TIME = ADRC_PARAMS.at("current_gain current_max sway_time")
 G_CURRENT_FILTER, G_SLIP_RATE_FF, G_SLIP_FILTER, G_HOLD_RADIUS = ADRC_PARAMS.at(
     "current_filter slip_rate_ff slip_filter hold_radius")
+G_PROGRESS_DISTANCE, G_PROGRESS_HEADING, G_PROGRESS_CATCHUP, G_PROGRESS_MAX = ADRC_PARAMS.at(
+    "progress_distance progress_heading progress_catchup progress_max")
+G_SPEED_GATE = ADRC_PARAMS["speed_gate"]
 N_ADRC_PARAMS = ADRC_PARAMS.size
 
 INPUT_APPLIED, INPUT_COMMANDED = 0, 1
@@ -93,6 +101,9 @@ ADRC_STATE = Layout("ADRC state", [
     "cur_dx", "cur_dy",  # its rate over the last step [m/s^2]
     "cur_e",  # the observer's filtered innovation [m/s]
     "slip_corr",  # low-passed measured sideslip minus the quasi-steady one [rad]
+    "prog_lag",  # the clock minus the path parameter [s] (>= 0)
+    "prog_rate",  # the path parameter's rate against the clock
+    ("prog_row", N_REF),  # the reference row at the path parameter (`progress_row`)
 ])
 SX, SY, SYAW = ADRC_STATE.at("x y yaw")
 S_REF_LAST, S_REF_UNWRAP, S_PSI_LAST, S_PSI_UNWRAP = ADRC_STATE.at(
@@ -102,7 +113,15 @@ S_DEV_LAST, S_DEV_RATE = ADRC_STATE.at("dev_last dev_rate")
 S_RR_LAST, S_RR_ACC = ADRC_STATE.at("rr_last rr_acc")
 S_CUR_X, S_CUR_Y, S_CUR_DX, S_CUR_DY, S_CUR_E, S_SLIP_CORR = ADRC_STATE.at(
     "cur_x cur_y cur_dx cur_dy cur_e slip_corr")
+S_PROG_LAG, S_PROG_RATE, S_PROG_ROW = ADRC_STATE.at("prog_lag prog_rate prog_row")
 N_ADRC_STATE = ADRC_STATE.size
+#: [s] time constant of the low-pass on the path parameter's rate (keeps its rate of
+#: change, which the acceleration feed-forward carries, bounded)
+PROGRESS_FILTER = 1.0
+#: slowest rate of the path parameter against the clock: the waiting reference creeps
+#: on, so that its velocity still gives the LOS course the path's direction and the
+#: yaw law its braking curve
+PROGRESS_MIN = 0.2
 
 # Where `adrc_diag` puts each channel's TD and ESO states among the internals.
 _D_TD = tuple(DIAGNOSTICS.block(f"td_{c}1 td_{c}2") for c in ("x", "y", "psi"))
@@ -190,6 +209,7 @@ def adrc_reset(st, cp, x, y, psi, ref, k):
         st[i] = 0.0
     st[S_PSI_LAST] = psi
     st[S_PSI_UNWRAP] = psi
+    st[S_PROG_RATE] = 1.0
     target = _yaw_target(st, cp, x, y, ref, k)
     unwrap_reset(st, S_REF_LAST, S_REF_UNWRAP, target, psi)
     st[S_DEV_LAST] = wrap_angle(target - _course_base(st, cp, x, y, ref, k))
@@ -298,14 +318,27 @@ def _shape_demand(st, cp, q, tau_u, tau_r, target, psi_c, c, s, v_ref):
     ``e_psi`` the heading error, so the robot does not speed away while it
     cannot yet point where it must go.  Speed margin: no forward surge while
     the ESOs' speed estimate along the heading exceeds the reference speed
-    ``v_ref`` [m/s] by more than ``G_SPEED_MARGIN``.  Yaw priority: the yaw
+    ``v_ref`` [m/s] by more than ``G_SPEED_MARGIN``; with the speed gate
+    (``G_SPEED_GATE = m > 0``) that cap is multiplied by
+    ``max(cos(e_psi), 0)^m``: while the heading is far from its target the
+    robot slows to a speed at which the yaw rate it can reach turns it on a
+    small radius (gating the force alone does not: with d11 = 0.14 N s/m a
+    few hundredths of a newton keep it at 0.2 m/s).  Yaw priority: the yaw
     moment takes the allocator's margin first (eq. 8's proportional scaling
     shrinks it together with surge) and surge gets what is left.
     """
     if tau_u > 0.0 and cp[G_SURGE_GATE] > 0.0:
         g = max(math.cos(wrap_angle(target - psi_c)), 0.0)
         tau_u *= g ** cp[G_SURGE_GATE]
-    if tau_u > 0.0 and cp[G_SPEED_MARGIN] > 0.0:
+    if cp[G_SPEED_GATE] > 0.0 and cp[G_SPEED_MARGIN] > 0.0:
+        # Gated cap, enforced by braking (the X channel's velocity gain kd / b0 on
+        # the excess): coasting alone takes m11/d11 = 29 s to shed speed.
+        u_est = st[SX + Z2] * c + st[SY + Z2] * s
+        cap = (v_ref + cp[G_SPEED_MARGIN]) * max(math.cos(wrap_angle(target - psi_c)),
+                                                 0.0) ** cp[G_SPEED_GATE]
+        if u_est > cap:
+            tau_u = min(tau_u, cp[CH_X + AC_KD] * (cap - u_est) / abs(cp[CH_X + AC_B0]))
+    elif tau_u > 0.0 and cp[G_SPEED_MARGIN] > 0.0:
         u_est = st[SX + Z2] * c + st[SY + Z2] * s
         if u_est > v_ref + cp[G_SPEED_MARGIN]:
             tau_u = 0.0
@@ -378,7 +411,85 @@ def _path_yaw_accel(st, cp, q, ref, k):
 
 
 @njit(cache=True, error_model="numpy")
+def _ramp(value, limit):
+    """1 up to half of ``limit``, falling linearly to 0 at ``limit``."""
+    return min(max(2.0 - 2.0 * value / limit, 0.0), 1.0)
+
+
+@njit(cache=True, error_model="numpy")
+def progress_row(st, cp, x, y, psi_c, ref, k, row):
+    """Write into ``row`` (shape (1, N_REF)) the reference row at the governed path parameter.
+
+    Path following in the ADRC spirit: the reference does not run on the clock
+    but on a path time ``tau = t - lag`` whose rate ``sigma`` the controller
+    sets from what the robot can follow:
+
+        sigma* = s_min + g_d g_psi (min(1 + lag / T_c, sigma_max) - s_min)
+        g_d = ramp(d, D),  g_psi = ramp(|e_psi|, E)
+
+    with ``d`` [m] the distance from the robot to the reference point at
+    ``tau``, ``e_psi`` the heading error to the last yaw target, ``ramp(v, L)``
+    1 up to ``L / 2`` and falling linearly to 0 at ``L``: the reference waits
+    for a robot that fell behind (``D = G_PROGRESS_DISTANCE``) and for a
+    heading that the yaw authority cannot turn in time (``E =
+    G_PROGRESS_HEADING``, at a corner the path heading steps), and on track
+    it makes up the lag in ``T_c = G_PROGRESS_CATCHUP`` [s], at most
+    ``sigma_max = G_PROGRESS_MAX`` times the planned speed.  A waiting
+    reference creeps on at ``s_min = PROGRESS_MIN`` of the planned speed: its
+    velocity keeps the LOS course along the path (the heading turns to the
+    path's direction, not to a point it passes by) and the yaw law on its
+    braking curve.  ``sigma``
+    follows ``sigma*`` through a first-order low-pass (``PROGRESS_FILTER``).
+    The row at ``tau`` (linear between the table's rows) is the path's
+    geometry there, with the speed scaled by the chain rule: velocity
+    ``sigma v``, acceleration ``sigma^2 a + sigma' v``, heading rate
+    ``sigma r``.  On track with no lag, ``sigma = 1`` and the row is ``ref[k]``.
+    The state keeps ``lag`` [s] (never negative: the reference is never
+    ahead of the plan) and ``sigma``.
+    """
+    h = cp[G_H]
+    n = ref.shape[0]
+    lag, sig = st[S_PROG_LAG], st[S_PROG_RATE]
+    pos = min(max(k - lag / h, 0.0), n - 1.0)
+    i0 = min(int(math.floor(pos)), max(n - 2, 0))
+    i1 = min(i0 + 1, n - 1)
+    f = pos - i0
+    for j in range(N_REF):
+        row[0, j] = ref[i0, j] + f * (ref[i1, j] - ref[i0, j])
+    row[0, PSIR] = ref[i0, PSIR] + f * wrap_angle(ref[i1, PSIR] - ref[i0, PSIR])
+    d = math.sqrt((row[0, XR] - x) ** 2 + (row[0, YR] - y) ** 2)
+    g = _ramp(d, cp[G_PROGRESS_DISTANCE])
+    if cp[G_PROGRESS_HEADING] > 0.0:
+        g *= _ramp(abs(wrap_angle(st[S_REF_UNWRAP] - psi_c)), cp[G_PROGRESS_HEADING])
+    catch = 1.0 + lag / cp[G_PROGRESS_CATCHUP] if cp[G_PROGRESS_CATCHUP] > 0.0 else 1.0
+    goal = PROGRESS_MIN + g * (min(catch, cp[G_PROGRESS_MAX]) - PROGRESS_MIN)
+    new = sig + h / (PROGRESS_FILTER + h) * (goal - sig)
+    dsig = (new - sig) / h
+    st[S_PROG_RATE] = new
+    st[S_PROG_LAG] = max(lag + h * (1.0 - new), 0.0)
+    vx, vy = row[0, VXR], row[0, VYR]
+    row[0, VXR], row[0, VYR] = sig * vx, sig * vy
+    row[0, AXR] = sig * sig * row[0, AXR] + dsig * vx
+    row[0, AYR] = sig * sig * row[0, AYR] + dsig * vy
+    row[0, RR] = sig * row[0, RR]
+
+
+@njit(cache=True, error_model="numpy")
 def adrc_step(st, cp, q, x, y, psi, ref, k, out):
+    """One 50 Hz step (`adrc_track`), on the governed path parameter's row
+    (`progress_row`) when ``G_PROGRESS_DISTANCE > 0``."""
+    if cp[G_PROGRESS_DISTANCE] > 0.0:
+        # The heading error the governor sees is the last target against this heading.
+        psi_c = st[S_PSI_UNWRAP] + wrap_angle(psi - st[S_PSI_LAST])
+        row = st[S_PROG_ROW:S_PROG_ROW + N_REF].reshape((1, N_REF))  # a view: no allocation
+        progress_row(st, cp, x, y, psi_c, ref, k, row)
+        adrc_track(st, cp, q, x, y, psi, row, 0, out)
+    else:
+        adrc_track(st, cp, q, x, y, psi, ref, k, out)
+
+
+@njit(cache=True, error_model="numpy")
+def adrc_track(st, cp, q, x, y, psi, ref, k, out):
     """One 50 Hz step of the tracking framework (Fig. 3).
 
     Parameters
