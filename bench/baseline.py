@@ -74,6 +74,7 @@ class Params:
         self.prog_e = sc.controller.progress_heading
         self.prog_t = sc.controller.progress_catchup
         self.prog_max = sc.controller.progress_max
+        self.preview = round(sc.controller.yaw_preview / self.h)  # rows ahead
         self.yaw_pd = sc.controller.yaw.feedback == "pd"
         # ADRC+ current observer (only with the LOS reference).
         self.current = self.los and sc.controller.current_gain > 0
@@ -209,8 +210,11 @@ def _channel(P, s, i, target, angle):
     return (kp * e1 + kd * (v2 - z2) - z3) / b0
 
 
-def controller_step(P, s, pose, ref):
-    """One control period: updates ``s`` in place, returns the four forces and the wrench."""
+def controller_step(P, s, pose, ref, yref=None):
+    """One control period: updates ``s`` in place, returns the four forces and the wrench.
+
+    ``yref``: the row the yaw channel steers by (``yaw_preview``; default ``ref``)."""
+    yref = ref if yref is None else yref
     x, y, psi = pose
     s[18] += wrap(psi - s[17])
     s[17] = psi
@@ -219,7 +223,7 @@ def controller_step(P, s, pose, ref):
     _observe(P, s, 2, s[18], s[21])
     if P.current:
         _current(P, s, s[18])
-    r = yaw_target(P, s, x, y, ref)
+    r = yaw_target(P, s, x, y, yref)
     s[16] += wrap(r - s[15])
     s[15] = r
     if P.feedforward:
@@ -230,11 +234,11 @@ def controller_step(P, s, pose, ref):
         ty = _channel(P, s, 1, ref[1], False)
     margin = min(P.fmax - P.fs, P.fs - P.fmin)
     if P.yaw_ff:
-        rate_ref = _yaw_rate_ref(P, s, ref)
+        rate_ref = _yaw_rate_ref(P, s, yref)
         authority = abs(P.channels[2][6]) * 4 * margin * P.a  # b0 * largest yaw moment
         if P.slip_rate_ff and P.sideslip:  # heading target = course + sway_time r
-            rate_ref += P.sway_time * min(max((ref[7] - s[22]) / P.h, -authority), authority)
-        acc = (ref[7] - s[22]) / P.h
+            rate_ref += P.sway_time * min(max((yref[7] - s[22]) / P.h, -authority), authority)
+        acc = (yref[7] - s[22]) / P.h
         acc = min(max(acc, -authority), authority) if P.yaw_accel_ff else 0.0
         if P.yaw_brake > 0 and P.yaw_pd and math.hypot(ref[2], ref[3]) > 0.01:
             tr = _braked_yaw(P, s, s[16], rate_ref, acc, P.yaw_brake * authority)
@@ -242,7 +246,7 @@ def controller_step(P, s, pose, ref):
             tr = _feedforward(P, s, 2, s[16], rate_ref, acc, True)
     else:
         tr = _channel(P, s, 2, s[16], True)
-    s[22] = ref[7]
+    s[22] = yref[7]
     c, sn = math.cos(psi), math.sin(psi)
     tu = tx * c + ty * sn
     # ADRC+ surge shaping: gate on the heading error, cap above the reference speed.
@@ -373,7 +377,11 @@ def simulate(sc, seed=None, n_steps=None):
             s = controller_reset(P, pose, ref)
         if P.prog_d > 0:
             ref = progress_reference(P, prog, sc, k, sc.simulation.n_steps, pose, s)
-        _, tu, tr = controller_step(P, s, pose, ref)
+        yref = ref
+        if P.preview > 0:  # the table holds the rows up to the preview past the end
+            last = sc.simulation.n_steps + math.ceil(sc.controller.yaw_preview / h) - 1
+            yref = reference(sc, min(k + P.preview, last) * h)
+        _, tu, tr = controller_step(P, s, pose, ref, yref)
         du, dv, dr = disturbance(sc, key, k)
         states.append(st)
         tau = (tu + du, dv, tr + dr)

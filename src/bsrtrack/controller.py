@@ -250,6 +250,14 @@ class ADRCConfig:
     speed_margin : float
         No forward surge while the ESO speed estimate along the heading
         exceeds the reference speed by more than this [m/s] (0: off).
+    yaw_preview : float
+        Preview [s] (0: off): the yaw channel (LOS course, heading rate and
+        acceleration feed-forward) steers by the reference row this far ahead
+        while X and Y track the row of now, so the heading starts turning
+        before a corner it cannot turn in time.  Reads the whole reference
+        table (`bsrtrack.simulate`, `simulate_batch`); a controller stepped a
+        row at a time steers by its row.  On a smooth curve it steers toward a
+        chord of the path (inward).
     speed_gate : float
         With ``speed_margin``: exponent ``m`` of a gate on that speed cap,
         ``(v_ref + speed_margin) max(cos(e_psi), 0)^m`` with ``e_psi`` the
@@ -367,8 +375,14 @@ class ADRCConfig:
     progress_catchup: float = 10.0
     progress_max: float = 1.5
     speed_gate: float = 0.0
+    yaw_preview: float = 0.0
 
     compiled = True
+
+    @property
+    def preview(self):
+        """Time [s] beyond a run's end the controller reads the reference (``yaw_preview``)."""
+        return self.yaw_preview
 
     @property
     def reference_size(self):
@@ -390,9 +404,13 @@ class ADRCConfig:
         nonnegative(self, "los_gain", "surge_gate", "speed_margin", "target_rate",
                     "current_gain", "sway_time", "current_filter", "slip_filter",
                     "hold_radius", "progress_distance", "progress_heading", "progress_catchup",
-                    "speed_gate")
+                    "speed_gate", "yaw_preview")
+        finite(self, "yaw_preview")
         finite(self, "progress_distance", "progress_heading", "progress_catchup",
                "progress_max")
+        if self.yaw_preview > 0.0 and self.progress_distance > 0.0:
+            fail(self, "yaw_preview", "cannot be combined with progress_distance (the "
+                 "preview reads the clock's table); set one of them to 0", self.yaw_preview)
         if self.progress_max < 1.0:
             fail(self, "progress_max", "must be >= 1 (the path parameter's largest rate "
                  "against the clock)", self.progress_max)
@@ -426,7 +444,7 @@ class ADRCConfig:
                   "progress_distance": self.progress_distance,
                   "progress_heading": self.progress_heading,
                   "progress_catchup": self.progress_catchup, "progress_max": self.progress_max,
-                  "speed_gate": self.speed_gate}
+                  "speed_gate": self.speed_gate, "yaw_preview": self.yaw_preview}
         for name in ("x", "y", "yaw"):
             for f, v in getattr(self, name).as_fields(period).items():
                 values[f"{name}_{f}"] = v

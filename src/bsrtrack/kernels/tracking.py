@@ -67,6 +67,7 @@ ADRC_PARAMS = Layout("ADRC parameters", [
     "progress_catchup",  # [s] time constant in which the path parameter makes up its lag
     "progress_max",  # largest rate of the path parameter against the clock (>= 1)
     "speed_gate",  # n > 0: the speed margin's cap times max(cos(heading error), 0)^n (0: off)
+    "yaw_preview",  # [s] > 0: the yaw channel steers by the reference row this far ahead
 ])
 CH_X, CH_Y, CH_YAW = ADRC_PARAMS.at("x y yaw")
 (G_H, G_ESO_METHOD, G_ESO_INPUT, G_YAW_MODE, G_LOS_GAIN, G_TD_INIT, G_FEEDFORWARD, G_SIDESLIP,
@@ -80,7 +81,7 @@ G_CURRENT_FILTER, G_SLIP_RATE_FF, G_SLIP_FILTER, G_HOLD_RADIUS = ADRC_PARAMS.at(
     "current_filter slip_rate_ff slip_filter hold_radius")
 G_PROGRESS_DISTANCE, G_PROGRESS_HEADING, G_PROGRESS_CATCHUP, G_PROGRESS_MAX = ADRC_PARAMS.at(
     "progress_distance progress_heading progress_catchup progress_max")
-G_SPEED_GATE = ADRC_PARAMS["speed_gate"]
+G_SPEED_GATE, G_YAW_PREVIEW = ADRC_PARAMS.at("speed_gate yaw_preview")
 N_ADRC_PARAMS = ADRC_PARAMS.size
 
 INPUT_APPLIED, INPUT_COMMANDED = 0, 1
@@ -537,7 +538,10 @@ def adrc_track(st, cp, q, x, y, psi, ref, k, out):
             cp[G_CURRENT_FILTER], cp[G_H])
         st[S_CUR_DX], st[S_CUR_DY] = (cx - st[S_CUR_X]) / cp[G_H], (cy - st[S_CUR_Y]) / cp[G_H]
         st[S_CUR_X], st[S_CUR_Y] = cx, cy
-    target = _yaw_target(st, cp, x, y, ref, k)
+    ky = k
+    if cp[G_YAW_PREVIEW] > 0.0:
+        ky = min(k + int(round(cp[G_YAW_PREVIEW] / cp[G_H])), ref.shape[0] - 1)
+    target = _yaw_target(st, cp, x, y, ref, ky)
     ref_c = unwrap(st, S_REF_LAST, S_REF_UNWRAP, target)
     if cp[G_FEEDFORWARD] == 1.0:
         tau_x = _feedforward_control(st, SX, cp, CH_X, ref[k, XR], ref[k, VXR], ref[k, AXR], False)
@@ -546,8 +550,8 @@ def adrc_track(st, cp, q, x, y, psi, ref, k, out):
         tau_x = _control(st, SX, cp, CH_X, ref[k, XR], 0.0, 0.0, False)  # eq. 11-13
         tau_y = _control(st, SY, cp, CH_Y, ref[k, YR], 0.0, 0.0, False)
     if cp[G_YAW_FF] == 1.0:
-        acc = _path_yaw_accel(st, cp, q, ref, k)
-        rate = _target_rate(st, cp, q, target, x, y, ref, k)
+        acc = _path_yaw_accel(st, cp, q, ref, ky)
+        rate = _target_rate(st, cp, q, target, x, y, ref, ky)
         tau_r = _yaw_control(st, cp, q, ref_c, rate, acc,
                              ref[k, VXR] ** 2 + ref[k, VYR] ** 2 > BRAKE_MIN_SPEED ** 2)
     else:
