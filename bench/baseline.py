@@ -75,6 +75,8 @@ class Params:
         self.prog_t = sc.controller.progress_catchup
         self.prog_max = sc.controller.progress_max
         self.preview = round(sc.controller.yaw_preview / self.h)  # rows ahead
+        self.app_d = sc.controller.approach_distance
+        self.app_brake, self.app_margin = sc.controller.approach_brake, sc.controller.approach_margin
         self.yaw_pd = sc.controller.yaw.feedback == "pd"
         # ADRC+ current observer (only with the LOS reference).
         self.current = self.los and sc.controller.current_gain > 0
@@ -218,6 +220,11 @@ def controller_step(P, s, pose, ref, yref=None):
     x, y, psi = pose
     s[18] += wrap(psi - s[17])
     s[17] = psi
+    brake, speed_margin = P.yaw_brake, P.speed_margin
+    if P.app_d > 0:  # approach phase: 0 within half the distance, 1 beyond it
+        w = 1.0 - ramp(math.hypot(ref[0] - x, ref[1] - y), P.app_d)
+        brake += w * (P.app_brake - brake)
+        speed_margin += w * (P.app_margin - speed_margin)
     _observe(P, s, 0, x, s[19])
     _observe(P, s, 1, y, s[20])
     _observe(P, s, 2, s[18], s[21])
@@ -241,7 +248,7 @@ def controller_step(P, s, pose, ref, yref=None):
         acc = (yref[7] - s[22]) / P.h
         acc = min(max(acc, -authority), authority) if P.yaw_accel_ff else 0.0
         if P.yaw_brake > 0 and P.yaw_pd and math.hypot(ref[2], ref[3]) > 0.01:
-            tr = _braked_yaw(P, s, s[16], rate_ref, acc, P.yaw_brake * authority)
+            tr = _braked_yaw(P, s, s[16], rate_ref, acc, brake * authority)
         else:
             tr = _feedforward(P, s, 2, s[16], rate_ref, acc, True)
     else:
@@ -254,10 +261,10 @@ def controller_step(P, s, pose, ref, yref=None):
         tu *= max(math.cos(wrap(r - s[18])), 0.0) ** P.gate
     if P.speed_gate > 0 and P.speed_margin > 0:  # gated cap, kept by braking on the excess
         u = s[3] * c + s[8] * sn
-        cap = (math.hypot(ref[2], ref[3]) + P.speed_margin) * max(math.cos(wrap(r - s[18])), 0.0) ** P.speed_gate
+        cap = (math.hypot(ref[2], ref[3]) + speed_margin) * max(math.cos(wrap(r - s[18])), 0.0) ** P.speed_gate
         if u > cap:
             tu = min(tu, P.channels[0][5] * (cap - u) / abs(P.channels[0][6]))
-    elif tu > 0 and P.speed_margin > 0 and s[3] * c + s[8] * sn > math.hypot(ref[2], ref[3]) + P.speed_margin:
+    elif tu > 0 and P.speed_margin > 0 and s[3] * c + s[8] * sn > math.hypot(ref[2], ref[3]) + speed_margin:
         tu = 0.0
     if P.yaw_priority:
         tr = min(max(tr, -4 * margin * P.a), 4 * margin * P.a)

@@ -112,6 +112,8 @@ def test_yaw_preview_steers_by_the_row_ahead():
     ["controller.progress_distance=0.4", "controller.progress_heading=1.0",
      "controller.progress_catchup=3", "controller.progress_max=2", "controller.speed_gate=2"],
     ["controller.yaw_preview=3", "controller.yaw_brake=0.6"],
+    ["controller.approach_distance=0.3", "controller.approach_brake=0.9",
+     "controller.approach_margin=0.2", "controller.speed_gate=1"],
 ])
 def test_kernels_match_plain_python_with_the_mission_options(sets):
     sc = load_scenario("adrc-plus-circle", ["simulation.duration=40",
@@ -124,7 +126,20 @@ def test_kernels_match_plain_python_with_the_mission_options(sets):
 def test_options_off_are_the_clock():
     sc = load_scenario("adrc-plus-circle", ["simulation.duration=20"])
     assert sc.controller.progress_distance == 0 and sc.controller.yaw_preview == 0
-    assert sc.controller.speed_gate == 0
+    assert sc.controller.speed_gate == 0 and sc.controller.approach_distance == 0
+
+
+def test_approach_phase_blends_the_braking_share_and_the_speed_margin():
+    # d = 0.15 m with D = 0.2: weight 1 - ramp = 1 - (2 - 1.5) = 0.5
+    cp = _params(approach_distance=0.2, approach_brake=0.9, approach_margin=0.3,
+                 yaw_brake=0.1, speed_margin=0.1)
+    ref = _table(Straight(start=(0.0, 0.0), heading=0.0, speed=0.1))
+    st = np.zeros(KC.N_CTRL_STATE)
+    K._approach(st, cp, ref[5, XR], ref[5, YR] + 0.15, ref, 5)
+    assert st[K.S_APPROACH] == pytest.approx(0.5, abs=1e-12)
+    assert K._speed_margin(st, cp) == pytest.approx(0.2, abs=1e-12)
+    K._approach(st, cp, ref[5, XR], ref[5, YR] + 0.09, ref, 5)
+    assert st[K.S_APPROACH] == 0.0 and K._speed_margin(st, cp) == 0.1
 
 
 def test_validation():

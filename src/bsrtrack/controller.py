@@ -258,6 +258,16 @@ class ADRCConfig:
         table (`bsrtrack.simulate`, `simulate_batch`); a controller stepped a
         row at a time steers by its row.  On a smooth curve it steers toward a
         chord of the path (inward).
+    approach_distance : float
+        Approach phase [m] (0: off): farther than this from the reference
+        point, the braking curve's share is ``approach_brake`` instead of
+        ``yaw_brake`` and the speed margin ``approach_margin`` instead of
+        ``speed_margin``; within half of it the tracking values; linear in
+        between (`bsrtrack.kernels.tracking._approach`).
+    approach_brake : float
+        ``yaw_brake`` (0 to 1) of the approach phase.
+    approach_margin : float
+        ``speed_margin`` [m/s] of the approach phase.
     speed_gate : float
         With ``speed_margin``: exponent ``m`` of a gate on that speed cap,
         ``(v_ref + speed_margin) max(cos(e_psi), 0)^m`` with ``e_psi`` the
@@ -376,6 +386,9 @@ class ADRCConfig:
     progress_max: float = 1.5
     speed_gate: float = 0.0
     yaw_preview: float = 0.0
+    approach_distance: float = 0.0
+    approach_brake: float = 0.6
+    approach_margin: float = 0.1
 
     compiled = True
 
@@ -404,7 +417,10 @@ class ADRCConfig:
         nonnegative(self, "los_gain", "surge_gate", "speed_margin", "target_rate",
                     "current_gain", "sway_time", "current_filter", "slip_filter",
                     "hold_radius", "progress_distance", "progress_heading", "progress_catchup",
-                    "speed_gate", "yaw_preview")
+                    "speed_gate", "yaw_preview", "approach_distance", "approach_margin")
+        if not 0.0 <= self.approach_brake <= 1.0:
+            fail(self, "approach_brake", "must be a share of the yaw authority from 0 to 1",
+                 self.approach_brake)
         finite(self, "yaw_preview")
         finite(self, "progress_distance", "progress_heading", "progress_catchup",
                "progress_max")
@@ -444,7 +460,9 @@ class ADRCConfig:
                   "progress_distance": self.progress_distance,
                   "progress_heading": self.progress_heading,
                   "progress_catchup": self.progress_catchup, "progress_max": self.progress_max,
-                  "speed_gate": self.speed_gate, "yaw_preview": self.yaw_preview}
+                  "speed_gate": self.speed_gate, "yaw_preview": self.yaw_preview,
+                  "approach_distance": self.approach_distance,
+                  "approach_brake": self.approach_brake, "approach_margin": self.approach_margin}
         for name in ("x", "y", "yaw"):
             for f, v in getattr(self, name).as_fields(period).items():
                 values[f"{name}_{f}"] = v

@@ -44,7 +44,7 @@ PARAMS = {TYPE_ADRC: ADRC_PARAMS, TYPE_PID: PID_PARAMS, TYPE_SMC: SMC_PARAMS,
 N_CTRL_PARAMS = 80
 # The NMPC's state (plan, EKF covariance) and work space are larger: they go
 # after these slots (`controller_scratch`), so the others' vectors stay small.
-N_CTRL_STATE = 42
+N_CTRL_STATE = 43
 CP_TYPE = 0
 for _layout in PARAMS.values():
     require(_layout["type"] == CP_TYPE, f"{_layout.name}: 'type' must be the first field")

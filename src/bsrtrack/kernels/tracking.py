@@ -68,6 +68,9 @@ ADRC_PARAMS = Layout("ADRC parameters", [
     "progress_max",  # largest rate of the path parameter against the clock (>= 1)
     "speed_gate",  # n > 0: the speed margin's cap times max(cos(heading error), 0)^n (0: off)
     "yaw_preview",  # [s] > 0: the yaw channel steers by the reference row this far ahead
+    "approach_distance",  # [m] > 0: farther than this from the reference, approach gains
+    "approach_brake",  # yaw_brake while approaching
+    "approach_margin",  # [m/s] speed_margin while approaching
 ])
 CH_X, CH_Y, CH_YAW = ADRC_PARAMS.at("x y yaw")
 (G_H, G_ESO_METHOD, G_ESO_INPUT, G_YAW_MODE, G_LOS_GAIN, G_TD_INIT, G_FEEDFORWARD, G_SIDESLIP,
@@ -82,6 +85,8 @@ G_CURRENT_FILTER, G_SLIP_RATE_FF, G_SLIP_FILTER, G_HOLD_RADIUS = ADRC_PARAMS.at(
 G_PROGRESS_DISTANCE, G_PROGRESS_HEADING, G_PROGRESS_CATCHUP, G_PROGRESS_MAX = ADRC_PARAMS.at(
     "progress_distance progress_heading progress_catchup progress_max")
 G_SPEED_GATE, G_YAW_PREVIEW = ADRC_PARAMS.at("speed_gate yaw_preview")
+G_APPROACH_DISTANCE, G_APPROACH_BRAKE, G_APPROACH_MARGIN = ADRC_PARAMS.at(
+    "approach_distance approach_brake approach_margin")
 N_ADRC_PARAMS = ADRC_PARAMS.size
 
 INPUT_APPLIED, INPUT_COMMANDED = 0, 1
@@ -105,6 +110,7 @@ ADRC_STATE = Layout("ADRC state", [
     "prog_lag",  # the clock minus the path parameter [s] (>= 0)
     "prog_rate",  # the path parameter's rate against the clock
     ("prog_row", N_REF),  # the reference row at the path parameter (`progress_row`)
+    "approach",  # how far into the approach phase: 0 on track .. 1 far (`_approach`)
 ])
 SX, SY, SYAW = ADRC_STATE.at("x y yaw")
 S_REF_LAST, S_REF_UNWRAP, S_PSI_LAST, S_PSI_UNWRAP = ADRC_STATE.at(
@@ -114,7 +120,8 @@ S_DEV_LAST, S_DEV_RATE = ADRC_STATE.at("dev_last dev_rate")
 S_RR_LAST, S_RR_ACC = ADRC_STATE.at("rr_last rr_acc")
 S_CUR_X, S_CUR_Y, S_CUR_DX, S_CUR_DY, S_CUR_E, S_SLIP_CORR = ADRC_STATE.at(
     "cur_x cur_y cur_dx cur_dy cur_e slip_corr")
-S_PROG_LAG, S_PROG_RATE, S_PROG_ROW = ADRC_STATE.at("prog_lag prog_rate prog_row")
+S_PROG_LAG, S_PROG_RATE, S_PROG_ROW, S_APPROACH = ADRC_STATE.at(
+    "prog_lag prog_rate prog_row approach")
 N_ADRC_STATE = ADRC_STATE.size
 #: [s] time constant of the low-pass on the path parameter's rate (keeps its rate of
 #: change, which the acceleration feed-forward carries, bounded)
@@ -303,12 +310,40 @@ def _yaw_control(st, cp, q, pos, rate, acc, moving):
     e1 = wrap_angle(pos - st[SYAW + Z1])
     kp, kd = cp[CH_YAW + AC_KP], cp[CH_YAW + AC_KD]
     if moving and cp[G_YAW_BRAKE] > 0.0 and cp[CH_YAW + AC_LAW] == LAW_PD and kd > 0.0:
-        a_brake = cp[G_YAW_BRAKE] * _yaw_authority(cp, q)
+        beta = cp[G_YAW_BRAKE]
+        if cp[G_APPROACH_DISTANCE] > 0.0:
+            beta += st[S_APPROACH] * (cp[G_APPROACH_BRAKE] - beta)
+        a_brake = beta * _yaw_authority(cp, q)
         w = min(kp / kd * abs(e1),
                 math.sqrt(2.0 * a_brake * abs(e1)) + max(-rate * math.copysign(1.0, e1), 0.0))
         u0 = kd * (rate + math.copysign(w, e1) - st[SYAW + Z2]) + acc
         return (u0 - st[SYAW + Z3]) / cp[CH_YAW + AC_B0]
     return _feedforward_control(st, SYAW, cp, CH_YAW, pos, rate, acc, True)
+
+
+@njit(cache=True, error_model="numpy")
+def _speed_margin(st, cp):
+    """``G_SPEED_MARGIN``, blended toward ``G_APPROACH_MARGIN`` while approaching."""
+    if cp[G_APPROACH_DISTANCE] > 0.0:
+        return cp[G_SPEED_MARGIN] + st[S_APPROACH] * (cp[G_APPROACH_MARGIN] - cp[G_SPEED_MARGIN])
+    return cp[G_SPEED_MARGIN]
+
+
+@njit(cache=True, error_model="numpy")
+def _approach(st, cp, x, y, ref, k):
+    """Approach phase (``G_APPROACH_DISTANCE = D > 0``): ``st[S_APPROACH] = 1 - ramp(d, D)``.
+
+    ``d`` [m] is the distance to the reference point: 0 up to ``D / 2``
+    (tracking: the tuned ``yaw_brake`` and ``speed_margin``), rising
+    linearly to 1 at ``D`` and beyond, where the braking curve's share is
+    ``G_APPROACH_BRAKE`` and the speed margin ``G_APPROACH_MARGIN`` (blended
+    linearly in between).  Far from the path a heading error closes at
+    ``sqrt(2 beta A |e|)``; with a share sized for tracking (0.11) a 0.6 rad
+    error closes at 0.06 rad/s and the robot runs beside the path for tens
+    of seconds.
+    """
+    d = math.sqrt((ref[k, XR] - x) ** 2 + (ref[k, YR] - y) ** 2)
+    st[S_APPROACH] = 1.0 - _ramp(d, cp[G_APPROACH_DISTANCE])
 
 
 @njit(cache=True, error_model="numpy")
@@ -335,13 +370,13 @@ def _shape_demand(st, cp, q, tau_u, tau_r, target, psi_c, c, s, v_ref):
         # Gated cap, enforced by braking (the X channel's velocity gain kd / b0 on
         # the excess): coasting alone takes m11/d11 = 29 s to shed speed.
         u_est = st[SX + Z2] * c + st[SY + Z2] * s
-        cap = (v_ref + cp[G_SPEED_MARGIN]) * max(math.cos(wrap_angle(target - psi_c)),
-                                                 0.0) ** cp[G_SPEED_GATE]
+        cap = (v_ref + _speed_margin(st, cp)) * max(math.cos(wrap_angle(target - psi_c)),
+                                                    0.0) ** cp[G_SPEED_GATE]
         if u_est > cap:
             tau_u = min(tau_u, cp[CH_X + AC_KD] * (cap - u_est) / abs(cp[CH_X + AC_B0]))
     elif tau_u > 0.0 and cp[G_SPEED_MARGIN] > 0.0:
         u_est = st[SX + Z2] * c + st[SY + Z2] * s
-        if u_est > v_ref + cp[G_SPEED_MARGIN]:
+        if u_est > v_ref + _speed_margin(st, cp):
             tau_u = 0.0
     if cp[G_YAW_PRIORITY] == 1.0:
         margin = 4.0 * min(q[F_MAX] - q[F_STATIC], q[F_STATIC] - q[F_MIN])  # eq. 8: |tu| + |tr|/a
@@ -526,6 +561,8 @@ def adrc_track(st, cp, q, x, y, psi, ref, k, out):
       most ADRC papers' code, which leaves the law one measurement behind.
     """
     psi_c = unwrap(st, S_PSI_LAST, S_PSI_UNWRAP, psi)
+    if cp[G_APPROACH_DISTANCE] > 0.0:
+        _approach(st, cp, x, y, ref, k)
     textbook = cp[G_ESO_METHOD] == ESO_TEXTBOOK
     if not textbook:
         _observe(st, SX, cp, CH_X, x, st[S_UX])  # eq. 9-10
