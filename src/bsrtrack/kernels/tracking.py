@@ -515,13 +515,20 @@ def adrc_step(st, cp, q, x, y, psi, ref, k, out):
     """One 50 Hz step (`adrc_track`), on the governed path parameter's row
     (`progress_row`) when ``G_PROGRESS_DISTANCE > 0``."""
     if cp[G_PROGRESS_DISTANCE] > 0.0:
-        # The heading error the governor sees is the last target against this heading.
-        psi_c = st[S_PSI_UNWRAP] + wrap_angle(psi - st[S_PSI_LAST])
-        row = st[S_PROG_ROW:S_PROG_ROW + N_REF].reshape((1, N_REF))  # a view: no allocation
-        progress_row(st, cp, x, y, psi_c, ref, k, row)
-        adrc_track(st, cp, q, x, y, psi, row, 0, out)
+        _progress_step(st, cp, q, x, y, psi, ref, k, out)
     else:
         adrc_track(st, cp, q, x, y, psi, ref, k, out)
+
+
+@njit(cache=True, error_model="numpy", inline="never")
+def _progress_step(st, cp, q, x, y, psi, ref, k, out):
+    """`adrc_track` on `progress_row`'s row (kept apart: the view it makes costs the
+    clock's path nothing)."""
+    # The heading error the governor sees is the last target against this heading.
+    psi_c = st[S_PSI_UNWRAP] + wrap_angle(psi - st[S_PSI_LAST])
+    row = st[S_PROG_ROW:S_PROG_ROW + N_REF].reshape((1, N_REF))  # a view: no allocation
+    progress_row(st, cp, x, y, psi_c, ref, k, row)
+    adrc_track(st, cp, q, x, y, psi, row, 0, out)
 
 
 @njit(cache=True, error_model="numpy")
