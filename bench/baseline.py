@@ -385,9 +385,8 @@ def simulate(sc, seed=None, n_steps=None):
         if P.prog_d > 0:
             ref = progress_reference(P, prog, sc, k, sc.simulation.n_steps, pose, s)
         yref = ref
-        if P.preview > 0:  # the table holds the rows up to the preview past the end
-            last = sc.simulation.n_steps + math.ceil(sc.controller.yaw_preview / h) - 1
-            yref = reference(sc, min(k + P.preview, last) * h)
+        if P.preview > 0:  # the row ahead, at most the table's last
+            yref = reference(sc, min(k + P.preview, sc.simulation.n_steps - 1) * h)
         _, tu, tr = controller_step(P, s, pose, ref, yref)
         du, dv, dr = disturbance(sc, key, k)
         states.append(st)

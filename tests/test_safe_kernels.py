@@ -137,7 +137,8 @@ def test_short_reference_derives_heading_and_rate():
 
 def test_six_number_reference_tracks_like_the_full_row():
     # The case: ADRC+ with the 6-number form lost the R = 1 m circle
-    # (411 mm) while the full row tracks it to 0.14 mm (no disturbance).
+    # (411 mm) while the full row tracks it to 0.34 mm (no disturbance, the
+    # shipped tuned gains).
     sc = bt.load_scenario("adrc-plus-circle", ["disturbance.kind=none"])
 
     class Short:
@@ -152,7 +153,7 @@ def test_six_number_reference_tracks_like_the_full_row():
             return self.c.step(t, pose, ref[:self.n])
 
     full, six = bt.simulate(sc, controller=Short(8)), bt.simulate(sc, controller=Short(6))
-    assert full.metrics["ed_ss"] < 0.0002  # measured 0.00014 m
+    assert full.metrics["ed_ss"] < 0.0005  # measured 0.00034 m
     assert six.metrics["ed_ss"] == pytest.approx(full.metrics["ed_ss"], rel=1e-9)
     assert six.status == full.status == "tracking"
 

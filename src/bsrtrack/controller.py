@@ -256,8 +256,9 @@ class ADRCConfig:
         while X and Y track the row of now, so the heading starts turning
         before a corner it cannot turn in time.  Reads the whole reference
         table (`bsrtrack.simulate`, `simulate_batch`); a controller stepped a
-        row at a time steers by its row.  On a smooth curve it steers toward a
-        chord of the path (inward).
+        row at a time steers by its row; near the end of the table, by its
+        last row.  On a smooth curve it steers toward a chord of the path
+        (inward).
     approach_distance : float
         Approach phase [m] (0: off): farther than this from the reference
         point, the braking curve's share is ``approach_brake`` instead of
@@ -391,11 +392,6 @@ class ADRCConfig:
     approach_margin: float = 0.1
 
     compiled = True
-
-    @property
-    def preview(self):
-        """Time [s] beyond a run's end the controller reads the reference (``yaw_preview``)."""
-        return self.yaw_preview
 
     @property
     def reference_size(self):
