@@ -69,6 +69,14 @@ class Params:
         self.slip_rate_ff = sc.controller.slip_rate_feedforward
         self.slip_filter = sc.controller.slip_filter
         self.hold_radius = sc.controller.hold_radius
+        self.speed_gate = sc.controller.speed_gate
+        self.prog_d = sc.controller.progress_distance
+        self.prog_e = sc.controller.progress_heading
+        self.prog_t = sc.controller.progress_catchup
+        self.prog_max = sc.controller.progress_max
+        self.preview = round(sc.controller.yaw_preview / self.h)  # rows ahead
+        self.app_d = sc.controller.approach_distance
+        self.app_brake, self.app_margin = sc.controller.approach_brake, sc.controller.approach_margin
         self.yaw_pd = sc.controller.yaw.feedback == "pd"
         # ADRC+ current observer (only with the LOS reference).
         self.current = self.los and sc.controller.current_gain > 0
@@ -204,17 +212,25 @@ def _channel(P, s, i, target, angle):
     return (kp * e1 + kd * (v2 - z2) - z3) / b0
 
 
-def controller_step(P, s, pose, ref):
-    """One control period: updates ``s`` in place, returns the four forces and the wrench."""
+def controller_step(P, s, pose, ref, yref=None):
+    """One control period: updates ``s`` in place, returns the four forces and the wrench.
+
+    ``yref``: the row the yaw channel steers by (``yaw_preview``; default ``ref``)."""
+    yref = ref if yref is None else yref
     x, y, psi = pose
     s[18] += wrap(psi - s[17])
     s[17] = psi
+    brake, speed_margin = P.yaw_brake, P.speed_margin
+    if P.app_d > 0:  # approach phase: 0 within half the distance, 1 beyond it
+        w = 1.0 - ramp(math.hypot(ref[0] - x, ref[1] - y), P.app_d)
+        brake += w * (P.app_brake - brake)
+        speed_margin += w * (P.app_margin - speed_margin)
     _observe(P, s, 0, x, s[19])
     _observe(P, s, 1, y, s[20])
     _observe(P, s, 2, s[18], s[21])
     if P.current:
         _current(P, s, s[18])
-    r = yaw_target(P, s, x, y, ref)
+    r = yaw_target(P, s, x, y, yref)
     s[16] += wrap(r - s[15])
     s[15] = r
     if P.feedforward:
@@ -225,25 +241,30 @@ def controller_step(P, s, pose, ref):
         ty = _channel(P, s, 1, ref[1], False)
     margin = min(P.fmax - P.fs, P.fs - P.fmin)
     if P.yaw_ff:
-        rate_ref = _yaw_rate_ref(P, s, ref)
+        rate_ref = _yaw_rate_ref(P, s, yref)
         authority = abs(P.channels[2][6]) * 4 * margin * P.a  # b0 * largest yaw moment
         if P.slip_rate_ff and P.sideslip:  # heading target = course + sway_time r
-            rate_ref += P.sway_time * min(max((ref[7] - s[22]) / P.h, -authority), authority)
-        acc = (ref[7] - s[22]) / P.h
+            rate_ref += P.sway_time * min(max((yref[7] - s[22]) / P.h, -authority), authority)
+        acc = (yref[7] - s[22]) / P.h
         acc = min(max(acc, -authority), authority) if P.yaw_accel_ff else 0.0
         if P.yaw_brake > 0 and P.yaw_pd and math.hypot(ref[2], ref[3]) > 0.01:
-            tr = _braked_yaw(P, s, s[16], rate_ref, acc, P.yaw_brake * authority)
+            tr = _braked_yaw(P, s, s[16], rate_ref, acc, brake * authority)
         else:
             tr = _feedforward(P, s, 2, s[16], rate_ref, acc, True)
     else:
         tr = _channel(P, s, 2, s[16], True)
-    s[22] = ref[7]
+    s[22] = yref[7]
     c, sn = math.cos(psi), math.sin(psi)
     tu = tx * c + ty * sn
     # ADRC+ surge shaping: gate on the heading error, cap above the reference speed.
     if tu > 0 and P.gate > 0:
         tu *= max(math.cos(wrap(r - s[18])), 0.0) ** P.gate
-    if tu > 0 and P.speed_margin > 0 and s[3] * c + s[8] * sn > math.hypot(ref[2], ref[3]) + P.speed_margin:
+    if P.speed_gate > 0 and P.speed_margin > 0:  # gated cap, kept by braking on the excess
+        u = s[3] * c + s[8] * sn
+        cap = (math.hypot(ref[2], ref[3]) + speed_margin) * max(math.cos(wrap(r - s[18])), 0.0) ** P.speed_gate
+        if u > cap:
+            tu = min(tu, P.channels[0][5] * (cap - u) / abs(P.channels[0][6]))
+    elif tu > 0 and P.speed_margin > 0 and s[3] * c + s[8] * sn > math.hypot(ref[2], ref[3]) + speed_margin:
         tu = 0.0
     if P.yaw_priority:
         tr = min(max(tr, -4 * margin * P.a), 4 * margin * P.a)
@@ -303,6 +324,37 @@ def reference(sc, t):
     return tr.start[0] + vx * t, tr.start[1] + vy * t, vx, vy, 0.0, 0.0, math.atan2(vy, vx), 0.0
 
 
+def ramp(v, limit):
+    return min(max(2.0 - 2.0 * v / limit, 0.0), 1.0)
+
+
+def progress_reference(P, g, sc, k, n, pose, s):
+    """The reference at the governed path time ``k h - lag``: linear between the rows of
+    the clock's grid, speed scaled by the chain rule; ``g = [lag, sigma]`` updated in place."""
+    h, (lag, sig) = P.h, g
+    pos = min(max(k - lag / h, 0.0), n - 1.0)
+    i0 = min(int(math.floor(pos)), max(n - 2, 0))
+    i1 = min(i0 + 1, n - 1)
+    f = pos - i0
+    r0, r1 = reference(sc, i0 * h), reference(sc, i1 * h)
+    row = [a + f * (b - a) for a, b in zip(r0, r1, strict=True)]
+    row[6] = r0[6] + f * wrap(r1[6] - r0[6])
+    gain = ramp(math.hypot(row[0] - pose[0], row[1] - pose[1]), P.prog_d)
+    if P.prog_e > 0:
+        heading = s[18] + wrap(pose[2] - s[17])  # this step's unwrapped heading
+        gain *= ramp(abs(wrap(s[16] - heading)), P.prog_e)
+    catch = 1.0 + lag / P.prog_t if P.prog_t > 0 else 1.0
+    goal = 0.2 + gain * (min(catch, P.prog_max) - 0.2)
+    new = sig + h / (1.0 + h) * (goal - sig)
+    dsig = (new - sig) / h
+    g[0], g[1] = max(lag + h * (1.0 - new), 0.0), new
+    vx, vy = row[2], row[3]
+    row[2], row[3] = sig * vx, sig * vy
+    row[4], row[5] = sig * sig * row[4] + dsig * vx, sig * sig * row[5] + dsig * vy
+    row[7] *= sig
+    return tuple(row)
+
+
 def disturbance(sc, key, k):
     d = sc.disturbance
     if d.kind == "none":
@@ -323,13 +375,19 @@ def simulate(sc, seed=None, n_steps=None):
     n = sc.simulation.n_steps if n_steps is None else n_steps
     states = []
     s = None
+    prog = [0.0, 1.0]  # governed path time: lag on the clock [s], rate
     for k in range(n):
         t = k * h
         ref = reference(sc, t)
         pose = (st[0], st[1], wrap(st[2]))
         if s is None:
             s = controller_reset(P, pose, ref)
-        _, tu, tr = controller_step(P, s, pose, ref)
+        if P.prog_d > 0:
+            ref = progress_reference(P, prog, sc, k, sc.simulation.n_steps, pose, s)
+        yref = ref
+        if P.preview > 0:  # the row ahead, at most the table's last
+            yref = reference(sc, min(k + P.preview, sc.simulation.n_steps - 1) * h)
+        _, tu, tr = controller_step(P, s, pose, ref, yref)
         du, dv, dr = disturbance(sc, key, k)
         states.append(st)
         tau = (tu + du, dv, tr + dr)

@@ -207,6 +207,11 @@ class CompiledController:
     def __init__(self, config, thrusters=None, period=0.02, model=None):
         if not (isinstance(period, (int, float)) and period > 0):
             raise ConfigError(f"control period must be > 0 s, got {period!r}")
+        if getattr(config, "progress_distance", 0.0) > 0.0:
+            raise ConfigError(
+                "progress_distance needs the whole reference table (bsrtrack.simulate, "
+                "simulate_batch); a controller stepped a row at a time cannot govern the "
+                "path parameter: set progress_distance = 0")
         self.config = config
         self.thrusters = thrusters or ThrusterParams()
         self.period = float(period)

@@ -144,6 +144,31 @@ class ADRCConfig:
     speed_margin : float
         No forward surge while the ESO speed estimate along the heading
         exceeds the reference speed by more than this [m/s] (0: off).
+    yaw_preview : float
+        Preview [s] (0: off): the yaw channel (LOS course, heading rate and
+        acceleration feed-forward) steers by the reference row this far ahead
+        while X and Y track the row of now, so the heading starts turning
+        before a corner it cannot turn in time.  Reads the whole reference
+        table (`bsrtrack.simulate`, `simulate_batch`); a controller stepped a
+        row at a time steers by its row; near the end of the table, by its
+        last row.  On a smooth curve it steers toward a chord of the path
+        (inward).
+    approach_distance : float
+        Approach phase [m] (0: off): farther than this from the reference
+        point, the braking curve's share is ``approach_brake`` instead of
+        ``yaw_brake`` and the speed margin ``approach_margin`` instead of
+        ``speed_margin``; within half of it the tracking values; linear in
+        between (`bsrtrack.kernels.tracking._approach`).
+    approach_brake : float
+        ``yaw_brake`` (0 to 1) of the approach phase.
+    approach_margin : float
+        ``speed_margin`` [m/s] of the approach phase.
+    speed_gate : float
+        With ``speed_margin``: exponent ``m`` of a gate on that speed cap,
+        ``(v_ref + speed_margin) max(cos(e_psi), 0)^m`` with ``e_psi`` the
+        heading error (0: off).  While the heading cannot follow its target
+        the robot slows, so the yaw rate it can reach turns it on a small
+        radius instead of a wide orbit.
     target_rate : float
         With ``yaw_feedforward``: add the rate at which the yaw target turns
         relative to the path heading (LOS correction, sideslip) to the rate
@@ -204,6 +229,26 @@ class ADRCConfig:
         point, which swings round as the robot wanders millimetres about it.
         In a current the vector stays long and the robot keeps facing
         upstream.
+    progress_distance : float
+        Path following [m] (0: off, the reference runs on the clock): the
+        reference runs on a path time whose rate the controller governs
+        (`bsrtrack.kernels.tracking.progress_row`).  It slows from half this
+        distance between the robot and the reference point and stops at it,
+        so the reference waits for a robot that fell behind.  Needs the whole
+        reference table (`bsrtrack.simulate`, `bsrtrack.simulate_batch`), not
+        a row at a time.
+    progress_heading : float
+        With ``progress_distance``: heading error [rad] (to the yaw target)
+        from half of which the path parameter slows, stopping at it, so the
+        reference waits where the yaw authority cannot turn the heading in
+        time (0: no heading condition).
+    progress_catchup : float
+        With ``progress_distance``: time constant [s] in which the path
+        parameter makes up its lag on the clock once the robot is on track
+        (0: it never catches up).
+    progress_max : float
+        With ``progress_distance``: the path parameter's largest rate against
+        the clock (>= 1) while it catches up.
     """
 
     x: ChannelGains = field(default_factory=ChannelGains)
@@ -230,6 +275,15 @@ class ADRCConfig:
     slip_rate_feedforward: bool = False
     slip_filter: float = 0.0
     hold_radius: float = 0.0
+    progress_distance: float = 0.0
+    progress_heading: float = 0.0
+    progress_catchup: float = 10.0
+    progress_max: float = 1.5
+    speed_gate: float = 0.0
+    yaw_preview: float = 0.0
+    approach_distance: float = 0.0
+    approach_brake: float = 0.6
+    approach_margin: float = 0.1
 
     compiled = True
 
@@ -252,7 +306,20 @@ class ADRCConfig:
         choice(self, "td_init", tuple(_TD_INITS))
         nonnegative(self, "los_gain", "surge_gate", "speed_margin", "target_rate",
                     "current_gain", "sway_time", "current_filter", "slip_filter",
-                    "hold_radius")
+                    "hold_radius", "progress_distance", "progress_heading", "progress_catchup",
+                    "speed_gate", "yaw_preview", "approach_distance", "approach_margin")
+        if not 0.0 <= self.approach_brake <= 1.0:
+            fail(self, "approach_brake", "must be a share of the yaw authority from 0 to 1",
+                 self.approach_brake)
+        finite(self, "yaw_preview")
+        finite(self, "progress_distance", "progress_heading", "progress_catchup",
+               "progress_max")
+        if self.yaw_preview > 0.0 and self.progress_distance > 0.0:
+            fail(self, "yaw_preview", "cannot be combined with progress_distance (the "
+                 "preview reads the clock's table); set one of them to 0", self.yaw_preview)
+        if self.progress_max < 1.0:
+            fail(self, "progress_max", "must be >= 1 (the path parameter's largest rate "
+                 "against the clock)", self.progress_max)
         positive(self, "current_max")
         nonnegative(self, "yaw_brake")
         if self.yaw_brake > 1.0:
@@ -279,7 +346,13 @@ class ADRCConfig:
                   "current_gain": self.current_gain, "current_max": self.current_max,
                   "sway_time": self.sway_time, "current_filter": self.current_filter,
                   "slip_rate_ff": float(self.slip_rate_feedforward),
-                  "slip_filter": self.slip_filter, "hold_radius": self.hold_radius}
+                  "slip_filter": self.slip_filter, "hold_radius": self.hold_radius,
+                  "progress_distance": self.progress_distance,
+                  "progress_heading": self.progress_heading,
+                  "progress_catchup": self.progress_catchup, "progress_max": self.progress_max,
+                  "speed_gate": self.speed_gate, "yaw_preview": self.yaw_preview,
+                  "approach_distance": self.approach_distance,
+                  "approach_brake": self.approach_brake, "approach_margin": self.approach_margin}
         for name in ("x", "y", "yaw"):
             for f, v in getattr(self, name).as_fields(period).items():
                 values[f"{name}_{f}"] = v

@@ -26,7 +26,7 @@ from .guidance import (
 )
 from .layout import Layout
 from .outputs import DIAGNOSTICS, O_DIAG, O_SCALE, O_TAU_R_DEM, O_TAU_U_DEM
-from .reference import AXR, AYR, PSIR, RR, VXR, VYR, XR, YR
+from .reference import AXR, AYR, N_REF, PSIR, RR, VXR, VYR, XR, YR
 from .thrust import A_ARM, F_MAX, F_MIN, F_STATIC
 
 # One channel's block (Table II); L1-L3 are the ESO gains, filled by `fill_eso_gains`.
@@ -62,6 +62,15 @@ ADRC_PARAMS = Layout("ADRC parameters", [
     "slip_filter",  # [s] > 0: sideslip = quasi-steady -sway_time rr plus the measured
                     # slip's deviation from it, low-passed with this time constant
     "hold_radius",  # [m] > 0: within this of a reference at rest, hold the path heading
+    "progress_distance",  # [m] > 0: path parameter governed by the controller (0: the clock)
+    "progress_heading",  # [rad] heading error at which the path parameter stops
+    "progress_catchup",  # [s] time constant in which the path parameter makes up its lag
+    "progress_max",  # largest rate of the path parameter against the clock (>= 1)
+    "speed_gate",  # n > 0: the speed margin's cap times max(cos(heading error), 0)^n (0: off)
+    "yaw_preview",  # [s] > 0: the yaw channel steers by the reference row this far ahead
+    "approach_distance",  # [m] > 0: farther than this from the reference, approach gains
+    "approach_brake",  # yaw_brake while approaching
+    "approach_margin",  # [m/s] speed_margin while approaching
 ])
 CH_X, CH_Y, CH_YAW = ADRC_PARAMS.at("x y yaw")
 (G_H, G_ESO_METHOD, G_ESO_INPUT, G_YAW_MODE, G_LOS_GAIN, G_TD_INIT, G_FEEDFORWARD, G_SIDESLIP,
@@ -73,6 +82,11 @@ G_YAW_BRAKE, G_YAW_ACCEL_FF = ADRC_PARAMS.at("yaw_brake yaw_accel_ff")
 G_CURRENT_GAIN, G_CURRENT_MAX, G_SWAY_TIME = ADRC_PARAMS.at("current_gain current_max sway_time")
 G_CURRENT_FILTER, G_SLIP_RATE_FF, G_SLIP_FILTER, G_HOLD_RADIUS = ADRC_PARAMS.at(
     "current_filter slip_rate_ff slip_filter hold_radius")
+G_PROGRESS_DISTANCE, G_PROGRESS_HEADING, G_PROGRESS_CATCHUP, G_PROGRESS_MAX = ADRC_PARAMS.at(
+    "progress_distance progress_heading progress_catchup progress_max")
+G_SPEED_GATE, G_YAW_PREVIEW = ADRC_PARAMS.at("speed_gate yaw_preview")
+G_APPROACH_DISTANCE, G_APPROACH_BRAKE, G_APPROACH_MARGIN = ADRC_PARAMS.at(
+    "approach_distance approach_brake approach_margin")
 N_ADRC_PARAMS = ADRC_PARAMS.size
 
 INPUT_APPLIED, INPUT_COMMANDED = 0, 1
@@ -93,6 +107,10 @@ ADRC_STATE = Layout("ADRC state", [
     "cur_dx", "cur_dy",  # its rate over the last step [m/s^2]
     "cur_e",  # the observer's filtered innovation [m/s]
     "slip_corr",  # low-passed measured sideslip minus the quasi-steady one [rad]
+    "prog_lag",  # the clock minus the path parameter [s] (>= 0)
+    "prog_rate",  # the path parameter's rate against the clock
+    ("prog_row", N_REF),  # the reference row at the path parameter (`progress_row`)
+    "approach",  # how far into the approach phase: 0 on track .. 1 far (`_approach`)
 ])
 SX, SY, SYAW = ADRC_STATE.at("x y yaw")
 S_REF_LAST, S_REF_UNWRAP, S_PSI_LAST, S_PSI_UNWRAP = ADRC_STATE.at(
@@ -102,7 +120,16 @@ S_DEV_LAST, S_DEV_RATE = ADRC_STATE.at("dev_last dev_rate")
 S_RR_LAST, S_RR_ACC = ADRC_STATE.at("rr_last rr_acc")
 S_CUR_X, S_CUR_Y, S_CUR_DX, S_CUR_DY, S_CUR_E, S_SLIP_CORR = ADRC_STATE.at(
     "cur_x cur_y cur_dx cur_dy cur_e slip_corr")
+S_PROG_LAG, S_PROG_RATE, S_PROG_ROW, S_APPROACH = ADRC_STATE.at(
+    "prog_lag prog_rate prog_row approach")
 N_ADRC_STATE = ADRC_STATE.size
+#: [s] time constant of the low-pass on the path parameter's rate (keeps its rate of
+#: change, which the acceleration feed-forward carries, bounded)
+PROGRESS_FILTER = 1.0
+#: slowest rate of the path parameter against the clock: the waiting reference creeps
+#: on, so that its velocity still gives the LOS course the path's direction and the
+#: yaw law its braking curve
+PROGRESS_MIN = 0.2
 
 # Where `adrc_diag` puts each channel's TD and ESO states among the internals.
 _D_TD = tuple(DIAGNOSTICS.block(f"td_{c}1 td_{c}2") for c in ("x", "y", "psi"))
@@ -190,6 +217,7 @@ def adrc_reset(st, cp, x, y, psi, ref, k):
         st[i] = 0.0
     st[S_PSI_LAST] = psi
     st[S_PSI_UNWRAP] = psi
+    st[S_PROG_RATE] = 1.0
     target = _yaw_target(st, cp, x, y, ref, k)
     unwrap_reset(st, S_REF_LAST, S_REF_UNWRAP, target, psi)
     st[S_DEV_LAST] = wrap_angle(target - _course_base(st, cp, x, y, ref, k))
@@ -282,12 +310,40 @@ def _yaw_control(st, cp, q, pos, rate, acc, moving):
     e1 = wrap_angle(pos - st[SYAW + Z1])
     kp, kd = cp[CH_YAW + AC_KP], cp[CH_YAW + AC_KD]
     if moving and cp[G_YAW_BRAKE] > 0.0 and cp[CH_YAW + AC_LAW] == LAW_PD and kd > 0.0:
-        a_brake = cp[G_YAW_BRAKE] * _yaw_authority(cp, q)
+        beta = cp[G_YAW_BRAKE]
+        if cp[G_APPROACH_DISTANCE] > 0.0:
+            beta += st[S_APPROACH] * (cp[G_APPROACH_BRAKE] - beta)
+        a_brake = beta * _yaw_authority(cp, q)
         w = min(kp / kd * abs(e1),
                 math.sqrt(2.0 * a_brake * abs(e1)) + max(-rate * math.copysign(1.0, e1), 0.0))
         u0 = kd * (rate + math.copysign(w, e1) - st[SYAW + Z2]) + acc
         return (u0 - st[SYAW + Z3]) / cp[CH_YAW + AC_B0]
     return _feedforward_control(st, SYAW, cp, CH_YAW, pos, rate, acc, True)
+
+
+@njit(cache=True, error_model="numpy")
+def _speed_margin(st, cp):
+    """``G_SPEED_MARGIN``, blended toward ``G_APPROACH_MARGIN`` while approaching."""
+    if cp[G_APPROACH_DISTANCE] > 0.0:
+        return cp[G_SPEED_MARGIN] + st[S_APPROACH] * (cp[G_APPROACH_MARGIN] - cp[G_SPEED_MARGIN])
+    return cp[G_SPEED_MARGIN]
+
+
+@njit(cache=True, error_model="numpy")
+def _approach(st, cp, x, y, ref, k):
+    """Approach phase (``G_APPROACH_DISTANCE = D > 0``): ``st[S_APPROACH] = 1 - ramp(d, D)``.
+
+    ``d`` [m] is the distance to the reference point: 0 up to ``D / 2``
+    (tracking: the tuned ``yaw_brake`` and ``speed_margin``), rising
+    linearly to 1 at ``D`` and beyond, where the braking curve's share is
+    ``G_APPROACH_BRAKE`` and the speed margin ``G_APPROACH_MARGIN`` (blended
+    linearly in between).  Far from the path a heading error closes at
+    ``sqrt(2 beta A |e|)``; with a share sized for tracking (0.11) a 0.6 rad
+    error closes at 0.06 rad/s and the robot runs beside the path for tens
+    of seconds.
+    """
+    d = math.sqrt((ref[k, XR] - x) ** 2 + (ref[k, YR] - y) ** 2)
+    st[S_APPROACH] = 1.0 - _ramp(d, cp[G_APPROACH_DISTANCE])
 
 
 @njit(cache=True, error_model="numpy")
@@ -298,16 +354,29 @@ def _shape_demand(st, cp, q, tau_u, tau_r, target, psi_c, c, s, v_ref):
     ``e_psi`` the heading error, so the robot does not speed away while it
     cannot yet point where it must go.  Speed margin: no forward surge while
     the ESOs' speed estimate along the heading exceeds the reference speed
-    ``v_ref`` [m/s] by more than ``G_SPEED_MARGIN``.  Yaw priority: the yaw
+    ``v_ref`` [m/s] by more than ``G_SPEED_MARGIN``; with the speed gate
+    (``G_SPEED_GATE = m > 0``) that cap is multiplied by
+    ``max(cos(e_psi), 0)^m``: while the heading is far from its target the
+    robot slows to a speed at which the yaw rate it can reach turns it on a
+    small radius (gating the force alone does not: with d11 = 0.14 N s/m a
+    few hundredths of a newton keep it at 0.2 m/s).  Yaw priority: the yaw
     moment takes the allocator's margin first (eq. 8's proportional scaling
     shrinks it together with surge) and surge gets what is left.
     """
     if tau_u > 0.0 and cp[G_SURGE_GATE] > 0.0:
         g = max(math.cos(wrap_angle(target - psi_c)), 0.0)
         tau_u *= g ** cp[G_SURGE_GATE]
-    if tau_u > 0.0 and cp[G_SPEED_MARGIN] > 0.0:
+    if cp[G_SPEED_GATE] > 0.0 and cp[G_SPEED_MARGIN] > 0.0:
+        # Gated cap, enforced by braking (the X channel's velocity gain kd / b0 on
+        # the excess): coasting alone takes m11/d11 = 29 s to shed speed.
         u_est = st[SX + Z2] * c + st[SY + Z2] * s
-        if u_est > v_ref + cp[G_SPEED_MARGIN]:
+        cap = (v_ref + _speed_margin(st, cp)) * max(math.cos(wrap_angle(target - psi_c)),
+                                                    0.0) ** cp[G_SPEED_GATE]
+        if u_est > cap:
+            tau_u = min(tau_u, cp[CH_X + AC_KD] * (cap - u_est) / abs(cp[CH_X + AC_B0]))
+    elif tau_u > 0.0 and cp[G_SPEED_MARGIN] > 0.0:
+        u_est = st[SX + Z2] * c + st[SY + Z2] * s
+        if u_est > v_ref + _speed_margin(st, cp):
             tau_u = 0.0
     if cp[G_YAW_PRIORITY] == 1.0:
         margin = 4.0 * min(q[F_MAX] - q[F_STATIC], q[F_STATIC] - q[F_MIN])  # eq. 8: |tu| + |tr|/a
@@ -378,7 +447,92 @@ def _path_yaw_accel(st, cp, q, ref, k):
 
 
 @njit(cache=True, error_model="numpy")
+def _ramp(value, limit):
+    """1 up to half of ``limit``, falling linearly to 0 at ``limit``."""
+    return min(max(2.0 - 2.0 * value / limit, 0.0), 1.0)
+
+
+@njit(cache=True, error_model="numpy")
+def progress_row(st, cp, x, y, psi_c, ref, k, row):
+    """Write into ``row`` (shape (1, N_REF)) the reference row at the governed path parameter.
+
+    Path following in the ADRC spirit: the reference does not run on the clock
+    but on a path time ``tau = t - lag`` whose rate ``sigma`` the controller
+    sets from what the robot can follow:
+
+        sigma* = s_min + g_d g_psi (min(1 + lag / T_c, sigma_max) - s_min)
+        g_d = ramp(d, D),  g_psi = ramp(|e_psi|, E)
+
+    with ``d`` [m] the distance from the robot to the reference point at
+    ``tau``, ``e_psi`` the heading error to the last yaw target, ``ramp(v, L)``
+    1 up to ``L / 2`` and falling linearly to 0 at ``L``: the reference waits
+    for a robot that fell behind (``D = G_PROGRESS_DISTANCE``) and for a
+    heading that the yaw authority cannot turn in time (``E =
+    G_PROGRESS_HEADING``, at a corner the path heading steps), and on track
+    it makes up the lag in ``T_c = G_PROGRESS_CATCHUP`` [s], at most
+    ``sigma_max = G_PROGRESS_MAX`` times the planned speed.  A waiting
+    reference creeps on at ``s_min = PROGRESS_MIN`` of the planned speed: its
+    velocity keeps the LOS course along the path (the heading turns to the
+    path's direction, not to a point it passes by) and the yaw law on its
+    braking curve.  ``sigma``
+    follows ``sigma*`` through a first-order low-pass (``PROGRESS_FILTER``).
+    The row at ``tau`` (linear between the table's rows) is the path's
+    geometry there, with the speed scaled by the chain rule: velocity
+    ``sigma v``, acceleration ``sigma^2 a + sigma' v``, heading rate
+    ``sigma r``.  On track with no lag, ``sigma = 1`` and the row is ``ref[k]``.
+    The state keeps ``lag`` [s] (never negative: the reference is never
+    ahead of the plan) and ``sigma``.
+    """
+    h = cp[G_H]
+    n = ref.shape[0]
+    lag, sig = st[S_PROG_LAG], st[S_PROG_RATE]
+    pos = min(max(k - lag / h, 0.0), n - 1.0)
+    i0 = min(int(math.floor(pos)), max(n - 2, 0))
+    i1 = min(i0 + 1, n - 1)
+    f = pos - i0
+    for j in range(N_REF):
+        row[0, j] = ref[i0, j] + f * (ref[i1, j] - ref[i0, j])
+    row[0, PSIR] = ref[i0, PSIR] + f * wrap_angle(ref[i1, PSIR] - ref[i0, PSIR])
+    d = math.sqrt((row[0, XR] - x) ** 2 + (row[0, YR] - y) ** 2)
+    g = _ramp(d, cp[G_PROGRESS_DISTANCE])
+    if cp[G_PROGRESS_HEADING] > 0.0:
+        g *= _ramp(abs(wrap_angle(st[S_REF_UNWRAP] - psi_c)), cp[G_PROGRESS_HEADING])
+    catch = 1.0 + lag / cp[G_PROGRESS_CATCHUP] if cp[G_PROGRESS_CATCHUP] > 0.0 else 1.0
+    goal = PROGRESS_MIN + g * (min(catch, cp[G_PROGRESS_MAX]) - PROGRESS_MIN)
+    new = sig + h / (PROGRESS_FILTER + h) * (goal - sig)
+    dsig = (new - sig) / h
+    st[S_PROG_RATE] = new
+    st[S_PROG_LAG] = max(lag + h * (1.0 - new), 0.0)
+    vx, vy = row[0, VXR], row[0, VYR]
+    row[0, VXR], row[0, VYR] = sig * vx, sig * vy
+    row[0, AXR] = sig * sig * row[0, AXR] + dsig * vx
+    row[0, AYR] = sig * sig * row[0, AYR] + dsig * vy
+    row[0, RR] = sig * row[0, RR]
+
+
+@njit(cache=True, error_model="numpy")
 def adrc_step(st, cp, q, x, y, psi, ref, k, out):
+    """One 50 Hz step (`adrc_track`), on the governed path parameter's row
+    (`progress_row`) when ``G_PROGRESS_DISTANCE > 0``."""
+    if cp[G_PROGRESS_DISTANCE] > 0.0:
+        _progress_step(st, cp, q, x, y, psi, ref, k, out)
+    else:
+        adrc_track(st, cp, q, x, y, psi, ref, k, out)
+
+
+@njit(cache=True, error_model="numpy", inline="never")
+def _progress_step(st, cp, q, x, y, psi, ref, k, out):
+    """`adrc_track` on `progress_row`'s row (kept apart: the view it makes costs the
+    clock's path nothing)."""
+    # The heading error the governor sees is the last target against this heading.
+    psi_c = st[S_PSI_UNWRAP] + wrap_angle(psi - st[S_PSI_LAST])
+    row = st[S_PROG_ROW:S_PROG_ROW + N_REF].reshape((1, N_REF))  # a view: no allocation
+    progress_row(st, cp, x, y, psi_c, ref, k, row)
+    adrc_track(st, cp, q, x, y, psi, row, 0, out)
+
+
+@njit(cache=True, error_model="numpy")
+def adrc_track(st, cp, q, x, y, psi, ref, k, out):
     """One 50 Hz step of the tracking framework (Fig. 3).
 
     Parameters
@@ -414,6 +568,8 @@ def adrc_step(st, cp, q, x, y, psi, ref, k, out):
       most ADRC papers' code, which leaves the law one measurement behind.
     """
     psi_c = unwrap(st, S_PSI_LAST, S_PSI_UNWRAP, psi)
+    if cp[G_APPROACH_DISTANCE] > 0.0:
+        _approach(st, cp, x, y, ref, k)
     textbook = cp[G_ESO_METHOD] == ESO_TEXTBOOK
     if not textbook:
         _observe(st, SX, cp, CH_X, x, st[S_UX])  # eq. 9-10
@@ -426,7 +582,10 @@ def adrc_step(st, cp, q, x, y, psi, ref, k, out):
             cp[G_CURRENT_FILTER], cp[G_H])
         st[S_CUR_DX], st[S_CUR_DY] = (cx - st[S_CUR_X]) / cp[G_H], (cy - st[S_CUR_Y]) / cp[G_H]
         st[S_CUR_X], st[S_CUR_Y] = cx, cy
-    target = _yaw_target(st, cp, x, y, ref, k)
+    ky = k
+    if cp[G_YAW_PREVIEW] > 0.0:
+        ky = min(k + int(round(cp[G_YAW_PREVIEW] / cp[G_H])), ref.shape[0] - 1)
+    target = _yaw_target(st, cp, x, y, ref, ky)
     ref_c = unwrap(st, S_REF_LAST, S_REF_UNWRAP, target)
     if cp[G_FEEDFORWARD] == 1.0:
         tau_x = _feedforward_control(st, SX, cp, CH_X, ref[k, XR], ref[k, VXR], ref[k, AXR], False)
@@ -435,8 +594,8 @@ def adrc_step(st, cp, q, x, y, psi, ref, k, out):
         tau_x = _control(st, SX, cp, CH_X, ref[k, XR], 0.0, 0.0, False)  # eq. 11-13
         tau_y = _control(st, SY, cp, CH_Y, ref[k, YR], 0.0, 0.0, False)
     if cp[G_YAW_FF] == 1.0:
-        acc = _path_yaw_accel(st, cp, q, ref, k)
-        rate = _target_rate(st, cp, q, target, x, y, ref, k)
+        acc = _path_yaw_accel(st, cp, q, ref, ky)
+        rate = _target_rate(st, cp, q, target, x, y, ref, ky)
         tau_r = _yaw_control(st, cp, q, ref_c, rate, acc,
                              ref[k, VXR] ** 2 + ref[k, VYR] ** 2 > BRAKE_MIN_SPEED ** 2)
     else:
