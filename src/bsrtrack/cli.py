@@ -256,6 +256,44 @@ def _interrupt(signum, frame):
     raise KeyboardInterrupt
 
 
+class _PipeSafe:
+    """stdout that stops writing, quietly, once its reader has gone (``| head -1``).
+
+    The command runs on and exits with its own status (3 for a lost run), instead of
+    a ``BrokenPipeError`` traceback and exit 1.
+    """
+
+    def __init__(self, stream):
+        self._stream = stream
+        self._gone = False
+
+    def _gone_now(self):
+        self._gone = True
+        import os
+        try:  # what is still buffered, and the interpreter's last flush, go nowhere
+            os.dup2(os.open(os.devnull, os.O_WRONLY), self._stream.fileno())
+        except (OSError, ValueError):
+            pass
+
+    def write(self, text):
+        if not self._gone:
+            try:
+                return self._stream.write(text)
+            except BrokenPipeError:
+                self._gone_now()
+        return len(text)
+
+    def flush(self):
+        if not self._gone:
+            try:
+                self._stream.flush()
+            except BrokenPipeError:
+                self._gone_now()
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+
 def main(argv=None):
     """Entry point; returns the exit status."""
     if argv is None and signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
@@ -264,6 +302,8 @@ def main(argv=None):
         signal.signal(signal.SIGINT, _interrupt)
     from . import io
     io.command_line = ["bsrtrack", *(sys.argv[1:] if argv is None else argv)]
+    if argv is None:
+        sys.stdout = _PipeSafe(sys.stdout)
     try:
         args = build_parser().parse_args(argv)
         return args.fn(args)

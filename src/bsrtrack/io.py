@@ -317,6 +317,11 @@ def _take_lock(target, shown):
 
 
 def _check_target(target, overwrite):
+    here = Path.cwd().resolve()
+    if target.resolve() == here or target.resolve() in here.parents:
+        # The folder is replaced as a whole by a rename, which the one you are in refuses.
+        raise BsrtrackError(f"--out {target} is the folder you are in (or holds it); a "
+                            "results folder is replaced as a whole: choose another --out")
     if target.exists() and not target.is_dir():
         raise BsrtrackError(f"--out {target} is a file; give a folder")
     if target.is_dir() and any(target.iterdir()):

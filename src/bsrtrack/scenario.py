@@ -13,6 +13,7 @@ keys and bad values raise `ConfigError` naming the key.
 import copy
 import dataclasses
 import math
+import os
 import typing
 from dataclasses import dataclass, field
 from importlib import resources
@@ -451,6 +452,14 @@ def load_scenario(name_or_path, overrides=None):
     """
     name = str(name_or_path)
     path = Path(name)
+    try:
+        os.stat(path)
+    except FileNotFoundError:
+        if os.path.islink(path):
+            raise ConfigError(f"scenario file {show(name)} is a symbolic link to nothing "
+                              "(or a loop of links)") from None
+    except OSError as exc:  # a loop of links, a name longer than the file system allows
+        raise ConfigError(f"scenario file {show(name)}: {exc.strerror}") from None
     if path.is_dir() and (path / "scenario.toml").is_file():  # a results folder
         path = path / "scenario.toml"
         name = str(path)
