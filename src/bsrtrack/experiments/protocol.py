@@ -247,14 +247,19 @@ def current_feasible(paths, d, n):
     the robot must point along the path's course through the water, which
     turns fast where the path's velocity nearly cancels the current;
     `check_feasible` with that current says whether it stays within the yaw
-    limits.  Returns ``{path: bool array of n}``.
+    limits (for a mission: of the shaped path it is flown on).  Returns
+    ``{path: bool array of n}``.
     """
+    from ..shaping import shape
     sc = load_scenario("adrc-plus-straight")
     cur = CURRENT_SPEED * np.c_[np.cos(d["current_dir"][:n]), np.sin(d["current_dir"][:n])]
+    # A mission is judged as it is flown: shaped (in still water, as every run shapes it).
+    flown = {name: shape(traj, duration_of(name), sc.plant, sc.thrusters)[0]
+             if name in MISSIONS else traj for name, traj in paths.items()}
     return {name: np.array([check_feasible(traj, duration_of(name), sc.plant, sc.thrusters,
                                            current=(float(cx), float(cy)))[0]
                             for cx, cy in cur])
-            for name, traj in paths.items()}
+            for name, traj in flown.items()}
 
 
 def current_split(results, feasible):
@@ -771,62 +776,60 @@ def _versus(s, a, b):
 
 
 def _ecdf(out, results, paths):
-    """ECDF of final-window e_d per controller, one panel per condition, per path set."""
+    """ECDFs per controller, one panel per condition, per path set: of the
+    final-window e_d (``ecdf-<set>.png``) and of the settle time
+    (``ecdf-settle-<set>.png``; a draw that never settled is off the right
+    edge, so its curve ends below 1)."""
     from ..plots import _plt
     plt = _plt()
     for set_name, names in SETS:
         names = [p for p in names if p in paths]
         if not names:
             continue
-        _ecdf_settle(plt, out, results, names, set_name)
-        fig, axs = plt.subplots(1, len(CONDITIONS) - 1, figsize=(16, 3.8), sharey=True)
-        fig.subplots_adjust(left=0.05, right=0.99, top=0.86, bottom=0.14, wspace=0.08)
-        ctrls = sorted({k[0] for k in results})
-        for ax, cond in zip(axs, CONDITIONS[:-1], strict=True):
-            for c in ctrls:
-                eds = [np.asarray(results[(c, p, cond)][0], dtype=float) for p in names
-                       if (c, p, cond) in results]
-                if not eds:
-                    continue
-                ed = np.sort(np.concatenate(eds))
-                ed = np.where(np.isfinite(ed), ed, 1e3)
-                ax.step(np.maximum(ed, 1e-5), np.arange(1, len(ed) + 1) / len(ed), where="post",
-                        label=f"{c} ({len(ed)})", lw=1.0)
+
+        def final(cell):
+            ed = np.asarray(cell[0], dtype=float)
+            return np.maximum(np.where(np.isfinite(ed), ed, 1e3), 1e-5)
+
+        def settle(cell):
+            st = np.asarray(cell[2]["settle_time"], dtype=float)
+            return np.where(np.isfinite(st), st, 1e9)
+
+        def log_axis(ax):
             ax.axvline(LOST, color="k", lw=0.6, ls="--")
             ax.set_xscale("log")
             ax.set_xlim(1e-4, 10)
-            ax.set_title(cond)
-            ax.set_xlabel("final-window e_d [m]")
-            ax.grid(True, lw=0.3)
-        axs[0].set_ylabel("fraction of draws")
-        axs[0].legend(fontsize=7, loc="upper left")
-        fig.suptitle(f"{set_name} paths: ECDF over draws (all paths of the set pooled)")
-        atomic_savefig(fig, out / f"ecdf-{set_name}.png", dpi=80)
-        plt.close(fig)
+
+        _ecdf_figure(plt, out / f"ecdf-{set_name}.png", results, names, final,
+                     "final-window e_d [m]", log_axis, "upper left",
+                     f"{set_name} paths: ECDF over draws (all paths of the set pooled)")
+        _ecdf_figure(plt, out / f"ecdf-settle-{set_name}.png", results, names, settle,
+                     "settle time [s] (5 cm for 10 s)",
+                     lambda ax: ax.set_xlim(0, MISSION_DURATION), "lower right",
+                     f"{set_name}: ECDF of the settle time over draws (paths pooled)")
 
 
-def _ecdf_settle(plt, out, results, names, set_name):
-    """ECDF of the settle time per controller, one panel per condition (never
-    settled: off the right edge, so a curve ends below 1)."""
+def _ecdf_figure(plt, dest, results, names, values, xlabel, axis, legend, title):
+    """One ECDF figure: per condition a panel, per controller the ECDF of
+    ``values(cell)`` pooled over the paths ``names``."""
     fig, axs = plt.subplots(1, len(CONDITIONS) - 1, figsize=(16, 3.8), sharey=True)
     fig.subplots_adjust(left=0.05, right=0.99, top=0.86, bottom=0.14, wspace=0.08)
     for ax, cond in zip(axs, CONDITIONS[:-1], strict=True):
         for c in sorted({k[0] for k in results}):
-            st = [np.asarray(results[(c, p, cond)][2]["settle_time"], dtype=float)
-                  for p in names if (c, p, cond) in results]
-            if not st:
+            vals = [values(results[(c, p, cond)]) for p in names if (c, p, cond) in results]
+            if not vals:
                 continue
-            st = np.sort(np.concatenate(st))
-            ax.step(np.where(np.isfinite(st), st, 1e9), np.arange(1, len(st) + 1) / len(st),
-                    where="post", label=f"{c} ({len(st)})", lw=1.0)
-        ax.set_xlim(0, MISSION_DURATION)
+            v = np.sort(np.concatenate(vals))
+            ax.step(v, np.arange(1, len(v) + 1) / len(v), where="post",
+                    label=f"{c} ({len(v)})", lw=1.0)
+        axis(ax)
         ax.set_title(cond)
-        ax.set_xlabel("settle time [s] (5 cm for 10 s)")
+        ax.set_xlabel(xlabel)
         ax.grid(True, lw=0.3)
-    axs[0].set_ylabel("fraction of draws settled")
-    axs[0].legend(fontsize=7, loc="lower right")
-    fig.suptitle(f"{set_name}: ECDF of the settle time over draws (paths pooled)")
-    atomic_savefig(fig, out / f"ecdf-settle-{set_name}.png", dpi=80)
+    axs[0].set_ylabel("fraction of draws")
+    axs[0].legend(fontsize=7, loc=legend)
+    fig.suptitle(title)
+    atomic_savefig(fig, dest, dpi=80)
     plt.close(fig)
 
 

@@ -121,9 +121,14 @@ def bin_edge(b):
     return 2.0 ** (E_LO + octave) * (1.0 + (b - octave * SUB) / SUB)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def _whole_run(acc, ed, t, h):
-    """The settle-time state machine, the settled histogram and time off the path."""
+    """The settle-time state machine, the settled histogram and time off the path.
+
+    Called, not inlined: inlined into the closed loop it cost 12% of the
+    loop's speed (the loop's code grew), called 3% (bench: paper-circle,
+    metrics only, CPU time, interleaved with the previous revision).
+    """
     if ed > acc[A_LOST]:
         acc[A_N_OFF] += 1.0
     if acc[A_SETTLED_T] >= 0.0:
