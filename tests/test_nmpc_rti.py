@@ -313,10 +313,9 @@ def test_config_messages_and_no_casadi():
         NMPCConfig(iterations=0)
     assert NMPCConfig().compiled and not NMPCConfig(solver="ipopt").compiled
     with pytest.raises(ConfigError, match=r"^controller\.solver must be one of"):
-        bt.load_scenario("adrc-plus-straight", ['controller.type="nmpc"',
-                                                'controller.solver="osqp"'])
+        bt.load_scenario("tuned-nmpc", ['controller.solver="osqp"'])
     code = ("import sys, bsrtrack as bt\n"
-            "sc = bt.load_scenario('adrc-plus-straight', ['controller.type=\"nmpc\"', "
+            "sc = bt.load_scenario('tuned-nmpc', ["
             "'simulation.duration=2', 'simulation.steady_window=1'])\n"
             "r = bt.simulate(sc, record_every=0)\n"
             "assert sc.controller.compiled and r.metrics['nmpc_failed_solves'] == 0\n"
@@ -328,7 +327,9 @@ def test_serve_supervisor_runs_the_compiled_nmpc():
     """`bsrtrack serve` takes the scenario's compiled controller: the NMPC answers each
     pose and reports its wrench like the others."""
     from bsrtrack.deploy.failsafe import Supervisor
-    sc = bt.load_scenario("adrc-plus-straight", ['controller.type="nmpc"'])
+    # The NMPC preset on the straight line of Section IV-A from its start pose.
+    sc = bt.load_scenario("tuned-nmpc", ['trajectory={kind="straight"}',
+                                         "initial.pose=[-1.0, -2.0, 0.785398]"])
     sup = Supervisor(sc)
     replies = [sup.pose(k * 0.02, k * 20_000, tuple(sc.initial.pose)) for k in range(25)]
     assert all(r.tracking and np.isfinite(r.forces).all() for r in replies)

@@ -75,10 +75,10 @@ def test_simulate_whole_run_metrics_match_the_trace():
 
 
 def test_one_definition_of_lost():
-    from bsrtrack.cli import EXIT_STATUS
     from bsrtrack.experiments import protocol as P
     from bsrtrack.kernels.loop import OUTCOME_COMPLETED, OUTCOME_NONFINITE
     from bsrtrack.simulation import is_lost, run_status
+    from bsrtrack.status import exit_code
     sim = SimulationConfig()
     met = np.full(M.N_MET, np.nan)
     # The status: the largest e_d over the final window against lost_distance.
@@ -89,15 +89,16 @@ def test_one_definition_of_lost():
         assert status == want and is_lost(status) == (want == "lost")
     assert is_lost(run_status(OUTCOME_NONFINITE, met, sim)[0])
     # The exit code: 0 only when tracking.
-    assert EXIT_STATUS["tracking"] == 0 and all(EXIT_STATUS[s] != 0 for s in
-                                                ("lost", "diverged", "failed"))
+    assert exit_code("tracking") == 0 and all(exit_code(s) != 0 for s in
+                                              ("lost", "diverged", "failed"))
     # The protocol counts as lost exactly the runs whose status is not tracking.
     status = np.array(["tracking", "lost", "diverged", "tracking"])
     ed = np.array([0.16, 0.01, np.nan, 0.2])  # final-window means: not what decides
     d = P.distribution(ed, P.completed(status), is_lost(status))
     assert d["lost"] == 0.5 and d["diverged"] == 0.25
     assert P.LOST == sim.lost_distance
-    # The README says the same.
-    readme = (ROOT / "README.md").read_text()
-    assert re.search(r"`lost`[^\n]*largest e_d over the final", readme)
-    assert "counts a run as lost exactly when its status is not `tracking`" in readme
+    # The command-line guide says the same (the README links to it).
+    guide = (ROOT / "docs" / "getting-started.md").read_text()
+    assert re.search(r"`lost`[^\n]*largest e_d over the final", guide)
+    assert "counts a run as lost exactly when its status is not `tracking`" in " ".join(
+        guide.split())

@@ -65,11 +65,11 @@ def run_status(outcome, met, sim, error=None):
 
 
 #: Peak memory of building the reference table (`reference_for`), per control
-#: period [bytes]: the table is 64, its temporaries more; measured with
-#: tracemalloc over 10^6 periods, 137 (straight) to 281 (waypoints).  Counting
-#: the table alone let a 4e6 s run with record_every=1000 pass the check and
-#: be killed for memory at 23 GB.
-REFERENCE_BYTES_PER_STEP = 320
+#: period [bytes]: the table is 64, its temporaries (and the feasibility check of
+#: the shaping step) more; measured with tracemalloc over 2e5 periods, 145
+#: (straight) to 334 (waypoints; missions 217-263).  Counting the table alone let
+#: a 4e6 s run with record_every=1000 pass the check and be killed for memory at 23 GB.
+REFERENCE_BYTES_PER_STEP = 400
 
 
 def check_memory(scenario, record_every, runs=1, columns=None):

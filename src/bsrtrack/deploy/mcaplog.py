@@ -87,8 +87,12 @@ def _schema(title, props, required=None):
             "required": list(required or [p for p in props if p != NONFINITE_KEY])}
 
 
+_INT_PAIR = {"type": "array", "items": {"type": "integer"}}
 _OPTIONS = {"type": "object", "properties": {
     "link": _STR, "start_on_command": {"type": "boolean"}, "start_at": _NUM,
+    "t_start": _NUM, "wall_start_unix": _NUM, "robot_id": _INT_PAIR,
+    # Foxglove's parser takes no array of arrays: "SYSTEM:COMPONENT" strings.
+    "ground_ids": {"type": "array", "items": _STR}, "signed": {"type": "boolean"},
     "time_scale": _NUM, "period": _NUM, "reply_wait": _NUM}}
 _INTERNALS = {"type": "object", "properties": dict.fromkeys(
     ("tau_u_dem", "tau_r_dem", "tau_u", "tau_r", "scale", "psi_d", *DIAG_NAMES), _NUM)}
@@ -103,7 +107,7 @@ SCHEMAS = {
     "bsrtrack.Input": _schema("bsrtrack.Input", {
         "seq": {"type": "integer"}, "kind": _enum("pose", "tick", "heartbeat", "start", "sent"),
         "t": _NUM, "stamp_us": {"type": "integer"}, "pose": _VEC,
-        "t_recv": _NUM, "t_sent": _NUM}, ["seq", "kind", "t"]),
+        "t_recv": _NUM, "t_sent": _NUM, "cpu": _NUM}, ["seq", "kind", "t"]),
     "bsrtrack.Period": _schema("bsrtrack.Period", {
         "seq": {"type": "integer"}, "stamp_us": {"type": "integer"}, "t_recv": _NUM,
         "t_sent": _NUM, "compute": _NUM, "age": _NUM, "late": {"type": "boolean"},

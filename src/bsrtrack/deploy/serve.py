@@ -179,7 +179,8 @@ def serve(scenario, link, *, log=None, config=None, start_on_command=False, star
             "options": {"link": str(link), "start_on_command": bool(start_on_command),
                         "start_at": start_at, "t_start": t_start,
                         "wall_start_unix": writer.wall_start_ns * 1e-9,
-                        "robot_id": list(robot_id), "ground_ids": [list(g) for g in ground_ids],
+                        "robot_id": list(robot_id),
+                        "ground_ids": [f"{g[0]}:{g[1]}" for g in ground_ids],
                         "signed": key is not None,
                         "time_scale": clock.scale, "period": sup.h}})
     conn = None

@@ -108,6 +108,10 @@ def plan_scenario(scenario, csv_path, plan):
     d["trajectory"] = {"kind": "csv", "path": str(csv_path)}
     d["simulation"]["duration"] = plan.duration
     d["simulation"]["steady_window"] = min(d["simulation"]["steady_window"], plan.duration)
+    # The plan asks for more yaw than the thrusters give on purpose (saturated turns excite
+    # the damping and the Munk coupling): reference shaping would slow it into feasibility
+    # and take that excitation away.
+    d["simulation"]["shaping"] = False
     heading = math.atan2(rows[1, 2] - rows[0, 2], rows[1, 1] - rows[0, 1])
     d["initial"] = {"pose": [float(rows[0, 1]), float(rows[0, 2]), heading],
                     "velocity": [0.0, 0.0, 0.0]}

@@ -232,7 +232,7 @@ def tune_spec(result, identified):
     """A ``bsrtrack tune`` spec over ``scenario.toml`` with the plant drawn uniformly
     over each parameter's 95% interval."""
     from .._toml import dumps
-    from ..experiments.tuning import SPACES, search_space
+    from ..experiments.equal_budget import SPACES, search_space
     ctype = identified.to_dict()["controller"]["type"]
     tune = {"scenarios": ["scenario.toml"], "sampler": "tpe", "trials": 48, "polish": 24,
             "batch": 4, "seed": 0, "seeds": 24, "heldout_seeds": 24}
