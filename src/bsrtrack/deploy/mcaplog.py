@@ -376,16 +376,16 @@ def read_log(path):
     if not path.is_file():
         raise BsrtrackError(f"log {path} does not exist")
 
-    def decode(message):
-        return restore_nonfinite(decode_floats(json.loads(message.data)))
-
-    out = {}
-    try:
+    def read(make, out):
+        """Every message by topic, read with ``make(file)`` into ``out`` (kept on error)."""
         with open(path, "rb") as fh:
-            reader = mcap.reader.make_reader(fh)
-            for _schema, channel, message in reader.iter_messages(log_time_order=False):
-                out.setdefault(channel.topic, []).append(decode(message))
+            for _schema, channel, message in make(fh).iter_messages(log_time_order=False):
+                out.setdefault(channel.topic, []).append(
+                    restore_nonfinite(decode_floats(json.loads(message.data))))
         return out
+
+    try:
+        return read(mcap.reader.make_reader, {})
     except Exception as exc:  # the mcap library raises its own types for damaged files
         if isinstance(exc, BsrtrackError):
             raise
@@ -394,10 +394,7 @@ def read_log(path):
     # last whole one.
     out = {}
     try:
-        with open(path, "rb") as fh:
-            reader = mcap.reader.NonSeekingReader(fh)
-            for _schema, channel, message in reader.iter_messages(log_time_order=False):
-                out.setdefault(channel.topic, []).append(decode(message))
+        read(mcap.reader.NonSeekingReader, out)
     except Exception:  # noqa: BLE001 - the truncated tail
         pass
     if not out:
