@@ -352,12 +352,13 @@ class ADRCConfig:
                   "progress_catchup": self.progress_catchup, "progress_max": self.progress_max,
                   "speed_gate": self.speed_gate, "yaw_preview": self.yaw_preview,
                   "approach_distance": self.approach_distance,
-                  "approach_brake": self.approach_brake, "approach_margin": self.approach_margin}
+                  "approach_brake": self.approach_brake, "approach_margin": self.approach_margin,
+                  "plus": 0.0}  # set by adrc_configure
         for name in ("x", "y", "yaw"):
             for f, v in getattr(self, name).as_fields(period).items():
                 values[f"{name}_{f}"] = v
         cp = K.ADRC_PARAMS.pack(values, np.zeros(KC.N_CTRL_PARAMS))
-        K.fill_eso_gains(cp)
+        K.adrc_configure(cp)
         return cp
 
     def make(self, thrusters=None, period=0.02, model=None, trajectory=None):

@@ -21,7 +21,7 @@ Following a parameter from the TOML key to the kernel line is one lookup by
 its name.  ``controller.yaw.wo`` is the field ``wo`` of the yaw
 ``ChannelGains`` (``bsrtrack.controller``), packed as ``"yaw_wo"`` into
 ``tracking.ADRC_PARAMS``, whose offset is ``CH_YAW + AC_WO``: search
-``AC_WO`` in ``tracking.py`` (``fill_eso_gains``, the ESO gains of each
+``AC_WO`` in ``tracking.py`` (``adrc_configure``: the ESO gains of each
 channel).  Likewise ``plant.d22`` is ``model.D22``, ``thrusters.a`` is
 ``thrust.A_ARM``, ``simulation.diverge_distance`` is ``loop.SP_DIV_DIST``.
 

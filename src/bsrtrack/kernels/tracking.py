@@ -71,6 +71,7 @@ ADRC_PARAMS = Layout("ADRC parameters", [
     "approach_distance",  # [m] > 0: farther than this from the reference, approach gains
     "approach_brake",  # yaw_brake while approaching
     "approach_margin",  # [m/s] speed_margin while approaching
+    "plus",  # 1: some ADRC+ mechanism is on (`adrc_track`); 0: the paper's framework (`adrc_paper`)
 ])
 CH_X, CH_Y, CH_YAW = ADRC_PARAMS.at("x y yaw")
 (G_H, G_ESO_METHOD, G_ESO_INPUT, G_YAW_MODE, G_LOS_GAIN, G_TD_INIT, G_FEEDFORWARD, G_SIDESLIP,
@@ -85,6 +86,16 @@ G_CURRENT_FILTER, G_SLIP_RATE_FF, G_SLIP_FILTER, G_HOLD_RADIUS = ADRC_PARAMS.at(
 G_PROGRESS_DISTANCE, G_PROGRESS_HEADING, G_PROGRESS_CATCHUP, G_PROGRESS_MAX = ADRC_PARAMS.at(
     "progress_distance progress_heading progress_catchup progress_max")
 G_SPEED_GATE, G_YAW_PREVIEW = ADRC_PARAMS.at("speed_gate yaw_preview")
+G_PLUS = ADRC_PARAMS["plus"]
+# What `adrc_configure` reads: every field from ``yaw_ff`` on is an ADRC+
+# mechanism's switch (0: off), except these settings of a mechanism, which
+# act only while their switch is on.  A field added later counts as a
+# switch: at worst it sends the paper's configurations through `adrc_track`.
+_PLUS_SETTINGS = ("current_max", "sway_time", "current_filter", "progress_heading",
+                  "progress_catchup", "progress_max", "approach_brake", "approach_margin")
+_PLUS_SWITCHES = tuple(
+    ADRC_PARAMS[n] for n in ADRC_PARAMS.names[ADRC_PARAMS.names.index("yaw_ff"):]
+    if n not in _PLUS_SETTINGS and n != "plus")
 G_APPROACH_DISTANCE, G_APPROACH_BRAKE, G_APPROACH_MARGIN = ADRC_PARAMS.at(
     "approach_distance approach_brake approach_margin")
 N_ADRC_PARAMS = ADRC_PARAMS.size
@@ -146,6 +157,18 @@ def fill_eso_gains(cp):
 
 
 @njit(cache=True, error_model="numpy")
+def adrc_configure(cp):
+    """Finish a packed parameter vector: the ESO gains (`fill_eso_gains`) and
+    ``G_PLUS``, whether any ADRC+ switch is on (else `adrc_step` runs `adrc_paper`)."""
+    fill_eso_gains(cp)
+    plus = 0.0
+    for i in _PLUS_SWITCHES:
+        if cp[i] != 0.0:
+            plus = 1.0
+    cp[G_PLUS] = plus
+
+
+@njit(cache=True, error_model="numpy")
 def _current_on(cp):
     """Whether the current observer steers the target (it needs the LOS course)."""
     return cp[G_CURRENT_GAIN] > 0.0 and cp[G_YAW_MODE] == YAW_LOS
@@ -182,25 +205,32 @@ def _yaw_target(st, cp, x, y, ref, k):
             return ref[k, PSIR]
     target = _course(st, cp, x, y, ref, k)
     if cp[G_SIDESLIP] == 1.0:
-        # Steer the course: heading = desired course - sideslip, with the
-        # sideslip from the ESO velocity estimates (course minus heading),
-        # taken through the water when the current is estimated.
-        vx, vy = st[SX + Z2], st[SY + Z2]
-        if _current_on(cp):
-            vx, vy = vx - st[S_CUR_X], vy - st[S_CUR_Y]
-        if vx * vx + vy * vy > 1e-6:
-            # Only a physical sideslip: moving backwards is not a slip of pi.
-            slip = min(max(wrap_angle(math.atan2(vy, vx) - st[S_PSI_UNWRAP]), -MAX_SLIP),
-                       MAX_SLIP)
-            if cp[G_SLIP_FILTER] > 0.0:
-                # Complementary filter: the quasi-steady slip of the path's turn (eq. 4,
-                # sway row, v' = 0) carries the fast part, free of the velocity
-                # estimate's noise; the measured slip corrects it slowly (mismatch).
-                model = -cp[G_SWAY_TIME] * ref[k, RR]
-                st[S_SLIP_CORR] += cp[G_H] / (cp[G_SLIP_FILTER] + cp[G_H]) * (
-                    slip - model - st[S_SLIP_CORR])
-                slip = min(max(model + st[S_SLIP_CORR], -MAX_SLIP), MAX_SLIP)
-            target = wrap_angle(target - slip)
+        target = _steer_course(st, cp, ref, k, target)
+    return target
+
+
+@njit(cache=True, error_model="numpy")
+def _steer_course(st, cp, ref, k, target):
+    """``G_SIDESLIP``: the heading that makes the course ``target`` [rad]."""
+    # Steer the course: heading = desired course - sideslip, with the
+    # sideslip from the ESO velocity estimates (course minus heading),
+    # taken through the water when the current is estimated.
+    vx, vy = st[SX + Z2], st[SY + Z2]
+    if _current_on(cp):
+        vx, vy = vx - st[S_CUR_X], vy - st[S_CUR_Y]
+    if vx * vx + vy * vy > 1e-6:
+        # Only a physical sideslip: moving backwards is not a slip of pi.
+        slip = min(max(wrap_angle(math.atan2(vy, vx) - st[S_PSI_UNWRAP]), -MAX_SLIP),
+                   MAX_SLIP)
+        if cp[G_SLIP_FILTER] > 0.0:
+            # Complementary filter: the quasi-steady slip of the path's turn (eq. 4,
+            # sway row, v' = 0) carries the fast part, free of the velocity
+            # estimate's noise; the measured slip corrects it slowly (mismatch).
+            model = -cp[G_SWAY_TIME] * ref[k, RR]
+            st[S_SLIP_CORR] += cp[G_H] / (cp[G_SLIP_FILTER] + cp[G_H]) * (
+                slip - model - st[S_SLIP_CORR])
+            slip = min(max(model + st[S_SLIP_CORR], -MAX_SLIP), MAX_SLIP)
+        target = wrap_angle(target - slip)
     return target
 
 
@@ -512,9 +542,12 @@ def progress_row(st, cp, x, y, psi_c, ref, k, row):
 
 @njit(cache=True, error_model="numpy")
 def adrc_step(st, cp, q, x, y, psi, ref, k, out):
-    """One 50 Hz step (`adrc_track`), on the governed path parameter's row
+    """One 50 Hz step: `adrc_paper` when no ADRC+ switch is on (``G_PLUS``, set by
+    `adrc_configure`), else `adrc_track`, on the governed path parameter's row
     (`progress_row`) when ``G_PROGRESS_DISTANCE > 0``."""
-    if cp[G_PROGRESS_DISTANCE] > 0.0:
+    if cp[G_PLUS] == 0.0:
+        adrc_paper(st, cp, q, x, y, psi, ref, k, out)
+    elif cp[G_PROGRESS_DISTANCE] > 0.0:
         _progress_step(st, cp, q, x, y, psi, ref, k, out)
     else:
         adrc_track(st, cp, q, x, y, psi, ref, k, out)
@@ -529,6 +562,62 @@ def _progress_step(st, cp, q, x, y, psi, ref, k, out):
     row = st[S_PROG_ROW:S_PROG_ROW + N_REF].reshape((1, N_REF))  # a view: no allocation
     progress_row(st, cp, x, y, psi_c, ref, k, row)
     adrc_track(st, cp, q, x, y, psi, row, 0, out)
+
+
+@njit(cache=True, error_model="numpy")
+def adrc_paper(st, cp, q, x, y, psi, ref, k, out):
+    """One step of the paper's framework alone (Fig. 3, eq. 9-18): `adrc_track`
+    for a configuration with every ADRC+ switch off (``G_PLUS == 0``).
+
+    The same kernels in the same order, so the same forces bit for bit
+    (``tests/test_kernel_families.py``), without the ADRC+ branches, which
+    cost the paper's loop about a tenth of its speed.
+    """
+    psi_c = unwrap(st, S_PSI_LAST, S_PSI_UNWRAP, psi)
+    textbook = cp[G_ESO_METHOD] == ESO_TEXTBOOK
+    if not textbook:
+        _observe_all(st, cp, x, y, psi_c)
+    target = yaw_reference(cp[G_YAW_MODE], cp[G_LOS_GAIN], x, y, ref, k)
+    if cp[G_SIDESLIP] == 1.0:
+        target = _steer_course(st, cp, ref, k, target)
+    ref_c = unwrap(st, S_REF_LAST, S_REF_UNWRAP, target)
+    tau_x, tau_y = _xy_control(st, cp, ref, k)
+    tau_r = _control(st, SYAW, cp, CH_YAW, ref_c, 0.0, 0.0, True)  # eq. 17-18
+    tu_app, tr_app = allocate_outputs(tau_x, tau_y, tau_r, psi, target, q, out)
+    _eso_input(st, cp, psi, tau_x, tau_y, tau_r, tu_app, tr_app)
+    if textbook:
+        _observe_all(st, cp, x, y, psi_c)
+
+
+@njit(cache=True, error_model="numpy")
+def _observe_all(st, cp, x, y, psi_c):
+    """The three ESOs on the measured pose and last input (eq. 9-10, 14-15, 17-18)."""
+    _observe(st, SX, cp, CH_X, x, st[S_UX])
+    _observe(st, SY, cp, CH_Y, y, st[S_UY])
+    _observe(st, SYAW, cp, CH_YAW, psi_c, st[S_UR])
+
+
+@njit(cache=True, error_model="numpy")
+def _xy_control(st, cp, ref, k):
+    """The X and Y channels' controls ``(tau_x, tau_y)`` [N] (eq. 11-13), or feed-forward
+    tracking of the reference (``G_FEEDFORWARD``)."""
+    if cp[G_FEEDFORWARD] == 1.0:
+        return (_feedforward_control(st, SX, cp, CH_X, ref[k, XR], ref[k, VXR], ref[k, AXR],
+                                     False),
+                _feedforward_control(st, SY, cp, CH_Y, ref[k, YR], ref[k, VYR], ref[k, AYR],
+                                     False))
+    return (_control(st, SX, cp, CH_X, ref[k, XR], 0.0, 0.0, False),
+            _control(st, SY, cp, CH_Y, ref[k, YR], 0.0, 0.0, False))
+
+
+@njit(cache=True, error_model="numpy")
+def _eso_input(st, cp, psi, tau_x, tau_y, tau_r, tu_app, tr_app):
+    """The input the ESOs see next step: the commanded controls, or (``INPUT_APPLIED``)
+    what the allocator delivers, projected on X and Y (eq. 10, 15)."""
+    if cp[G_ESO_INPUT] == INPUT_COMMANDED:
+        st[S_UX], st[S_UY], st[S_UR] = tau_x, tau_y, tau_r
+    else:
+        st[S_UX], st[S_UY], st[S_UR] = math.cos(psi) * tu_app, math.sin(psi) * tu_app, tr_app
 
 
 @njit(cache=True, error_model="numpy")
@@ -572,9 +661,7 @@ def adrc_track(st, cp, q, x, y, psi, ref, k, out):
         _approach(st, cp, x, y, ref, k)
     textbook = cp[G_ESO_METHOD] == ESO_TEXTBOOK
     if not textbook:
-        _observe(st, SX, cp, CH_X, x, st[S_UX])  # eq. 9-10
-        _observe(st, SY, cp, CH_Y, y, st[S_UY])  # eq. 14-15
-        _observe(st, SYAW, cp, CH_YAW, psi_c, st[S_UR])  # eq. 17-18
+        _observe_all(st, cp, x, y, psi_c)
     if _current_on(cp):
         cx, cy, st[S_CUR_E] = current_observe(
             st[S_CUR_X], st[S_CUR_Y], st[S_CUR_E], st[SX + Z2], st[SY + Z2], psi_c,
@@ -587,12 +674,7 @@ def adrc_track(st, cp, q, x, y, psi, ref, k, out):
         ky = min(k + int(round(cp[G_YAW_PREVIEW] / cp[G_H])), ref.shape[0] - 1)
     target = _yaw_target(st, cp, x, y, ref, ky)
     ref_c = unwrap(st, S_REF_LAST, S_REF_UNWRAP, target)
-    if cp[G_FEEDFORWARD] == 1.0:
-        tau_x = _feedforward_control(st, SX, cp, CH_X, ref[k, XR], ref[k, VXR], ref[k, AXR], False)
-        tau_y = _feedforward_control(st, SY, cp, CH_Y, ref[k, YR], ref[k, VYR], ref[k, AYR], False)
-    else:
-        tau_x = _control(st, SX, cp, CH_X, ref[k, XR], 0.0, 0.0, False)  # eq. 11-13
-        tau_y = _control(st, SY, cp, CH_Y, ref[k, YR], 0.0, 0.0, False)
+    tau_x, tau_y = _xy_control(st, cp, ref, k)
     if cp[G_YAW_FF] == 1.0:
         acc = _path_yaw_accel(st, cp, q, ref, ky)
         rate = _target_rate(st, cp, q, target, x, y, ref, ky)
@@ -614,15 +696,9 @@ def adrc_track(st, cp, q, x, y, psi, ref, k, out):
         if need > 0.0:
             out[O_SCALE] = min(out[O_SCALE], (abs(tu_s) + abs(tr_s) / q[A_ARM]) / need)
         out[O_TAU_U_DEM], out[O_TAU_R_DEM] = tau_u, tau_r
-    if cp[G_ESO_INPUT] == INPUT_COMMANDED:
-        st[S_UX], st[S_UY], st[S_UR] = tau_x, tau_y, tau_r
-    else:
-        # What the allocator actually delivers, projected on X and Y (eq. 10, 15).
-        st[S_UX], st[S_UY], st[S_UR] = math.cos(psi) * tu_app, math.sin(psi) * tu_app, tr_app
+    _eso_input(st, cp, psi, tau_x, tau_y, tau_r, tu_app, tr_app)
     if textbook:
-        _observe(st, SX, cp, CH_X, x, st[S_UX])
-        _observe(st, SY, cp, CH_Y, y, st[S_UY])
-        _observe(st, SYAW, cp, CH_YAW, psi_c, st[S_UR])
+        _observe_all(st, cp, x, y, psi_c)
 
 
 @njit(cache=True, error_model="numpy")
