@@ -1,6 +1,8 @@
-"""The evaluation protocol: draws, cells, distributions, a short run, and ADRC+'s targets
-on a small draw set (the full 1,000-draw version: bench or `bsrtrack protocol`)."""
+"""The evaluation protocol (the ``protocol`` spec of one comparison): draws, cells,
+distributions, a short run in two parts merged, and ADRC+'s targets on a small draw set
+(the full 1,000-draw version: ``bsrtrack compare``)."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -11,8 +13,54 @@ import bsrtrack
 from bsrtrack import simulate_batch
 from bsrtrack.errors import ConfigError
 from bsrtrack.experiments import protocol as P
+from bsrtrack.experiments.comparison import definitions as D
+from bsrtrack.experiments.comparison import runner as R
+from bsrtrack.experiments.comparison.spec import load_spec
 from bsrtrack.io import read_json
-from bsrtrack.trajectories import Circle
+
+PROTOCOL = load_spec("protocol")
+
+#: The protocol's conditions on three paths (one per set), short runs.
+SHORT = """
+[comparison]
+title = "Short protocol"
+base = "adrc-plus-straight"
+draws = 8
+duration = 40.0
+window = 10.0
+lost = 0.15
+[controllers.adrc]
+preset = "tuned-adrc"
+[controllers.adrc-plus]
+preset = "tuned-adrc-plus"
+[controllers.pid]
+preset = "tuned-pid"
+[controllers.smc]
+preset = "tuned-smc"
+[paths.straight]
+initial = [-1.0, -2.0, 0.7853981633974483]
+[paths."figure-eight-1.0"]
+[paths.rounded-square]
+duration = 40.0
+[conditions.nominal]
+draw = ["pose"]
+[conditions.mismatch]
+draw = ["plant", "pose"]
+[conditions.current]
+draw = ["current", "pose"]
+[conditions.camera]
+draw = ["pose"]
+set = ["camera.noise=[0.003, 0.003, 0.005]", "camera.latency=2"]
+[conditions.mismatch-paper-pose]
+draw = ["plant"]
+paths = ["straight"]
+"""
+
+
+def _spec(tmp_path, text=SHORT, name="short.toml"):
+    path = tmp_path / name
+    path.write_text(text)
+    return load_spec(path)
 
 
 def test_distribution_by_hand():
@@ -24,7 +72,7 @@ def test_distribution_by_hand():
              "ed_max_settled": np.array([0.002, 0.2, 0.004, np.nan, np.nan]),
              "iae": np.array([1.0, 2.0, 3.0, 4.0, np.nan]),
              "off_path_fraction": np.array([0.0, 0.1, 0.0, 0.5, np.nan])}
-    d = P.distribution(ed, ok, lost, whole)
+    d = R.distribution(ed, ok, lost, whole)
     assert d["n"] == 5 and d["median"] == pytest.approx(0.0025) and d["max"] == 0.2
     assert d["lost"] == pytest.approx(3 / 5) and d["diverged"] == pytest.approx(1 / 5)
     # Two never settled: they count as settling at infinity in the settle quantiles
@@ -36,42 +84,68 @@ def test_distribution_by_hand():
 
 
 def test_draws_are_deterministic_and_span_both_directions():
-    a, b = P.draws(1000), P.draws(1000)
+    a, b = D.draws(1000), D.draws(1000)
     for k in a:
         np.testing.assert_array_equal(a[k], b[k])
     f = b["factors"]
     assert f.min() >= 0.5 and f.max() <= 1.5
     assert ((f[:, 0] > f[:, 1]).mean() > 0.4)  # m11 > m22 in about half the draws
-    small = P.draws(100)  # a smaller run sees the first draws of a larger one
+    small = D.draws(100)  # a smaller run sees the first draws of a larger one
     for k in a:
         np.testing.assert_array_equal(small[k], a[k][:100])
 
 
-def test_design_and_held_out_are_disjoint_and_feasible():
-    assert not set(P.DESIGN) & set(P.HELD_OUT)
-    assert not set(P.DESIGN) & set(P.MISSIONS) and not set(P.HELD_OUT) & set(P.MISSIONS)
-    P.check_paths({**P.DESIGN, **P.HELD_OUT, **P.MISSIONS})  # missions: labelled, not refused
+def test_the_protocol_spec_is_the_catalogue_by_set():
+    assert not set(D.DESIGN) & set(D.HELD_OUT)
+    assert not set(D.DESIGN) & set(D.MISSIONS) and not set(D.HELD_OUT) & set(D.MISSIONS)
+    assert list(PROTOCOL.paths) == list(D.CATALOGUE)
+    for name, entry in PROTOCOL.paths.items():
+        assert entry.set == D.SET_OF[name] and entry.trajectory is D.CATALOGUE[name]
+        assert PROTOCOL.duration_of(name) == (240.0 if name in D.MISSIONS else 150.0)
+    assert (PROTOCOL.draws, PROTOCOL.seed, PROTOCOL.window, PROTOCOL.lost) == \
+        (1000, 12345, 30.0, 0.15)
+    assert PROTOCOL.draws_of("nmpc") == 100 and PROTOCOL.draws_of("adrc") == 1000
+    cells = list(PROTOCOL.cells())
+    assert len(cells) == 15 * 4 + 2 and ("circle", "mismatch-paper-pose") in cells
+    assert ("circle-0.5", "mismatch-paper-pose") not in cells
+    R.check_paths(PROTOCOL)  # missions: labelled, not refused
+
+
+def test_an_infeasible_path_is_refused(tmp_path):
+    spin = SHORT.replace('[paths."figure-eight-1.0"]\n',
+                         '[paths.spin]\nset = "held-out"\nkind = "circle"\nradius = 0.3\n'
+                         'omega = 0.5\n')
     with pytest.raises(ConfigError, match="'spin'.*yaw-rate"):
-        P.check_paths({"spin": Circle(radius=0.3, omega=0.5)})
+        R.check_paths(_spec(tmp_path, spin))
 
 
-def test_cli_mistakes_exit_2(tmp_path):
-    from bsrtrack.cli import main
-    assert main(["protocol", "--draws", "0", "--out", str(tmp_path / "x")]) == 2
-    assert main(["protocol", "--merge", str(tmp_path / "none"), "--out", str(tmp_path)]) == 2
+def test_the_cell_scenario_is_the_protocols():
+    """The paper's start poses, the nominal model, the camera's overrides, the runs' length."""
+    cfg = PROTOCOL.controllers["adrc-plus"].config
+    sc = R.cell_scenario(PROTOCOL, cfg, "circle", "mismatch-paper-pose")
+    assert sc.initial.pose == (0.0, 0.0, 0.0) and sc.model == bsrtrack.BSRParams()
+    assert sc.trajectory is D.DESIGN["circle"] and sc.controller is cfg
+    assert sc.simulation.duration == 150.0 and sc.simulation.steady_window == 30.0
+    cam = R.cell_scenario(PROTOCOL, cfg, "lawnmower", "camera")
+    assert cam.simulation.duration == 240.0 and cam.camera.latency == 2
+    assert cam.camera.noise == (0.003, 0.003, 0.005)
+    # The earlier name builds the same scenario.
+    assert P.base_scenario("circle", D.DESIGN["circle"], "mismatch-paper-pose", cfg) == sc
 
 
 def test_cell_overrides():
-    d = P.draws(4)
-    sc = P.base_scenario("circle", P.DESIGN["circle"], "mismatch", P.controllers()["adrc-plus"])
-    over = P.cell_overrides(sc, "circle", "mismatch", d, np.arange(4))
+    d = D.draws(4)
+    sc = R.cell_scenario(PROTOCOL, PROTOCOL.controllers["adrc-plus"].config, "circle",
+                         "mismatch")
+    over = R.draw_overrides(PROTOCOL, sc, "mismatch", d, np.arange(4))
     np.testing.assert_allclose(over["plant.m11"], 4.0 * d["factors"][:, 0])
     pose = over["initial.pose"]
     np.testing.assert_allclose(np.hypot(pose[:, 0] - 1.0, pose[:, 1]), d["offset"][:4])
-    paper = P.cell_overrides(sc, "circle", "mismatch-paper-pose", d, np.arange(4))
+    paper = R.draw_overrides(PROTOCOL, sc, "mismatch-paper-pose", d, np.arange(4))
     assert "initial.pose" not in paper and "plant.d22" in paper
-    cur = P.cell_overrides(sc, "circle", "current", d, np.arange(4))
+    cur = R.draw_overrides(PROTOCOL, sc, "current", d, np.arange(4))
     np.testing.assert_allclose(np.hypot(*cur["disturbance.current.velocity"].T), 0.03)
+    assert set(R.draw_overrides(PROTOCOL, sc, "camera", d, np.arange(4))) == {"initial.pose"}
 
 
 def test_current_feasibility_per_draw():
@@ -79,8 +153,8 @@ def test_current_feasibility_per_draw():
     # along +x leaves 5 mm/s through the water there, and the course turns far
     # faster than the yaw limits; the circle (water speed >= 7 cm/s) stays feasible.
     d = {"current_dir": np.array([0.0, np.pi / 2, np.pi, -np.pi / 2])}
-    f = P.current_feasible({"circle": P.DESIGN["circle"], "straight": P.DESIGN["straight"],
-                            "figure-eight-1.0": P.HELD_OUT["figure-eight-1.0"]}, d, 4)
+    f = R.current_feasible(PROTOCOL.select(paths=["circle", "straight", "figure-eight-1.0"]),
+                           d, 4)
     assert f["circle"].all() and f["straight"].all()
     assert not f["figure-eight-1.0"][0]
 
@@ -91,98 +165,106 @@ def test_current_split_by_hand():
     whole = {"lost": np.array([False, True, False, True])}
     results = {("adrc-plus", "p", "current"): (ed, ok, whole),
                ("adrc-plus", "p", "nominal"): (ed, ok, whole)}
-    split = P.current_split(results, {"p": np.array([True, True, False, False])})
+    split = R.current_split(results, {"p": np.array([True, True, False, False])})
     assert list(split) == ["adrc-plus|p"]
     v = split["adrc-plus|p"]
     assert v["n"] == 4 and v["infeasible"] == 0.5 and v["max_feasible"] == 0.2
     assert v["lost_feasible"] == 0.5 and v["lost_infeasible"] == 0.5
 
 
-def test_short_protocol_run_in_two_parts(tmp_path, monkeypatch):
-    monkeypatch.setattr(P, "DESIGN", {"straight": P.DESIGN["straight"]})
-    monkeypatch.setattr(P, "HELD_OUT", {"figure-eight-1.0": P.HELD_OUT["figure-eight-1.0"]})
-    monkeypatch.setattr(P, "MISSIONS", {"rounded-square": P.MISSIONS["rounded-square"]})
-    monkeypatch.setattr(P, "SETS", (("held-out", P.HELD_OUT), ("missions", P.MISSIONS),
-                                    ("design", P.DESIGN)))
-    monkeypatch.setattr(P, "MISSION_DURATION", 40.0)
-    monkeypatch.setattr(P, "DURATION", 40.0)
-    monkeypatch.setattr(P, "WINDOW", 10.0)
-    a = P.evaluate(tmp_path / "a", draws_n=8, nmpc=False, paths="design", progress=None)
-    b = P.evaluate(tmp_path / "b", draws_n=8, nmpc=False, paths="held-out", progress=None)
-    s = P.merge(tmp_path / "a", tmp_path / "b", progress=None)
+def test_short_protocol_run_in_two_parts(tmp_path):
+    spec = _spec(tmp_path)
+    a = R.run_comparison(spec.select(sets=["design"]), tmp_path / "a", progress=None)
+    b = R.run_comparison(spec.select(sets=["held-out", "missions"]), tmp_path / "b",
+                         progress=None)
+    s = R.merge(tmp_path / "a", tmp_path / "b", progress=None)
     # (as JSON: a cell where no draw settled has NaN medians, which == never matches)
     assert json.dumps(s["cells"], sort_keys=True) == json.dumps({**a["cells"], **b["cells"]},
                                                                 sort_keys=True)
-    saved = read_json(tmp_path / "a" / "protocol.json")
+    saved = read_json(tmp_path / "a" / "comparison.json")
     assert json.dumps(saved["cells"], sort_keys=True) == json.dumps(s["cells"], sort_keys=True)
     assert "held-out|adrc-plus|camera" in saved["pooled"]
-    assert assert_strict_json(tmp_path) == 4  # protocol.json and provenance.json of a and b
+    assert saved["design"] == ["straight"] and saved["missions"] == ["rounded-square"]
+    assert assert_strict_json(tmp_path) == 4  # comparison.json and provenance.json of a and b
     # Read back: the summary, a row per cell and a row per run, which make the cells again.
     res = bsrtrack.load_results(tmp_path / "a")
-    assert res.kind == "protocol" and res.status == "completed"
+    assert res.kind == "compare" and res.status == "completed"
     runs = res.to_pandas()
     assert len(runs) == 8 * len(s["cells"])
-    assert set(runs["set"]) <= {"design", "held-out", "missions"} and "design" in set(runs["set"])
+    assert set(runs["set"]) == {"design", "held-out", "missions"}
     assert runs["draw"].dtype == "int64" and runs["failed_solves"].isna().all()
+    for col in ("controller", "path", "set", "condition", "draw", "seed", "status", "ed_ss",
+                "ed_rmse", "settle_time", "iae", "failed_solves"):
+        assert col in runs.columns, col
     for (c, p, k), g in runs.groupby(["controller", "path", "condition"]):
         assert list(g["draw"]) == list(range(8)) == list(g["seed"])
-        lost = (g["outcome"] != "tracking").to_numpy()
-        whole = {"lost": lost, **{w: g[w].to_numpy() for w in P.WHOLE_RUN}}
-        dist = P.distribution(g["ed_ss"].to_numpy(), g["completed"].to_numpy(), lost, whole)
+        lost = (g["status"] != "tracking").to_numpy()
+        ok = g["status"].isin(["tracking", "lost"]).to_numpy()
+        whole = {"lost": lost, **{w: g[w].to_numpy() for w in D.WHOLE_RUN}}
+        dist = R.distribution(g["ed_ss"].to_numpy(), ok, lost, whole)
         assert json.dumps(dist, sort_keys=True) == json.dumps(s["cells"][f"{c}|{p}|{k}"],
                                                               sort_keys=True)
     cell = next(r for r in res.table if r["controller"] == "pid" and r["path"] == "straight"
                 and r["condition"] == "camera")
     assert cell["n"] == 8 and cell["median"] == s["cells"]["pid|straight|camera"]["median"]
+    assert cell["set"] == "design"
     assert "adrc-plus|figure-eight-1.0|camera" in s["cells"]
     assert "adrc-plus|straight|mismatch-paper-pose" in s["cells"]
     assert "figure-eight-1.0|mismatch-paper-pose" not in " ".join(s["cells"])
     assert "adrc-plus|rounded-square|camera" in s["cells"]
     assert not saved["feasibility"]["rounded-square"]["feasible"]
     assert saved["feasibility"]["rounded-square"]["shaping"]["feasible"]
-    assert "settle_median" in s["cells"]["nmpc|rounded-square|nominal".replace("nmpc", "pid")]
-    text = (tmp_path / "a" / "PROTOCOL.md").read_text()
+    assert "settle_median" in s["cells"]["pid|rounded-square|nominal"]
+    text = (tmp_path / "a" / "COMPARISON.md").read_text()
+    assert text.startswith("# Short protocol\n")
     assert text.index("## Held-out paths pooled") < text.index("## Design paths pooled")
     assert "## Where the current makes the path infeasible" in text
-    assert set(saved["current_split"]) == {"adrc-plus|straight", "adrc-plus|figure-eight-1.0",
-                                           "adrc|straight", "adrc|figure-eight-1.0",
-                                           "pid|straight", "pid|figure-eight-1.0",
-                                           "smc|straight", "smc|figure-eight-1.0",
-                                           *(f"{c}|rounded-square"
-                                             for c in ("adrc", "adrc-plus", "pid", "smc"))}
+    assert set(saved["current_split"]) == {f"{c}|{p}" for c in ("adrc", "adrc-plus", "pid", "smc")
+                                           for p in ("straight", "figure-eight-1.0",
+                                                     "rounded-square")}
     assert (tmp_path / "a" / "ecdf-held-out.png").stat().st_size > 0
     assert (tmp_path / "a" / "ecdf-settle-missions.png").stat().st_size > 0
     assert "## Held-out missions pooled" in text and "## Missions: feasibility and shaping" in text
+    assert (tmp_path / "a" / "spec.toml").read_text() == SHORT
+    R.run_comparison(spec.with_draws(4).select(sets=["held-out"]), tmp_path / "c",
+                     progress=None)
     with pytest.raises(ConfigError, match="different draw sets"):
-        P.evaluate(tmp_path / "c", draws_n=4, nmpc=False, paths="held-out", progress=None)
-        P.merge(tmp_path / "a", tmp_path / "c", progress=None)
+        R.merge(tmp_path / "a", tmp_path / "c", progress=None)
+
+
+def test_the_seed_changes_the_draws_not_the_cells(tmp_path):
+    spec = _spec(tmp_path).select(["adrc-plus"], ["straight"]).with_draws(3)
+    one = R.run_compiled(spec)
+    again = R.run_compiled(spec)
+    other = R.run_compiled(spec.with_draws(seed=7))
+    key = ("adrc-plus", "straight", "mismatch")
+    np.testing.assert_array_equal(one[key]["metrics"]["ed_ss"], again[key]["metrics"]["ed_ss"])
+    assert not np.array_equal(one[key]["metrics"]["ed_ss"], other[key]["metrics"]["ed_ss"])
+    with pytest.raises(ConfigError, match=r"^--seed must be an integer from 0 to"):
+        spec.with_draws(seed=-1)
 
 
 @pytest.mark.parametrize("path", ["straight", "circle"])
 def test_adrc_plus_keeps_the_path_under_random_mismatch(path):
     """60 draws (the first ones of the protocol's draw set), drawn poses: none lost, and
     every draw within 5 cm (the slowest converge from a start facing away from the path)."""
-    d = P.draws(60)
-    idx = np.arange(60)
-    sc = P.base_scenario(path, P.DESIGN[path], "mismatch", P.controllers()["adrc-plus"])
-    b = simulate_batch(sc, idx, P.cell_overrides(sc, path, "mismatch", d, idx))
-    dist = P.batch_distribution(b)
-    assert dist["lost"] == 0.0 and dist["max"] < 0.05
+    ed, ok, whole = R._triple(R.run_cell(PROTOCOL, "adrc-plus", path, "mismatch", 60))
+    dist = R.distribution(ed, ok, whole["lost"], whole)
+    assert dist["n"] == 60 and dist["lost"] == 0.0 and dist["max"] < 0.05
 
 
 def test_without_surge_shaping_adrc_plus_loses_the_tight_circle():
     """The mechanism: without the surge gate and speed margin the robot outruns its
     yaw authority on a tight circle under random mismatch (m11 > m22, low d22)."""
-    import dataclasses
-    d = P.draws(200)
+    d = D.draws(200)
     idx = np.arange(200)
-    cfg = P.controllers(tuned=False)["adrc-plus"]  # the hand-set gains, as they were designed
+    cfg = D.controllers(tuned=False)["adrc-plus"]  # the hand-set gains, as they were designed
     lost = {}
     for name, c in (("shaped", cfg), ("plain", dataclasses.replace(cfg, surge_gate=0.0,
                                                                     speed_margin=0.0))):
-        sc = P.base_scenario("circle-0.5", P.DESIGN["circle-0.5"], "mismatch", c)
-        b = simulate_batch(sc, idx, P.cell_overrides(sc, "circle-0.5", "mismatch", d, idx))
-        lost[name] = P.batch_distribution(b)["lost"]
+        sc = R.cell_scenario(PROTOCOL, c, "circle-0.5", "mismatch")
+        b = simulate_batch(sc, idx, R.draw_overrides(PROTOCOL, sc, "mismatch", d, idx))
+        lost[name] = R.batch_distribution(b)["lost"]
     assert lost["plain"] >= 0.02 and lost["shaped"] <= 0.005
 
 
@@ -193,12 +275,9 @@ def test_without_surge_shaping_adrc_plus_loses_the_tight_circle():
     ("straight", "mismatch-paper-pose", 0.0, 0.005),
     ("circle", "mismatch-paper-pose", 0.0, 0.005), ("circle-0.5", "mismatch", 0.005, None)])
 def test_adrc_plus_targets_over_1000_draws(path, condition, max_lost, max_p99):
-    """The issue's targets on the protocol's own 1,000 draws (never tuned on)."""
-    d = P.draws(1000)
-    idx = np.arange(1000)
-    sc = P.base_scenario(path, P.DESIGN[path], condition, P.controllers()["adrc-plus"])
-    b = simulate_batch(sc, idx, P.cell_overrides(sc, path, condition, d, idx))
-    dist = P.batch_distribution(b)
+    """ADRC+'s targets on the protocol's own 1,000 draws (never tuned on)."""
+    ed, ok, whole = R._triple(R.run_cell(PROTOCOL, "adrc-plus", path, condition, 1000))
+    dist = R.distribution(ed, ok, whole["lost"], whole)
     assert dist["lost"] <= max_lost
     if max_p99 is not None:
         assert dist["p99"] <= max_p99
@@ -206,34 +285,31 @@ def test_adrc_plus_targets_over_1000_draws(path, condition, max_lost, max_p99):
 
 @pytest.mark.slow
 def test_adrc_plus_in_a_current_on_the_circle_over_1000_draws():
-    """The issue's 10 mm in a 3 cm/s current on the R = 1 m circle, every draw (measured:
-    max 7.8 mm)."""
-    d, idx = P.draws(1000), np.arange(1000)
-    sc = P.base_scenario("circle", P.DESIGN["circle"], "current", P.controllers()["adrc-plus"])
-    b = simulate_batch(sc, idx, P.cell_overrides(sc, "circle", "current", d, idx))
-    dist = P.batch_distribution(b)
+    """10 mm in a 3 cm/s current on the R = 1 m circle, every draw (measured: max 7.8 mm)."""
+    ed, ok, whole = R._triple(R.run_cell(PROTOCOL, "adrc-plus", "circle", "current", 1000))
+    dist = R.distribution(ed, ok, whole["lost"], whole)
     assert dist["lost"] == 0.0 and dist["max"] <= 0.010
 
 
 def test_cells_on_a_dask_scheduler_equal_the_local_run():
     from distributed import LocalCluster
-    paths = {"straight": P.DESIGN["straight"]}
-    d = P.draws(2)
-    local, cost = P.run_compiled(paths, 2, d)
+    spec = PROTOCOL.select(["adrc", "adrc-plus", "pid", "smc"], ["straight"]).with_draws(2)
+    local = R.run_compiled(spec)
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                       dashboard_address=":0") as cluster:
-        remote, _ = P.run_compiled(paths, 2, d, scheduler=cluster.scheduler_address)
+        remote = R.run_compiled(spec, scheduler=cluster.scheduler_address)
     assert local.keys() == remote.keys() and len(local) == 4 * 5
     for k in local:
-        np.testing.assert_array_equal(local[k][0], remote[k][0])
-        np.testing.assert_array_equal(local[k][1], remote[k][1])
-    assert {v["runs"] for v in cost.values()} == {10}
+        np.testing.assert_array_equal(local[k]["metrics"]["ed_ss"], remote[k]["metrics"]["ed_ss"])
+        np.testing.assert_array_equal(local[k]["status"], remote[k]["status"])
+    assert {len(v["status"]) for v in local.values()} == {2}
 
 
-def test_nmpc_ablation_varies_the_shipped_nmpc(tmp_path, monkeypatch):
-    monkeypatch.setattr(P, "DURATION", 30.0)
-    monkeypatch.setattr(P, "WINDOW", 10.0)
-    rows = P.nmpc_ablation(tmp_path / "abl", n=2, workers=1, progress=None, variants=[0, 6])
+def test_nmpc_ablation_varies_the_shipped_nmpc(tmp_path):
+    from bsrtrack.experiments.nmpc_ablation import nmpc_ablation
+    spec = dataclasses.replace(PROTOCOL, duration=30.0, window=10.0)
+    rows = nmpc_ablation(tmp_path / "abl", n=2, workers=1, progress=None, variants=[0, 6],
+                         spec=spec)
     assert [r["options"] for r in rows] == [{}, {"r_rate_scale": 0.1}]
     base, scaled = (r["straight"]["median"] for r in rows)
     assert np.isfinite(base) and np.isfinite(scaled) and base != scaled

@@ -9,7 +9,6 @@ line and no traceback.
 """
 
 import argparse
-import dataclasses
 import signal
 import sys
 import time
@@ -108,17 +107,12 @@ def cmd_reproduce(args):
 
 
 def cmd_compare(args):
-    from .experiments.compare import load_compare_config, run_compare
-    cfg = load_compare_config(args.config)
-    if args.seeds is not None:
-        if args.seeds < 1:
-            raise BsrtrackError(f"--seeds must be >= 1, got {args.seeds}")
-        cfg = dataclasses.replace(cfg, seeds=args.seeds)
+    from .experiments.comparison.cli import compare_from_args
     _check_dpi(args)
-    run_compare(cfg, args.out, overwrite=args.overwrite, progress=True, fmt=args.format,
-                dpi=args.dpi)
-    print(f"wrote {_written(args.out, 'compare')}")
-    return 0
+    code = compare_from_args(args, _progress, _compile_notice)
+    if not args.merge:
+        print(f"wrote {_written(args.out, 'compare')}")
+    return code
 
 
 def cmd_adrc_plus(args):
@@ -132,8 +126,11 @@ def cmd_adrc_plus(args):
 
 
 def cmd_protocol(args):
-    from .experiments.protocol_cli import run_from_args
-    return run_from_args(args, _progress, _compile_notice)
+    from .experiments.comparison.cli import protocol_from_args
+    code = protocol_from_args(args, _progress, _compile_notice)
+    if not (args.merge or args.tune):
+        print(f"wrote {_written(args.out, 'protocol')}")
+    return code
 
 
 def cmd_animate(args):
@@ -192,13 +189,10 @@ def build_parser():
     s.add_argument("--overwrite", action="store_true", help="replace the results in --out")
     s.set_defaults(fn=cmd_reproduce)
 
-    s = sub.add_parser("compare", help="compare controllers x trajectories x conditions x seeds")
-    s.add_argument("config", nargs="?", help="comparison TOML (default: the shipped one)")
-    s.add_argument("--out", help="output folder (default bsrtrack-results/compare/<UTC time>/)")
-    s.add_argument("--seeds", type=int, help="override the number of seeds")
-    s.add_argument("--format", choices=FORMATS, default="png", help="plot format (default png)")
-    s.add_argument("--dpi", type=float, help="plot resolution (default 120)")
-    s.add_argument("--overwrite", action="store_true", help="replace the results in --out")
+    s = sub.add_parser("compare", help="compare controllers on paths and conditions over "
+                                       "random draws (a spec: protocol, grid or a TOML file)")
+    from .experiments.comparison.cli import add_compare_arguments, add_protocol_arguments
+    add_compare_arguments(s)
     s.set_defaults(fn=cmd_compare)
 
     s = sub.add_parser("adrc-plus", help="evaluate ADRC+: ablation, mismatch vs NMPC, compute")
@@ -208,9 +202,9 @@ def build_parser():
     s.add_argument("--overwrite", action="store_true", help="replace earlier results in --out")
     s.set_defaults(fn=cmd_adrc_plus)
 
-    s = sub.add_parser("protocol", help="distributions over random draws, design and held-out paths")
-    from .experiments.protocol_cli import add_arguments
-    add_arguments(s)
+    s = sub.add_parser("protocol", help="bsrtrack compare protocol, with the protocol's options "
+                                        "(and --tune, --nmpc-ablation)")
+    add_protocol_arguments(s)
     s.set_defaults(fn=cmd_protocol)
 
     s = sub.add_parser("animate", help="GIF of the robot, its heading and its thrusts")

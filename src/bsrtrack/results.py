@@ -130,14 +130,14 @@ class ExperimentResults:
     Attributes
     ----------
     kind : str
-        The command: "reproduce", "compare", "adrc-plus", "protocol",
+        The command: "reproduce", "compare", "adrc-plus", "protocol" (a folder of earlier versions),
         "nmpc-ablation", "sweep", "tune", "log-report" or "analyze".
     path : pathlib.Path
     summary : dict
         The folder's summary document: summary.json (reproduce, log-report),
-        adrc_plus.json, protocol.json, nmpc_ablation.json, sweep.json (sweep),
+        comparison.json (compare), adrc_plus.json, protocol.json (earlier versions), nmpc_ablation.json, sweep.json (sweep),
         tune.json and result.json (tune: ``{"spec": ..., "result": ...}``),
-        analysis.json; {} for compare.  Non-finite values restored
+        analysis.json; {} for a compare folder of earlier versions.  Non-finite values restored
         (`bsrtrack.io.json_loads`).
     provenance : dict
         provenance.json ({} where the command writes none: sweep, tune,
@@ -145,12 +145,16 @@ class ExperimentResults:
     runs : dict of str -> SimulationResult
         Reproduce: every preset's run, by scenario name.
     table : list of dict
-        Compare: one row per controller, trajectory and condition (compare.csv;
-        counts as int).  Protocol: one row per cell (controller, path,
-        condition and the cell's distribution).  Tune: one row per completed
+        Compare: one row per cell (controller, path, set, condition and the
+        cell's distribution: ``n``, ``median``, ``p95``, ``p99``, ``max`` [m],
+        ``lost``, ``diverged``, whole-run figures); of earlier versions, one row
+        per controller, trajectory and condition (compare.csv; counts as int).
+        Protocol (earlier versions): one row per cell.  Tune: one row per completed
         trial (trials.csv).  Sweep: none (see ``runs_table``).
     runs_table : pyarrow.Table or None
-        One row per run: compare's and the protocol's runs.parquet, a sweep's
+        One row per run: compare's runs.parquet (controller, path, set,
+        condition, draw, seed, status, failed_solves and the metrics), that of
+        earlier protocol folders, a sweep's
         plan joined with every chunk written so far (a partial sweep has fewer
         rows than ``summary["n_runs"]``).
     """
@@ -236,6 +240,17 @@ def _load_compare(folder, prov):
                              runs_table=_read_parquet(runs) if runs.is_file() else None)
 
 
+def _load_comparison(folder, prov):
+    """A ``bsrtrack compare`` folder: comparison.json, one row per cell, runs.parquet."""
+    summary = _read_json(folder / "comparison.json")
+    sets = {p: s for s, key in (("design", "design"), ("held-out", "held_out"),
+                                ("missions", "missions")) for p in summary.get(key, [])}
+    table = [{"controller": c, "path": p, "set": sets.get(p), "condition": k, **dist}
+             for (c, p, k), dist in ((key.split("|"), v) for key, v in summary["cells"].items())]
+    return ExperimentResults("compare", folder, summary, prov, table=table,
+                             runs_table=_read_parquet(folder / "runs.parquet"))
+
+
 def _load_protocol(folder, prov):
     summary = _read_json(folder / "protocol.json")
     table = [{"controller": c, "path": p, "condition": k, **dist}
@@ -301,6 +316,8 @@ def load_results(path):
         else {}
     if (folder / TRACE_FILE).is_file() and (folder / "scenario.toml").is_file():
         return _load_run(folder)
+    if (folder / "comparison.json").is_file():
+        return _load_comparison(folder, prov)
     if (folder / "compare.csv").is_file():
         return _load_compare(folder, prov)
     if (folder / "protocol.json").is_file():
@@ -320,5 +337,5 @@ def load_results(path):
                 if (sub / TRACE_FILE).is_file()}
         return ExperimentResults("reproduce", folder, summary, prov, runs)
     raise BsrtrackError(f"{folder} holds no bsrtrack results (none of {TRACE_FILE}, "
-                        "compare.csv, protocol.json, sweep.json, tune.json, adrc_plus.json, "
+                        "comparison.json, compare.csv, protocol.json, sweep.json, tune.json, adrc_plus.json, "
                         "nmpc_ablation.json, analysis.json, REPORT.md)")
