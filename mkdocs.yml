@@ -41,6 +41,7 @@ nav:
       - Scenarios: scenarios.md
       - Reproducing Section IV: reproduce.md
       - Comparing controllers: comparing.md
+      - The compare command: compare-command.md
       - Comparison method and results: compare.md
       - ADRC+ in brief: adrc-plus-overview.md
       - ADRC+ in depth: adrc-plus.md

@@ -108,51 +108,44 @@ def test_pdf_figures(tmp_path, circle):
 
 
 def test_compare_folder_plots_are_labelled_and_load_back(tmp_path):
-    from bsrtrack.experiments.compare import load_compare_config, run_compare
+    from bsrtrack.experiments.comparison import load_spec, run_comparison
     cfg_path = tmp_path / "cmp.toml"
     cfg_path.write_text(
-        '[compare]\nbase = "paper-straight-los"\nseeds = 2\nduration = 12.0\n'
-        'steady_window = 4.0\ndecimate = 5\n'
+        '[comparison]\nbase = "paper-straight-los"\ndraws = 2\nduration = 12.0\n'
+        'window = 4.0\ndecimate = 5\n'
         '[controllers.adrc-plus]\ntype = "adrc-plus"\n[controllers.pid]\ntype = "pid"\n'
-        '[trajectories.circle]\nkind = "circle"\nradius = 1.0\nomega = 0.1\n'
+        '[paths.circle]\nset = "design"\nkind = "circle"\nradius = 1.0\nomega = 0.1\n'
         'initial = [1.0, 0.0, 1.5707963]\n'
-        '[conditions.nominal]\nset = []\n')
-    cfg = load_compare_config(cfg_path)
+        '[conditions.nominal]\n')
     out = tmp_path / "cmp"
-    rows = run_compare(cfg, out, progress=False)
+    summary = run_comparison(load_spec(cfg_path), out, progress=None)
     loaded = bsrtrack.load_results(out)
     assert loaded.kind == "compare" and loaded.status == "completed"
     from strict_json_check import assert_strict_json
-    assert assert_strict_json(out) == 1
-    counts = [(r["n_seeds"], r["n_diverged"], r["n_lost"]) for r in loaded.table]
-    assert all(type(v) is int for c in counts for v in c) and counts[0][0] == 2
+    assert assert_strict_json(out) == 2  # comparison.json, provenance.json
+    assert all(type(r["n"]) is int and r["n"] == 2 for r in loaded.table)
     assert loaded.to_pandas()["seed"].tolist() == [0, 1, 0, 1]  # the per-run table
-    assert [r["controller"] for r in loaded.table] == [r["controller"] for r in rows]
-    assert loaded.table[0]["ed_ss_mean"] == pytest.approx(rows[0]["ed_ss_mean"], rel=1e-15)
-    assert (out / "compare.toml").read_text() == cfg_path.read_text()
+    assert [r["controller"] for r in loaded.table] == ["adrc-plus", "pid"]
+    assert loaded.table[0]["median"] == summary["cells"]["adrc-plus|circle|nominal"]["median"]
+    assert (out / "spec.toml").read_text() == cfg_path.read_text()
     import pyarrow.parquet as pq
     runs = pq.read_table(out / "runs.parquet").to_pydict()
     assert runs["seed"] == [0, 1, 0, 1] and runs["controller"][:2] == ["adrc-plus"] * 2
-    assert np.mean(runs["ed_ss"][:2]) == pytest.approx(rows[0]["ed_ss_mean"])
+    assert np.median(runs["ed_ss"][:2]) == pytest.approx(loaded.table[0]["median"], rel=1e-15)
     assert (out / "plots" / "circle-nominal.png").stat().st_size > 1000
 
 
 def test_compare_axes_have_labels_with_units(monkeypatch):
     """Every axis of the compare plot has a label with a unit in brackets."""
-    from bsrtrack.experiments import compare
+    from bsrtrack.experiments.comparison import render
     saved = []
-    monkeypatch.setattr(compare, "atomic_savefig", lambda fig, path, **kw: saved.append(fig))
-    cfg = compare.CompareConfig(base="paper-straight-los", seeds=2, duration=4.0,
-                                steady_window=2.0, decimate=5,
-                                controllers={"a": None, "b": None},
-                                trajectories={"line": None}, conditions={"nominal": []})
+    monkeypatch.setattr(render, "atomic_savefig", lambda fig, path, **kw: saved.append(fig))
     n = 40
     t = np.linspace(0, 4, n)
     tr = np.zeros((2, n, 10))
     tr[:, :, 0] = t
     tr[:, :, 5] = 0.1 + t
-    results = {("a", "line", "nominal"): (None, tr, None),
-               ("b", "line", "nominal"): (None, tr * 1.1, None)}
+    traces = {("a", "line", "nominal"): tr, ("b", "line", "nominal"): tr * 1.1}
 
     class _Out:
         def __truediv__(self, other):
@@ -160,7 +153,7 @@ def test_compare_axes_have_labels_with_units(monkeypatch):
 
         def mkdir(self, exist_ok=False):
             pass
-    compare._plots(_Out(), cfg, results)
+    render.trace_plots(_Out(), traces, 2)
     (fig,) = saved
     for ax in fig.axes:
         assert "[" in ax.get_xlabel() and "]" in ax.get_xlabel()

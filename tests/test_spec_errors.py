@@ -8,7 +8,7 @@ import pytest
 from bsrtrack import load_scenario
 from bsrtrack.config import build, check_seed
 from bsrtrack.errors import ConfigError
-from bsrtrack.experiments.compare import load_compare_config
+from bsrtrack.experiments.comparison import load_spec
 from bsrtrack.experiments.sweep import load_sweep_spec
 from bsrtrack.experiments.tune import load_tune_config
 
@@ -19,13 +19,16 @@ SCENARIO = 'name = "s"\n[simulation]\nduration = 10.0\n'
 SWEEP = '[sweep]\nscenario = "paper-circle"\n[sweep.vary]\n"plant.m11" = [3.0, 4.0]\n'
 TUNE = ('[tune]\nscenarios = ["paper-circle-los"]\ntrials = 2\n'
         '[tune.params]\n"controller.yaw.kp" = { low = 0.05, high = 0.2 }\n')
+COMPARISON = ('[comparison]\ndraws = 2\n[controllers.adrc]\ntype = "adrc"\n'
+              '[paths.line]\nset = "design"\nkind = "straight"\n[conditions.nominal]\n'
+              'draw = ["pose"]\n')
 COMPARE = ('[compare]\nseeds = 2\n[controllers.adrc]\ntype = "adrc"\n'
            '[trajectories.line]\nkind = "straight"\n[conditions.nominal]\nset = []\n')
 
 
 def _loader(kind):
     return {"scenario": load_scenario, "sweep": load_sweep_spec, "tune": load_tune_config,
-            "compare": load_compare_config}[kind]
+            "compare": load_spec, "comparison": load_spec}[kind]
 
 
 @pytest.mark.parametrize("kind, text, unknown, integer", [
@@ -37,6 +40,8 @@ def _loader(kind):
      ("trials = 2\n", "trials = 2.5\n")),
     ("compare", COMPARE, ("[compare]\n", "[compare]\ncolour = 1\n"),
      ("seeds = 2\n", "seeds = 2.5\n")),
+    ("comparison", COMPARISON, ("[comparison]\n", "[comparison]\ncolour = 1\n"),
+     ("draws = 2\n", "draws = 2.5\n")),
 ])
 def test_wrong_key_and_type_same_line_everywhere(tmp_path, kind, text, unknown, integer):
     ok = tmp_path / "ok.toml"
@@ -50,13 +55,43 @@ def test_wrong_key_and_type_same_line_everywhere(tmp_path, kind, text, unknown, 
         assert pattern.match(str(exc.value)), f"{kind}: {exc.value}"
 
 
-@pytest.mark.parametrize("kind, text", [("sweep", SWEEP), ("tune", TUNE), ("compare", COMPARE)])
+@pytest.mark.parametrize("kind, text", [("sweep", SWEEP), ("tune", TUNE), ("compare", COMPARE),
+                                        ("comparison", COMPARISON)])
 def test_a_byte_order_mark_is_read_and_a_folder_refused(tmp_path, kind, text):
     p = tmp_path / "bom.toml"
     p.write_bytes(b"\xef\xbb\xbf" + text.encode())
     _loader(kind)(p)
     with pytest.raises(ConfigError, match="not a regular file|does not exist"):
         _loader(kind)(tmp_path)
+
+
+def test_comparison_entries_read_like_a_scenario(tmp_path):
+    """Controllers, paths and conditions of a comparison spec: their own keys and the
+    scenario's tables they hold, with the scenario's lines."""
+    p = tmp_path / "c.toml"
+    for old, new, pattern in (
+            ('kind = "straight"\n', 'kind = "straight"\ncolour = 1\n', UNKNOWN),
+            ('draw = ["pose"]\n', 'draw = ["pose"]\ncolour = 1\n', UNKNOWN),
+            ('type = "adrc"\n', 'type = "adrc"\ndraws = 2.5\n', INTEGER),
+            ('type = "adrc"\n', 'type = "adrc"\nlos_gain = "x"\n',
+             r"^controllers\.adrc\.los_gain must be a number, got 'x'$"),
+            ('draw = ["pose"]\n', 'draw = ["spin"]\n',
+             r"^conditions\.nominal\.draw must name some of 'plant', 'pose', 'current', "
+             r"got 'spin'$"),
+            ('draw = ["pose"]\n', 'draw = ["pose"]\nset = ["initial.pose=[0, 0, 0]"]\n',
+             r"^conditions\.nominal\.set initial\.pose: initial belongs to the comparison"),
+            ('set = "design"\n', 'set = "tuning"\n',
+             r"^paths\.line\.set must be one of 'held-out', 'missions', 'design', "
+             r"got 'tuning'$"),
+            ('[paths.line]\nset = "design"\nkind = "straight"\n', '[paths.nowhere]\n',
+             r"^paths\.nowhere: no trajectory keys \(kind = \.\.\.\) and no catalogue path"),
+            ('[controllers.adrc]\ntype = "adrc"\n', '[controllers.adrc]\npreset = "nope"\n',
+             r"^controllers\.adrc\.preset: unknown scenario 'nope'")):
+        p.write_text(COMPARISON.replace(old, new, 1))
+        with pytest.raises(ConfigError) as exc:
+            load_spec(p)
+        assert re.match(pattern, str(exc.value)) if isinstance(pattern, str) \
+            else pattern.match(str(exc.value)), str(exc.value)
 
 
 def test_build_requires_fields_without_defaults():

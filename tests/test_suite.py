@@ -1,7 +1,5 @@
 """check_controller on every controller, the compare command, animate."""
 
-import csv
-
 import pytest
 
 from bsrtrack import ADRCConfig, ConfigError, PIDConfig, SMCConfig, check_controller
@@ -79,55 +77,66 @@ set = ["plant.m11=6.0"]
     return path
 
 
-def test_compare_writes_csv_markdown_and_plots(tmp_path, capsys):
+def test_compare_reads_a_compare_file_of_earlier_versions(tmp_path):
+    import pyarrow.parquet as pq
     out = tmp_path / "out"
     code = main(["compare", str(_small_config(tmp_path)), "--out", str(out)])
     assert code == 0
-    rows = list(csv.DictReader((out / "compare.csv").open()))
-    assert len(rows) == 2 * 1 * 2
-    for col in ("controller", "scenario", "condition", "n_seeds", "ed_ss_mean", "ed_ss_std",
-                "ed_rmse_mean", "iae_mean", "itae_mean", "etheta_max_mean", "settling_time_mean",
-                "effort_mean", "smoothness_mean", "saturated_fraction_mean",
-                "compute_us_per_step_mean"):
-        assert col in rows[0], col
-    assert all(r["n_seeds"] == "3" for r in rows)
+    runs = pq.read_table(out / "runs.parquet").to_pandas()
+    assert len(runs) == 2 * 1 * 2 * 3  # controllers x trajectories x conditions x seeds
+    for col in ("controller", "path", "set", "condition", "draw", "seed", "status",
+                "failed_solves", "ed_ss", "ed_rmse", "iae", "itae", "etheta_max",
+                "settling_time", "effort", "smoothness", "saturated_fraction"):
+        assert col in runs.columns, col
+    assert set(runs["set"]) == {"design"} and list(runs["seed"][:3]) == [0, 1, 2]
     # The mismatch condition changes the plant, not the controllers' model.
-    heavy = [r for r in rows if r["condition"] == "heavy" and r["controller"] == "adrc"][0]
-    nominal = [r for r in rows if r["condition"] == "nominal" and r["controller"] == "adrc"][0]
-    assert heavy["ed_rmse_mean"] != nominal["ed_rmse_mean"]
-    assert "| adrc | line | nominal |" in (out / "compare.md").read_text()
+    adrc = runs[runs["controller"] == "adrc"]
+    heavy = adrc[adrc["condition"] == "heavy"]["ed_rmse"].to_numpy()
+    nominal = adrc[adrc["condition"] == "nominal"]["ed_rmse"].to_numpy()
+    assert (heavy != nominal).all()
+    assert "| line | nominal | adrc | 3 |" in (out / "COMPARISON.md").read_text()
     assert (out / "plots" / "line-heavy.png").stat().st_size > 1000
     assert main(["compare", str(_small_config(tmp_path)), "--out", str(out)]) == 2
 
 
 def test_compare_with_nmpc(tmp_path):
-    pytest.importorskip("casadi")
     out = tmp_path / "out"
     assert main(["compare", str(_small_config(tmp_path, True)), "--out", str(out),
                  "--seeds", "2"]) == 0
-    rows = list(csv.DictReader((out / "compare.csv").open()))
-    nmpc = [r for r in rows if r["controller"] == "nmpc"]
-    assert len(nmpc) == 2 and float(nmpc[0]["compute_us_per_step_mean"]) > 0
+    import bsrtrack
+    res = bsrtrack.load_results(out)
+    runs = res.to_pandas()
+    nmpc = runs[runs["controller"] == "nmpc"]
+    assert len(nmpc) == 2 * 2 and nmpc["failed_solves"].notna().all()
+    assert runs[runs["controller"] != "nmpc"]["failed_solves"].isna().all()
+    assert res.summary["controller_draws"] == {"adrc": 2, "pid": 2, "nmpc": 2}
 
 
-def test_default_compare_config_is_valid():
-    from bsrtrack.experiments.compare import load_compare_config
-    cfg = load_compare_config()
-    assert len(cfg.controllers) >= 4 and len(cfg.trajectories) >= 4 and len(cfg.conditions) >= 3
-    assert cfg.seeds == 20 and "nmpc" in cfg.controllers and "adrc" in cfg.controllers
+def test_shipped_specs_are_valid():
+    from bsrtrack.experiments.comparison import list_specs, load_spec
+    assert list_specs() == ["grid", "protocol"]
+    grid = load_spec("grid")
+    assert len(grid.controllers) == 5 and len(grid.paths) == 4 and len(grid.conditions) == 3
+    assert grid.draws == 20 and grid.decimate == 10 and grid.base == "paper-straight-los"
+    assert all(not c.draw for c in grid.conditions.values())  # a grid: nothing drawn
+    assert load_spec() == load_spec("protocol")
 
 
-def test_compare_config_errors(tmp_path):
-    from bsrtrack.experiments.compare import load_compare_config
+def test_compare_file_errors_name_the_key_as_written(tmp_path):
+    from bsrtrack.experiments.comparison import load_spec
     bad = tmp_path / "bad.toml"
     bad.write_text("[compare]\nseeds = 0\n[controllers.a]\ntype='adrc'\n"
                    "[trajectories.t]\nkind='circle'\n[conditions.c]\nset=[]\n")
-    with pytest.raises(ConfigError, match="seeds"):
-        load_compare_config(bad)
+    with pytest.raises(ConfigError, match=r"^compare\.seeds must be an integer from 1"):
+        load_spec(bad)
     bad.write_text("[controllers.a]\ntype='warp'\n[trajectories.t]\nkind='circle'\n"
-                   "[conditions.c]\nset=[]\n")
+                   "[conditions.c]\nset=[]\n[compare]\n")
     with pytest.raises(ConfigError, match="type must be one of"):
-        load_compare_config(bad)
+        load_spec(bad)
+    bad.write_text("[compare]\n[controllers.a]\ntype='adrc'\n[trajectories.t]\nkind='circle'\n"
+                   "radius = -1.0\n[conditions.c]\nset=[]\n")
+    with pytest.raises(ConfigError, match=r"^trajectories\.t\.radius"):
+        load_spec(bad)
 
 
 def test_animate_writes_a_gif(tmp_path):

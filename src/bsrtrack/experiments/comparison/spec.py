@@ -372,7 +372,10 @@ def _controller(name, table, key):
         if rest:
             raise ConfigError(f"{key}: preset and controller keys ({', '.join(rest)}) cannot be "
                               "mixed; give one or the other")
-        return _entry(entry, load_scenario(entry.preset).controller)
+        try:
+            return _entry(entry, load_scenario(entry.preset).controller)
+        except ConfigError as exc:
+            raise ConfigError(f"{key}.preset: {exc}") from None
     return _entry(entry, _build_controller(rest, key))
 
 
@@ -453,7 +456,20 @@ def load_spec(name_or_path=None):
         text = Path(name).read_bytes().decode("utf-8-sig")
         name = Path(name).stem or "custom"
     if "compare" in data:
-        data = _from_compare_file(data)
+        try:
+            return _load(_from_compare_file(data), name, text)
+        except ConfigError as exc:  # named as the file spells them
+            msg = str(exc)
+            for was, now in (("comparison.draws", "compare.seeds"),
+                             ("comparison.window", "compare.steady_window"),
+                             ("comparison.", "compare."), ("paths.", "trajectories.")):
+                msg = msg.replace(was, now)
+            raise ConfigError(msg) from None
+    return _load(data, name, text)
+
+
+def _load(data, name, text):
+    """A `ComparisonSpec` from a spec file's tables."""
     top = build(_File, data, "")
     for key in ("controllers", "paths", "conditions"):
         for entry, table in getattr(top, key).items():
