@@ -133,6 +133,28 @@ def test_the_cell_scenario_is_the_protocols():
     assert P.base_scenario("circle", D.DESIGN["circle"], "mismatch-paper-pose", cfg) == sc
 
 
+def test_the_earlier_names_run_the_same_cells():
+    """`bsrtrack.experiments.protocol` (studies use it): the spec's values and the same cells."""
+    assert (P.DURATION, P.WINDOW, P.LOST, P.MISSION_DURATION, P.CURRENT_SPEED) == \
+        (150.0, 30.0, 0.15, 240.0, 0.03)
+    assert P.CONDITIONS == tuple(PROTOCOL.conditions) and P.PAPER_POSE_PATHS == \
+        ("straight", "circle")
+    assert list(P.cells(["circle", "lawnmower"])) == \
+        list(PROTOCOL.select(paths=["circle", "lawnmower"]).cells())
+    d = D.draws(3)
+    cfg = PROTOCOL.controllers["pid"].config
+    ed, ok, whole, failed, _ = P._cell(cfg, "sinusoid-0.5", D.HELD_OUT["sinusoid-0.5"], "current",
+                                       3, d)
+    cell = R.run_cell(PROTOCOL, "pid", "sinusoid-0.5", "current", 3, d)
+    np.testing.assert_array_equal(ed, cell["metrics"]["ed_ss"])
+    np.testing.assert_array_equal(whole["iae"], cell["metrics"]["iae"])
+    assert np.isnan(failed).all()  # PID solves nothing
+    sc = P.base_scenario("sinusoid-0.5", D.HELD_OUT["sinusoid-0.5"], "current", cfg)
+    over = P.cell_overrides(sc, "sinusoid-0.5", "current", d, np.arange(3))
+    b = simulate_batch(sc, np.arange(3), over, progress=False)
+    np.testing.assert_array_equal(b.metrics["ed_ss"], ed)
+
+
 def test_cell_overrides():
     d = D.draws(4)
     sc = R.cell_scenario(PROTOCOL, PROTOCOL.controllers["adrc-plus"].config, "circle",

@@ -220,7 +220,7 @@ def scenario_reference():
         lines += [f"## `{heading}`", ""]
         if cls is not None:
             doc = inspect.cleandoc(cls.__doc__ or "").split("\n\n")[0].replace("\n", " ")
-            lines += [doc, ""]
+            lines += [doc.replace("[", "\\["), ""]  # "[[x, y], ...] [m]" is no link
         lines += ["| key | type | default | valid | meaning |", "|---|---|---|---|---|"]
         if cls is None:
             rows = [(k, "str", _default(Scenario, f), "", top.get(k, ""))

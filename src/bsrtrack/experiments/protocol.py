@@ -11,6 +11,8 @@ setting: to change what runs, write a spec.
 import dataclasses
 import functools
 
+import numpy as np
+
 from .comparison import definitions as _D
 from .comparison import runner as _R
 from .comparison.definitions import (  # noqa: F401  (names of this module)
@@ -92,3 +94,22 @@ def current_feasible(paths, d, n):
     """Per path of ``paths``, which of draws ``0 .. n-1`` the protocol's current leaves
     feasible."""
     return _R.current_feasible(_with_paths(paths), d, n)
+
+
+def _whole(metrics, status):
+    """The per-draw arrays a cell keeps besides e_d: lost (`is_lost`) and ``WHOLE_RUN``."""
+    from ..status import is_lost
+    return {"lost": is_lost(status),
+            **{k: np.asarray(metrics[k], dtype=float) for k in WHOLE_RUN}}
+
+
+def _cell(cfg, p, traj, c, n, d):
+    """One protocol cell of controller configuration ``cfg`` on path ``p`` (trajectory
+    ``traj``) under condition ``c``: ``(ed, ok, whole, failed_solves, seconds)`` of draws
+    ``0 .. n-1`` of ``d`` (`bsrtrack.experiments.comparison.runner.run_cell`)."""
+    from .comparison.spec import ControllerEntry, _entry
+    s = dataclasses.replace(_with_paths({p: traj}),
+                            controllers={"cell": _entry(ControllerEntry(), cfg)})
+    cell = _R.run_cell(s, "cell", p, c, n, d)
+    ed, ok, whole = _R._triple(cell)
+    return ed, ok, whole, cell["failed_solves"], cell["seconds"]

@@ -19,13 +19,14 @@ __all__ = ["add_compare_arguments", "add_protocol_arguments", "compare_from_args
            "protocol_from_args"]
 
 
-def _common(parser):
+def _common(parser, tune=False):
     parser.add_argument("--presets", metavar="DIR",
                         help="take each preset controller from DIR/PRESET.toml where it exists "
                              "(a --tune output) instead of the shipped presets")
     parser.add_argument("--scheduler", metavar="ADDRESS",
-                        help="run on this Dask scheduler: the compiled cells, or with --tune the "
-                             "trials (default: this process; --tune: a local cluster)")
+                        help="run the compiled cells on this Dask scheduler" + (
+                            ", or with --tune the trials (default: this process; --tune: a "
+                            "local cluster)" if tune else " (default: this process)"))
     parser.add_argument("--workers", type=int, default=2,
                         help="worker processes (controllers that run in Python)")
     parser.add_argument("--overwrite", action="store_true", help="replace earlier results in --out")
@@ -86,7 +87,7 @@ def add_protocol_arguments(parser):
                         help="--tune: runs per design path and trial")
     parser.add_argument("--controllers", nargs="+", metavar="NAME",
                         help="--tune: only these controllers (default: all)")
-    _common(parser)
+    _common(parser, tune=True)
 
 
 def _check(args):

@@ -115,6 +115,9 @@ class ControllerEntry:
         For a controller that runs in Python (not compiled): ``"PATH/CONDITION"
         -> share`` of its draws (0 < share <= 1), the only cells it runs; {}:
         every cell.
+    config : object
+        The controller configuration (built from the table or the preset; not
+        a key of the table).
     """
 
     preset: str = ""
@@ -148,6 +151,9 @@ class PathEntry:
     initial : tuple or None
         Start pose ``(x, y, psi)`` [m, m, rad] where a condition draws none;
         None: the base scenario's.
+    trajectory : object
+        The trajectory (built from the table or taken from the catalogue; not a
+        key of the table).
     """
 
     set: str | None = None
