@@ -85,6 +85,10 @@ def test_comparison_entries_read_like_a_scenario(tmp_path):
              r"got 'tuning'$"),
             ('[paths.line]\nset = "design"\nkind = "straight"\n', '[paths.nowhere]\n',
              r"^paths\.nowhere: no trajectory keys \(kind = \.\.\.\) and no catalogue path"),
+            ('draw = ["pose"]\n', 'draw = ["pose"]\nset = ["camera.latency=-1"]\n',
+             r"^conditions\.nominal\.set: camera\.latency must be"),
+            ('[comparison]\n', '[comparison]\nbase = "nope"\n',
+             r"^comparison\.base: unknown scenario 'nope'"),
             ('[controllers.adrc]\ntype = "adrc"\n', '[controllers.adrc]\npreset = "nope"\n',
              r"^controllers\.adrc\.preset: unknown scenario 'nope'")):
         p.write_text(COMPARISON.replace(old, new, 1))

@@ -485,6 +485,22 @@ def _load(data, name, text):
     paths = {n: _path(n, t, f"paths.{n}") for n, t in top.paths.items()}
     conditions = {n: build(Condition, t, f"conditions.{n}") for n, t in top.conditions.items()}
     c = top.comparison
+    _check_scenarios(c.base, conditions)
     values = {f.name: getattr(c, f.name) for f in dataclasses.fields(ComparisonTable)}
     return ComparisonSpec(**values, controllers=controllers, paths=paths, conditions=conditions,
                           name=name, source=text)
+
+
+def _check_scenarios(base, conditions):
+    """The base scenario and each condition's overrides on it build, or one line naming
+    the key (now, not after the cells before it have run)."""
+    from ...scenario import load_scenario
+    try:
+        load_scenario(base)
+    except ConfigError as exc:
+        raise ConfigError(f"comparison.base: {exc}") from None
+    for name, cond in conditions.items():
+        try:
+            load_scenario(base, list(cond.set))
+        except ConfigError as exc:
+            raise ConfigError(f"conditions.{name}.set: {exc}") from None
