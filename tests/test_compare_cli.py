@@ -72,3 +72,20 @@ def test_mistakes_are_one_line_and_exit_2(ran, capsys, tmp_path, monkeypatch, ar
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and message in err, err
     assert not ran
+
+
+def test_the_python_snippet_of_the_guide_runs(tmp_path, monkeypatch):
+    """docs/compare-command.md's Python example, on 2 draws instead of 100."""
+    import re
+    from pathlib import Path
+    guide = Path(__file__).resolve().parents[1] / "docs" / "compare-command.md"
+    (code,) = re.findall(r"```python\n(.*?)```", guide.read_text(encoding="utf-8"), re.S)
+    assert "with_draws(100)" in code and "n=100" in code
+    monkeypatch.chdir(tmp_path)
+    env = {}
+    exec(code.replace("100", "2"), env)  # noqa: S102  (the documented example, as written)
+    assert set(env["summary"]["held_out"]) == {"figure-eight-1.0", "figure-eight-2.5",
+                                               "sinusoid-0.5", "sinusoid-0.2-fast", "spline-a",
+                                               "spline-b"}
+    assert env["cell"]["metrics"]["ed_ss"].shape == (2,) and len(env["cell"]["status"]) == 2
+    assert (tmp_path / "results" / "adrc-plus-held-out" / "runs.parquet").is_file()
