@@ -44,7 +44,7 @@ RUN = ["run", "paper-circle", "--no-figures"]
     (["--set", f"name=\"{'a' * 300}\""], "name must be 1 to 100 printable characters"),
     (["--set", 'name="a\\u0000b"'], "name must be 1 to 100 printable characters"),
     (["--set", "simulation.duration=1e12"], "at most 2147483647 control periods"),
-    (["--set", "simulation.duration=1e7"], "needs 380.0 GiB for its trace"),
+    (["--set", "simulation.duration=1e7"], "needs 249.6 GiB for its trace"),
     (["--set", "trajectory={kind='waypoints', points=[[0, 0], [1e308, 0]]}"],
      "trajectory.points must be finite and within +-1e+06 m"),
     (["--set", "trajectory={kind='waypoints', points=[[0, 0], [1, 0, 3], [0, 1]]}"],

@@ -68,7 +68,7 @@ def cmd_run(args):
     scenario = load_scenario(args.scenario, args.set)
     if args.seed is not None:  # recorded in scenario.toml: the folder re-runs as it ran
         scenario = load_scenario(args.scenario, [*args.set, f"simulation.seed={args.seed}"])
-    check_memory(scenario, 1)  # before anything is written
+    check_memory(scenario, 1, writing=True)  # before anything is written
     with results_dir(args.out, label=scenario.name, overwrite=args.overwrite) as staging:
         _compile_notice()
         t0 = time.perf_counter()

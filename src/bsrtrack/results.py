@@ -31,7 +31,11 @@ from .io import atomic_write_json, atomic_write_text, provenance, read_json
 __all__ = ["load_results", "ExperimentResults", "write_run", "write_trace", "TRACE_FILE"]
 
 TRACE_FILE = "trace.parquet"
-_ROW_GROUP = 1 << 20  # rows per Parquet row group (and per progress step)
+#: Rows per Parquet row group and per progress step.  Each group's columns are
+#: copied out of the row-major trace (8 bytes x 52 columns a row): 65,536 rows
+#: keep the copy at 27 MB, where a group of 2^20 rows doubled a run's peak memory.
+_ROW_GROUP = 1 << 16
+_BAR_ROWS = 1 << 20  # a bar only for traces longer than this
 
 
 def write_trace(path, res, progress=True):
@@ -46,7 +50,7 @@ def write_trace(path, res, progress=True):
                                  "bsrtrack.units": "SI: s, m, rad, m/s, rad/s, N, N m"})
     n = len(trace)
     with pq.ParquetWriter(path, schema, compression="zstd") as writer, \
-            callback(progress and n > _ROW_GROUP, n, f"writing {Path(path).name}",
+            callback(progress and n > _BAR_ROWS, n, f"writing {Path(path).name}",
                      unit="row") as report:
         for lo in range(0, max(n, 1), _ROW_GROUP):
             chunk = trace[lo:lo + _ROW_GROUP]

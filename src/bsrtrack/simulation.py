@@ -71,27 +71,53 @@ def run_status(outcome, met, sim, error=None):
 #: a 4e6 s run with record_every=1000 pass the check and be killed for memory at 23 GB.
 REFERENCE_BYTES_PER_STEP = 400
 
+#: Memory a run holds beside its trace while the loop runs, per control period
+#: [bytes]: the 64-byte reference table, the planned path (a shaped path keeps
+#: its clock's nodes) and what the allocator keeps of the table's temporaries.
+#: Measured as the peak resident set less the trace (``bench/memory.py``) over
+#: 1e6 periods: 64 (CSV) to 131 (a shaped mission); see `check_memory`.
+RUN_BYTES_PER_STEP = 120
 
-def check_memory(scenario, record_every, runs=1, columns=None):
+
+def check_memory(scenario, record_every, runs=1, columns=None, writing=False):
     """Refuse a run whose trace and reference table would not fit in memory.
 
-    Raises ConfigError with the size needed, before anything is allocated.
+    The estimate is the larger of building the reference
+    (`REFERENCE_BYTES_PER_STEP` a period) and running with it
+    (`RUN_BYTES_PER_STEP` a period beside the trace of ``runs`` x recorded
+    rows x ``columns`` float64); ``writing`` (``bsrtrack run``) adds the
+    columns of one Parquet row group that writing the trace copies out.
+    Measured against the peak resident set of `simulate` and of
+    ``bsrtrack run`` (``bench/memory.py``), a full trace's estimate is
+    within 20% from 2e5 periods up, on straight, circular, shaped mission
+    and CSV paths; a run that records little is bounded from above.
+
+    Returns
+    -------
+    int
+        The estimate [bytes].
+
+    Raises
+    ------
+    ConfigError
+        With the size needed and what is free, before anything is allocated.
     """
-    import os
+    from ._memory import free_bytes, gib
     columns = L.N_TRACE if columns is None else columns
     n = scenario.simulation.n_steps
     n_rec = -(-n // record_every) if record_every > 0 else 0
     n_ref = n + _preview_rows(scenario)
-    need = 8 * runs * n_rec * columns + REFERENCE_BYTES_PER_STEP * n_ref  # trace + reference
-    try:
-        avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (ValueError, OSError, AttributeError):
-        avail = 64 << 30
+    need = max(REFERENCE_BYTES_PER_STEP * n_ref,
+               8 * runs * n_rec * columns + RUN_BYTES_PER_STEP * n_ref)
+    if writing:
+        from .results import _ROW_GROUP
+        need += 8 * columns * min(n_rec, _ROW_GROUP)
+    avail = free_bytes()
     if need > avail:
         raise ConfigError(
             f"simulation.duration = {scenario.simulation.duration:g} s ({n} control periods"
-            f"{f', {runs} runs' if runs > 1 else ''}) needs {need / 2**30:.1f} GiB for its trace "
-            f"and reference, {avail / 2**30:.1f} GiB is free: shorten the run or record fewer "
+            f"{f', {runs} runs' if runs > 1 else ''}) needs {gib(need)} for its trace "
+            f"and reference, {gib(avail)} is free: shorten the run or record fewer "
             "rows (record_every, keep='metrics')")
     return need
 

@@ -233,25 +233,11 @@ class CsvTrajectory(_Trajectory):
         if not p.is_file():
             raise ConfigError(f"trajectory.path: CSV file {self.path!r} does not exist")
         try:
-            with p.open(newline="", encoding="utf-8-sig") as fh:
-                rows = list(csv.reader(fh))
+            data, header = _read_csv(p, self.path)
         except (OSError, UnicodeDecodeError) as exc:
             raise ConfigError(f"trajectory.path: cannot read {self.path!r}: {exc}") from None
         except csv.Error as exc:  # a field over csv's 131,072-character limit, a stray NUL
             raise ConfigError(f"{self.path}: not a CSV of numbers ({exc})") from None
-        header = [h.strip().lower() for h in rows[0]] if rows else []
-        if header[:3] != ["t", "x", "y"] or len(header) not in (3, 4) or (
-                len(header) == 4 and header[3] != "psi"):
-            raise ConfigError(f"{self.path}: the header must be 't,x,y' or 't,x,y,psi', "
-                              f"got {','.join(header)!r}")
-        for i, row in enumerate(rows[1:], 2):
-            if row and len(row) != len(header):
-                raise ConfigError(f"{self.path}: line {i} has {len(row)} values, the header "
-                                  f"{len(header)}")
-        try:
-            data = np.array([[float(v) for v in row] for row in rows[1:] if row], dtype=float)
-        except ValueError as exc:
-            raise ConfigError(f"{self.path}: non-numeric value ({exc})") from None
         if data.ndim != 2 or data.shape[0] < 2 or data.shape[1] != len(header):
             raise ConfigError(f"{self.path}: need at least two rows of {len(header)} numbers")
         _check_points(data[:, 1:3], f"{self.path}: x and y")
@@ -290,6 +276,67 @@ class CsvTrajectory(_Trajectory):
             tab[:, RR] = np.where(after[:, 0], 0.0, np.gradient(np.unwrap(tab[:, PSIR]), t)
                                   if len(t) > 1 else 0.0)
         return tab
+
+
+#: Peak memory of reading a CSV trajectory, per line of the file [bytes]: its
+#: numbers (32 for t, x, y, psi) and the splines through them, whose
+#: construction peaks at 279 per sample (scipy's ``CubicSpline``, measured with
+#: tracemalloc over 6e5 samples) and keeps 110.  ``CsvTrajectory`` refuses a
+#: file whose lines times this exceed the free memory, before it parses one.
+CSV_BYTES_PER_LINE = 350
+
+
+def _count_lines(path):
+    """Lines of the file at ``path``: its ``\\n`` (or, for old Mac files, ``\\r``),
+    and one more when the last has none; read in 1 MiB blocks."""
+    nl = cr = 0
+    last = b"\n"
+    with open(path, "rb") as fh:
+        while block := fh.read(1 << 20):
+            nl += block.count(b"\n")
+            cr += block.count(b"\r")
+            last = block[-1:]
+    return max(nl, cr) + (last not in (b"\n", b"\r"))
+
+
+def _read_csv(p, name):
+    """The numbers of the CSV trajectory at ``p`` (rows of t, x, y[, psi]) and its header.
+
+    Checks the memory the whole load needs (`CSV_BYTES_PER_LINE` per line)
+    before parsing, then parses the rows one at a time into one preallocated
+    float array: no list of rows or of Python floats is ever held (a 33 MB
+    file held 0.4 GB that way).
+    """
+    from ._memory import free_bytes, gib
+    lines = _count_lines(p)
+    need, avail = CSV_BYTES_PER_LINE * lines, free_bytes()
+    if need > avail:
+        raise ConfigError(f"trajectory.path: {name!r} has {lines:,} lines, reading it needs "
+                          f"{gib(need)}, {gib(avail)} is free: resample the trajectory "
+                          "more coarsely")
+    with p.open(newline="", encoding="utf-8-sig") as fh:
+        reader = csv.reader(fh)
+        header = [h.strip().lower() for h in next(reader, [])]
+        if header[:3] != ["t", "x", "y"] or len(header) not in (3, 4) or (
+                len(header) == 4 and header[3] != "psi"):
+            raise ConfigError(f"{name}: the header must be 't,x,y' or 't,x,y,psi', "
+                              f"got {','.join(header)!r}")
+        data = np.empty((lines, len(header)))
+        k = 0
+        for i, row in enumerate(reader, 2):
+            if not row:
+                continue
+            if len(row) != len(header):
+                raise ConfigError(f"{name}: line {i} has {len(row)} values, the header "
+                                  f"{len(header)}")
+            if k == len(data):  # lone \r and \n mixed: more rows than either counts
+                data = np.concatenate([data, np.empty_like(data)])
+            try:
+                data[k] = [float(v) for v in row]
+            except ValueError as exc:
+                raise ConfigError(f"{name}: non-numeric value ({exc})") from None
+            k += 1
+    return data[:k].copy(), header
 
 
 def _moving_splines(t, p):
