@@ -39,6 +39,13 @@ SUITE = {
                        "(BENCHMARKS.md, Compiled NMPC)", [], "1 min"),
     "recovery": ("serve against sitl: the error after a blackout and a heartbeat gap, resume "
                  "against hold (docs/deploy.md)", [], "3 min"),
+    "memory": ("peak memory of 1e6-period runs against the memory check's estimate "
+               "(BENCHMARKS.md, Memory of long runs)", ["--steps", "1000000"], "2 min"),
+    "serve_memory": ("serve's resident set over hours of 50 Hz periods on a simulated clock "
+                     "(BENCHMARKS.md, serve's memory)", ["--hours", "4", "--samples", "49",
+                                                         "--warmup", "0.5"], "25-60 min"),
+    "loaded": ("serve against sitl for 90 s with a busy loop on every core, against offline "
+               "(BENCHMARKS.md, serve on a loaded machine)", [], "2 min"),
     "soak": ("serve against sitl in real time with faults (docs/soak.md)",
              ["--duration", "600", "--time-scale", "1", "--figure", "docs/figures/soak.png",
               "--markdown", "docs/soak.md"], "10 min"),

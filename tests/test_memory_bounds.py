@@ -11,7 +11,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import bsrtrack as bt
 from bsrtrack.errors import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
