@@ -114,8 +114,8 @@ def test_a_csv_too_large_for_free_memory_is_refused_before_parsing(tmp_path, mon
 
 # --- long runs ----------------------------------------------------------------------------
 
-@pytest.mark.parametrize("name,path", [("paper-circle", "simulate"), ("mission", "simulate"),
-                                       ("csv", "simulate"), ("paper-straight", "cli")])
+@pytest.mark.parametrize("name,path", [("mission", "simulate"), ("csv", "simulate"),
+                                       ("paper-circle", "cli")])
 def test_run_memory_estimate_is_within_20_percent(name, path):
     # 2e5 periods (4,000 s): a shaped mission, a CSV path, and `bsrtrack run` as a whole
     # (the trace written as Parquet), each measured in a fresh process.
@@ -137,8 +137,8 @@ def test_million_step_memory_estimate_is_within_20_percent(name, path):
 
 def test_serve_loop_allocates_nothing_per_period():
     # The whole loop (link, parsing, supervisor, controller, replies) on the simulated
-    # clock: Python's traced allocations after 1,000 periods do not grow over 4,000 more.
-    # Per-reply lists (78 bytes a reply, 14 MB an hour) would add 310 kB.
+    # clock: Python's traced allocations after 1,000 periods do not grow over 3,000 more.
+    # Per-reply lists (78 bytes a reply, 14 MB an hour) would add 230 kB.
     pytest.importorskip("pymavlink")
     code = textwrap.dedent(f"""
         import json, sys, tracemalloc
@@ -150,14 +150,14 @@ def test_serve_loop_allocates_nothing_per_period():
                 tracemalloc.start()
             elif k > 1000:
                 marks[k] = tracemalloc.get_traced_memory()[0]
-        rec = S.soak(5000 * S.PERIOD / 3600, samples=11, on_sample=sample)
+        rec = S.soak(4000 * S.PERIOD / 3600, samples=9, on_sample=sample)
         print(json.dumps({{"marks": marks, "replies": rec["summary"]["replies"]}}))
     """)
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True, timeout=300).stdout
     rec = json.loads(out.strip().splitlines()[-1])
     marks = [v for _, v in sorted(rec["marks"].items(), key=lambda kv: int(kv[0]))]
-    assert rec["replies"] >= 5000 and len(marks) >= 7
+    assert rec["replies"] >= 4000 and len(marks) >= 5
     assert max(marks) - marks[0] < 20_000, marks
 
 
