@@ -226,3 +226,101 @@ def test_vector_env_same_result_on_any_thread_count():
         runs.append(np.array(out))
     np.testing.assert_array_equal(runs[0], runs[1])
     np.testing.assert_array_equal(runs[0], runs[2])
+
+
+def test_inverse_reward_with_velocity_term_is_the_documented_function():
+    # The same ADRC-driven run as above, scored by the "inverse" reward with the velocity term:
+    # 1 / (1 + w_d e_d + w_theta |e_theta| + w_vel |v - v_r|) - w_effort effort per period.
+    sc = bt.load_scenario("paper-circle", ["simulation.duration=20"])
+    w, w_vel = (10.0, 0.3, 0.05), 3.0
+    env = TrackEnv(sc, action="forces", action_scale="physical", reward="inverse",
+                   reward_weights=w, velocity_weight=w_vel)
+    ctrl = bt.ADRCController(sc.controller, sc.thrusters, period=sc.simulation.period)
+    obs, info = env.reset(seed=3)
+    ctrl.reset(info["pose"], info["reference"])
+    rewards, done = [], False
+    while not done:
+        obs, r, term, trunc, info = env.step(ctrl.step(info["t"], info["pose"],
+                                                       info["reference"]))
+        rewards.append(r)
+        done = term or trunc
+    res = bt.simulate(sc, seed=3)
+    psi, u, v = res["psi"], res["u"], res["v"]
+    ev = np.hypot(np.cos(psi) * u - np.sin(psi) * v - res["vxr"],
+                  np.sin(psi) * u + np.cos(psi) * v - res["vyr"])
+    fs, c = sc.thrusters.f_static, 1.0  # f in [0, 2], f_static 1: margin 1 N
+    f = res.trace[:, [res.names.index(f"f{i}") for i in range(1, 5)]]
+    cost = w[0] * res["e_d"] + w[1] * np.abs(res["e_theta"]) + w_vel * ev
+    expected = 1.0 / (1.0 + cost) - w[2] * np.abs(f - fs).sum(axis=1) / (4 * c)
+    np.testing.assert_allclose(rewards, expected, rtol=1e-12, atol=1e-15)
+    assert (np.array(rewards) > 0).all()  # positive: ending early never pays
+
+
+def test_repeat_holds_the_action_and_averages_the_reward():
+    kw = dict(scenario="paper-circle", action="forces")
+    one, three = TrackEnv(**kw), TrackEnv(repeat=3, **kw)
+    one.reset(seed=4)
+    three.reset(seed=4)
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        a = rng.uniform(-1, 1, 4).astype(np.float32)
+        rs = []
+        for _ in range(3):
+            obs1, r, _, _, info1 = one.step(a)
+            rs.append(r)
+        obs3, r3, _, _, info3 = three.step(a)
+        np.testing.assert_array_equal(obs3, obs1)
+        assert r3 == pytest.approx(np.mean(rs), rel=1e-12)
+        assert info3["e_d"] == info1["e_d"] and info3["t"] == info1["t"]
+    # The episode's end within a held action ends the step there (150 s = 7500 periods).
+    short = TrackEnv(repeat=7, overrides=["simulation.duration=0.2"], **kw)  # 10 periods
+    short.reset(seed=0)
+    assert not any(short.step(np.zeros(4, np.float32))[2:4])
+    _, _, term, trunc, info = short.step(np.zeros(4, np.float32))
+    assert trunc and not term and info["t"] == pytest.approx(0.2)
+
+
+def test_drawn_starts_follow_the_documented_distribution():
+    from scipy import stats
+    n, off, hd = 2000, 0.8, 2.0
+    venv = TrackVectorEnv(n, scenario="paper-circle", start="drawn", start_offset=off,
+                          start_heading=hd)
+    venv.reset(seed=100)
+    x = venv.plant_states
+    ref0 = venv._s.ref[0]  # xr, yr, vxr, vyr, axr, ayr, psir, rr
+    d = np.hypot(x[:, 0] - ref0[0], x[:, 1] - ref0[1])
+    bearing = np.arctan2(x[:, 1] - ref0[1], x[:, 0] - ref0[0])
+    dpsi = x[:, 2] - ref0[6]
+    # Uniform distance in [0, off], bearing in [-pi, pi], heading in [-hd, hd].
+    assert d.max() <= off and np.abs(dpsi).max() <= hd
+    for sample, lo, width in ((d, 0.0, off), (bearing, -np.pi, 2 * np.pi), (dpsi, -hd, 2 * hd)):
+        assert stats.kstest(sample, "uniform", args=(lo, width)).pvalue > 1e-3
+    assert (x[:, 3:] == 0).all()  # the scenario's initial velocity
+    # Robot i's start is TrackEnv's with seed 100 + i; other seeds, other starts.
+    env = TrackEnv("paper-circle", start="drawn", start_offset=off, start_heading=hd)
+    env.reset(seed=107)
+    np.testing.assert_array_equal(env.plant_state, x[7])
+    assert len(np.unique(x[:, 0])) == n
+    # The default start is the scenario's initial pose, as before.
+    env = TrackEnv("paper-circle")
+    env.reset(seed=107)
+    np.testing.assert_array_equal(env.plant_state, np.zeros(6))
+
+
+def test_new_options_refuse_bad_values_in_one_line():
+    from bsrtrack.errors import ConfigError
+    for kw, msg in (({"reward": "quadratic"}, r"reward must be one of 'linear', 'inverse'"),
+                    ({"start": "random"}, r"start must be one of 'scenario', 'drawn'"),
+                    ({"start_heading": 4.0}, r"start_heading must be at most pi"),
+                    ({"start_offset": -1.0}, r"start_offset must be"),
+                    ({"repeat": 0}, r"repeat must be an integer from 1"),
+                    ({"repeat": 2.5}, r"repeat"),
+                    ({"velocity_weight": float("nan")}, r"velocity_weight must be")):
+        with pytest.raises(ConfigError, match=msg) as err:
+            TrackEnv(**kw)
+        assert "\n" not in str(err.value)
+    env = TrackVectorEnv(2, start="drawn")
+    with pytest.raises(ConfigError, match="start_offset"):
+        env._s.set_start(-0.5, 1.0)
+    with pytest.raises(ConfigError, match="start='drawn'"):
+        TrackVectorEnv(2)._s.set_start(0.5, 1.0)

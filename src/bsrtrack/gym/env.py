@@ -7,7 +7,7 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-from .._validate import choice, fail, length, positive
+from .._validate import choice, fail, integer, length, nonnegative, positive
 from ..config import build
 from ..errors import ConfigError
 from ..kernels import envstep as KE
@@ -20,14 +20,20 @@ from ..scenario import Scenario, load_scenario
 from ..simulation import metrics_dict, planned_trajectory, run_status, scenario_vectors
 from ..status import RunStatus
 
-__all__ = ["TrackEnv", "EnvOptions", "OBS_NAMES", "ACTIONS", "ACTION_SCALES", "obs_bounds",
-           "env_options"]
+__all__ = ["TrackEnv", "EnvOptions", "OBS_NAMES", "ACTIONS", "ACTION_SCALES", "REWARDS",
+           "STARTS", "obs_bounds", "env_options"]
 
 #: Action modes: ``(tau_u, tau_r)`` through the allocator, or the four propeller forces.
 ACTIONS = ("wrench", "forces")
 #: ``"normalized"``: actions in [-1, 1], mapped linearly onto the physical box;
 #: ``"physical"``: actions in newtons (and newton metres).
 ACTION_SCALES = ("normalized", "physical")
+#: Rewards of a period (`bsrtrack.kernels.envstep`): ``"linear"``, the negative
+#: weighted cost; ``"inverse"``, ``1 / (1 + cost)`` less the effort term.
+REWARDS = ("linear", "inverse")
+#: Start of an episode: the scenario's initial state, or a pose drawn around the
+#: reference's start (``start_offset``, ``start_heading``).
+STARTS = ("scenario", "drawn")
 _MAX_SEED = 2**63 - 1
 #: Observation bounds by kind (values beyond them are clipped): offsets [m],
 #: body velocities [m/s], heading rates [rad/s]; the heading error is in [-pi, pi].
@@ -60,7 +66,34 @@ class EnvOptions:
         Actions in [-1, 1] mapped linearly onto the physical box, or in
         newtons (and newton metres).
     reward_weights : tuple
-        Weights of e_d, |e_theta| and the control effort in the reward (3 numbers >= 0).
+        Weights of e_d [1/m], |e_theta| [1/rad] and the control effort [-] in the
+        reward (3 numbers >= 0).
+    reward : {"linear", "inverse"}
+        With ``cost = w_d e_d + w_theta |e_theta| + w_vel |v - v_r|``:
+        ``"linear"``: ``-(cost + w_effort effort)`` per period; ``"inverse"``:
+        ``1 / (1 + cost) - w_effort effort``, positive while the effort term is small, so that an agent never
+        gains by ending its episode early (with ``"linear"`` getting lost ends
+        the stream of negative rewards).
+    start : {"scenario", "drawn"}
+        ``"scenario"``: every episode starts from the scenario's ``initial``
+        state; ``"drawn"``: from a pose drawn per episode (from its seed) around
+        the reference's start: at a distance ``U[0, start_offset]`` in a uniform
+        bearing, heading the path heading plus ``U[-start_heading,
+        start_heading]``, at the scenario's initial velocity.
+    start_offset : float
+        Largest distance of a drawn start from the reference's start [m] (>= 0).
+    start_heading : float
+        Largest heading of a drawn start off the path heading [rad] (0 to pi).
+    repeat : int
+        Control periods one action is held for (>= 1): a step of the agent is
+        ``repeat`` periods (it ends early with the episode), its reward their mean,
+        ``e_d`` and ``e_theta`` the last period's.
+    velocity_weight : float
+        Weight ``w_vel`` [s/m] of the velocity error ``|v - v_r|`` (the robot's
+        velocity less the reference's, world frame) added to the cost of both
+        rewards (>= 0; 0 leaves it out).  The surge is barely damped (d11), so
+        exploration noise makes the robot drift; this term scores the drift at
+        once, where the position error shows it seconds later.
     lost_distance : float
         An episode terminates when the robot is farther than this from the reference [m].
     observer_bandwidth : float
@@ -75,10 +108,23 @@ class EnvOptions:
     lost_distance: float = 2.0
     observer_bandwidth: float = 8.0
     lookahead: tuple = (1.0, 2.0)
+    reward: str = "linear"
+    start: str = "scenario"
+    start_offset: float = 1.0
+    start_heading: float = math.pi
+    repeat: int = 1
+    velocity_weight: float = 0.0
 
     def __post_init__(self):
         choice(self, "action", ACTIONS)
         choice(self, "action_scale", ACTION_SCALES)
+        choice(self, "reward", REWARDS)
+        choice(self, "start", STARTS)
+        nonnegative(self, "start_offset", "start_heading")
+        integer(self, "repeat", 1, 1000)
+        nonnegative(self, "velocity_weight")
+        if self.start_heading > math.pi:
+            fail(self, "start_heading", "must be at most pi (any heading)", self.start_heading)
         length(self, "reward_weights", 3, "3 numbers >= 0 (e_d, e_theta, effort)")
         length(self, "lookahead", 2, "2 times >= 0 s")
         for name in ("reward_weights", "lookahead"):
@@ -117,7 +163,11 @@ class _Setup:
             "lost_distance": lost_distance, "w_d": w[0], "w_theta": w[1], "w_effort": w[2],
             "mode": KE.MODE_WRENCH if action == "wrench" else KE.MODE_FORCES,
             "l": eso_gains(float(observer_bandwidth), h, ESO_ZOH),
-            "ahead1": ahead[0], "ahead2": ahead[1], "n_steps": s.n_steps})
+            "ahead1": ahead[0], "ahead2": ahead[1], "n_steps": s.n_steps,
+            "reward": {"linear": KE.REWARD_LINEAR, "inverse": KE.REWARD_INVERSE}[options.reward],
+            "start": {"scenario": KE.START_SCENARIO, "drawn": KE.START_DRAWN}[options.start],
+            "start_offset": options.start_offset, "start_heading": options.start_heading,
+            "repeat": options.repeat, "w_vel": options.velocity_weight})
         self.action = action
         th = scenario.thrusters
         c = min(th.f_max - th.f_static, th.f_static - th.f_min)
@@ -138,6 +188,15 @@ class _Setup:
         self.obs_high = obs_bounds(lost_distance)
         self.obs_low = -self.obs_high
         self.observation_space = spaces.Box(self.obs_low, self.obs_high, dtype=np.float32)
+
+    def set_start(self, offset, heading):
+        """Change the drawn start's largest offset [m] and heading [rad] (a curriculum),
+        validated as `EnvOptions` validates them; episodes that start later use them."""
+        if self.ep[KE.EP_START] != KE.START_DRAWN:
+            raise ConfigError("set_start needs start='drawn'")
+        opts = env_options(start="drawn", start_offset=offset, start_heading=heading)
+        self.ep[KE.EP_START_OFFSET] = opts.start_offset
+        self.ep[KE.EP_START_HEADING] = opts.start_heading
 
     def arrays(self, n):
         """Work, keys and output arrays for ``n`` robots."""
@@ -238,6 +297,10 @@ class TrackEnv(gymnasium.Env):
         Times ahead of the two reference points in the observation [s].
     render_mode : {None, "rgb_array"}
         ``"rgb_array"``: `render` returns the scene as an RGB image.
+    **options
+        ``reward`` (``"linear"``, the reward above, or ``"inverse"``),
+        ``velocity_weight``, ``start`` (``"scenario"`` or ``"drawn"``),
+        ``start_offset``, ``start_heading`` and ``repeat``: see `EnvOptions`.
 
     Notes
     -----

@@ -120,6 +120,11 @@ class TrackSB3VecEnv(VecEnv):
     def close(self):
         self._v.close()
 
+    def set_start(self, offset, heading):
+        """The largest offset [m] and heading [rad] of the drawn starts of the episodes
+        that start from now on (``start="drawn"``): a curriculum of start poses."""
+        self._v._s.set_start(offset, heading)
+
     @property
     def poses(self):
         """Camera poses ``[x, y, psi]`` of the robots now, shape (num_envs, 3)."""

@@ -12,6 +12,22 @@ Robot ``i`` owns row ``i`` of the work array ``W`` (``ENV_WORK``) and of
 the stream keys ``keys``; parameters are shared.  Environment vector
 ``ep`` (``ENV_PARAMS``) is built by ``bsrtrack.gym``.
 
+Reward (``EP_REWARD``) of the cost ``w_d e_d + w_theta |e_theta| + w_vel
+|v - v_r|`` (``v - v_r``: the robot's velocity less the reference's, world
+frame, true state): ``REWARD_LINEAR``, ``-(cost + w_effort effort)``, or
+``REWARD_INVERSE``, ``1 / (1 + cost) - w_effort effort``: in (0, 1] less the effort term, so that
+staying on the task always earns more than ending the episode early.
+
+Start (``EP_START``): ``START_SCENARIO``, the scenario's initial state, or
+``START_DRAWN``, per episode a pose around the reference's start drawn from
+the episode's seed on a stream of its own (``SALT_START``): at distance
+``U[0, start_offset]`` in a uniform bearing, heading the path heading plus
+``U[-start_heading, start_heading]``, with the scenario's initial velocity
+(the comparison protocol's start distribution, `bsrtrack.experiments.protocol`).
+
+An agent step holds its action for ``repeat`` control periods (``EP_REPEAT``,
+1 by default) or until the episode ends; its reward is the periods' mean.
+
 Observation (``OBSERVATION``, float32), from what a real controller has,
 the camera pose and a kinematic observer of it, in the body frame of the
 measured heading: the reference point's offset, the heading error
@@ -21,11 +37,12 @@ reference velocity and heading rate, and two reference points ahead.
 
 import math
 
+import numpy as np
 from numba import njit
 
 from .adrc import ESO_ZOH, eso_correct
 from .camera import N_CAMERA_STATE, camera_measure
-from .common import wrap_angle
+from .common import _mix64, stream_key, uniform01, wrap_angle
 from .environment import N_CURRENT_STATE
 from .guidance import unwrap, unwrap_reset
 from .layout import Layout
@@ -53,11 +70,23 @@ ENV_PARAMS = Layout("environment", [
     ("l", 3),  # gains of the velocity observer (a linear ESO, ZOH form)
     "ahead1", "ahead2",  # look-ahead [control periods]
     "n_steps",  # periods of an episode
+    "reward",  # REWARD_LINEAR or REWARD_INVERSE
+    "start",  # START_SCENARIO or START_DRAWN
+    "start_offset",  # [m] largest drawn distance from the reference's start
+    "start_heading",  # [rad] largest drawn heading off the path heading
+    "repeat",  # control periods an action is held for (one agent step)
+    "w_vel",  # [s/m] reward weight of the velocity error
 ])
-EP_LOST, EP_W_D, EP_W_THETA, EP_W_EFFORT, EP_MODE, EP_L, EP_AHEAD1, EP_AHEAD2, EP_N_STEPS = (
-    ENV_PARAMS.at("lost_distance w_d w_theta w_effort mode l ahead1 ahead2 n_steps"))
+(EP_LOST, EP_W_D, EP_W_THETA, EP_W_EFFORT, EP_MODE, EP_L, EP_AHEAD1, EP_AHEAD2, EP_N_STEPS,
+ EP_REWARD, EP_START, EP_START_OFFSET, EP_START_HEADING, EP_REPEAT, EP_W_VEL) = ENV_PARAMS.at(
+    "lost_distance w_d w_theta w_effort mode l ahead1 ahead2 n_steps reward start start_offset "
+    "start_heading repeat w_vel")
 N_EP = ENV_PARAMS.size
 MODE_WRENCH, MODE_FORCES = 0, 1
+REWARD_LINEAR, REWARD_INVERSE = 0, 1
+START_SCENARIO, START_DRAWN = 0, 1
+#: Salt of the drawn start's stream (apart from the disturbance, camera and current).
+SALT_START = 0x57A2_7000
 #: How an episode ended besides the loop's outcomes: farther than ``lost_distance``.
 OUTCOME_LOST = -2
 
@@ -145,6 +174,13 @@ def _reset_one(i, W, keys, seed, x0, q, cam, sp, ep, ref, obs):
     W[i, E_CODE] = RUNNING
     for j in range(6):
         W[i, E_X + j] = x0[j]
+    if ep[EP_START] == START_DRAWN:
+        key = _mix64(stream_key(seed) ^ np.uint64(SALT_START))
+        off = ep[EP_START_OFFSET] * uniform01(key, 0)
+        bearing = math.pi * (2.0 * uniform01(key, 1) - 1.0)
+        W[i, E_X] = ref[0, XR] + off * math.cos(bearing)
+        W[i, E_X + 1] = ref[0, YR] + off * math.sin(bearing)
+        W[i, E_X + 2] = ref[0, PSIR] + ep[EP_START_HEADING] * (2.0 * uniform01(key, 2) - 1.0)
     for j in range(4):
         W[i, E_FA + j] = q[F_STATIC]  # propellers spin at f_static before the start
     kd, kc, kcur = stream_keys(seed)
@@ -176,7 +212,18 @@ def _step_one(i, W, keys, act, p, q, dp, cam, ap, ref, sp, ep, obs, rew, term, t
     for j in range(4):
         effort += abs(out[O_F1 + j] - fs)
     effort /= 4.0 * margin
-    rew[i] = -(ep[EP_W_D] * ed + ep[EP_W_THETA] * abs(eth) + ep[EP_W_EFFORT] * effort)
+    cost = ep[EP_W_D] * ed + ep[EP_W_THETA] * abs(eth)
+    if ep[EP_W_VEL] > 0.0:
+        # Velocity error against the reference's (true state, world frame): it feeds
+        # back at once the surge drift that the position error shows only seconds later.
+        cp, sp_ = math.cos(x[2]), math.sin(x[2])
+        evx = cp * x[3] - sp_ * x[4] - ref[k, VXR]
+        evy = sp_ * x[3] + cp * x[4] - ref[k, VYR]
+        cost += ep[EP_W_VEL] * math.sqrt(evx * evx + evy * evy)
+    if ep[EP_REWARD] == REWARD_INVERSE:
+        rew[i] = 1.0 / (1.0 + cost) - ep[EP_W_EFFORT] * effort
+    else:
+        rew[i] = -(cost + ep[EP_W_EFFORT] * effort)
     ed_out[i], eth_out[i] = ed, eth
     advance_period(x, out, p, q, dp, ap, W[i, E_CUR:E_CUR + N_CURRENT_STATE],
                    W[i, E_FA:E_FA + 4], keys[i, 0], keys[i, 2], k, t, h, int(sp[SP_SUBSTEPS]),
@@ -213,8 +260,17 @@ def env_step_range(lo, hi, W, keys, act, reset, seeds, x0, p, q, dp, cam, ap, re
             ed[i] = math.nan
             eth[i] = math.nan
         else:
-            _step_one(i, W, keys, act, p, q, dp, cam, ap, ref, sp, ep, obs, rew, term, trunc, ed,
-                      eth)
+            # The action held for ``repeat`` periods (or until the episode ends);
+            # the reward is their mean, e_d and e_theta the last period's.
+            total, n = 0.0, 0
+            while n < int(ep[EP_REPEAT]):
+                _step_one(i, W, keys, act, p, q, dp, cam, ap, ref, sp, ep, obs, rew, term, trunc,
+                          ed, eth)
+                total += rew[i]
+                n += 1
+                if term[i] or trunc[i]:
+                    break
+            rew[i] = total / n
 
 
 @njit(cache=True, error_model="numpy", nogil=True)
