@@ -104,20 +104,36 @@ def train(steps, envs, seed, progress=print, episode=EPISODE):
     return model, venv, curve.rows, time.perf_counter() - t0
 
 
-def plot_curve(rows, dest, title):
+def plot_curve(rows, dest, title, ramp_steps=None, window=10):
+    """The learning curve: per rollout (thin) and its running mean over ``window``
+    rollouts (thick; a rollout ends about three 60 s episodes)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     from bsrtrack.io import atomic_savefig
     r = np.array(rows, dtype=float).reshape(-1, 5)
+    k = np.ones(window) / window
+
+    def smooth(v):
+        return np.convolve(v, k, mode="valid") if len(v) >= window else v
+
     fig, ax = plt.subplots(3, 1, figsize=(6, 6.5), sharex=True)
-    ax[0].plot(r[:, 0], r[:, 2], color="#0072B2")
-    ax[0].set_ylabel("mean episode return")
-    ax[1].semilogy(r[:, 0], r[:, 3] * 1e3, color="#D55E00")
-    ax[1].set_ylabel("median e_d, final 30 s [mm]")
-    ax[2].plot(r[:, 0], r[:, 4] * 100, color="#009E73")
-    ax[2].set_ylabel("episodes lost [%]")
+    x = r[:, 0]
+    xs = x[window - 1:] if len(x) >= window else x
+    for a, col, scale, colour, label in (
+            (ax[0], 2, 1.0, "#0072B2", "mean episode return"),
+            (ax[1], 3, 1e3, "#D55E00", "median e_d, final 30 s [mm]"),
+            (ax[2], 4, 100.0, "#009E73", "episodes lost [%]")):
+        a.plot(x, r[:, col] * scale, color=colour, lw=0.6, alpha=0.35)
+        a.plot(xs, smooth(r[:, col] * scale), color=colour, lw=1.8)
+        a.set_ylabel(label)
+        if ramp_steps:
+            a.axvline(ramp_steps, color="0.5", ls=":", lw=1)
+    ax[1].set_yscale("log")
+    if ramp_steps:
+        ax[0].text(ramp_steps, ax[0].get_ylim()[1], " starts as the protocol's from here",
+                   va="top", fontsize=8, color="0.3")
     ax[2].set_xlabel("agent steps (x 5 control periods)")
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
@@ -160,7 +176,7 @@ def main():
     atomic_write_json(out / "result.json", result)
     plot_curve(rows, out / "learning-curve.png",
                f"PPO on the protocol's circle ({args.envs} robots, {EPISODE:.0f} s episodes, "
-               f"drawn starts)")
+               f"drawn starts)", ramp_steps=RAMP * args.steps)
     print(f"{args.steps:,} steps in {wall:.0f} s; {n} protocol draws (circle/nominal, 150 s): "
           f"median e_d {dist['median'] * 1e3:.1f} mm, p95 {dist['p95'] * 1e3:.1f} mm, "
           f"max {dist['max'] * 1e3:.1f} mm, lost {dist['lost']:.0%}")

@@ -80,13 +80,25 @@ def test_policy_cell_runs_the_protocols_draws_as_a_hand_loop_does(trained):
     while not done:
         obs, _, term, trunc, info = env.step(policy.act(obs[None])[0])
         done = term or trunc
-    assert info["metrics"]["ed_ss"] == pytest.approx(ed[1], rel=1e-6)
+    got = {"ed_ss": ed[1], **{k: whole[k][1] for k in P.WHOLE_RUN}}
+    _same_metrics(info["metrics"], got)
     assert bool(whole["lost"][1]) == (info["status"] != "tracking")
     # The draws start where the protocol starts them: draw 1's pose.
     assert sc1.initial.pose == pytest.approx(tuple(over["initial.pose"][1]))
     # run_episodes in lockstep gives the same as one by one.
     (status, met), = run_episodes(policy, [sc1], [1])
-    assert met["ed_ss"] == pytest.approx(ed[1], rel=1e-6) and status == info["status"]
+    _same_metrics(met, got)
+    assert status == info["status"]
+
+
+def _same_metrics(metrics, got):
+    """``metrics`` (None where undefined) against the cell's arrays (NaN there)."""
+    for key, want in got.items():
+        value = metrics[key]
+        if value is None:
+            assert np.isnan(want), key
+        else:
+            assert value == pytest.approx(want, rel=1e-6), key
 
 
 def test_a_folder_without_a_policy_is_one_line(tmp_path):
@@ -110,4 +122,4 @@ def test_the_shipped_policy_reaches_its_stated_e_d():
 
 
 #: What docs/rl.md states the shipped policy reaches on circle/nominal (protocol draws).
-TARGET_ED, TARGET_LOST = 0.05, 0.1
+TARGET_ED, TARGET_LOST = 0.010, 0.0
