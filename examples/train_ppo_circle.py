@@ -8,10 +8,13 @@ R = 1 m circle at 0.1 rad/s on the as-printed robot (``adrc-plus-circle``'s
 plant, thrusters and disturbances; eq. 5-8 with a = 0.0275 m), starting as
 the protocol starts: up to 1 m from the reference's start in any bearing,
 any heading.  Training: `TrackSB3VecEnv` (the compiled vector environment),
-60 s episodes, each action held for 5 control periods (10 Hz), the
-``"inverse"`` reward ``1 / (1 + 10 e_d + 0.3 |e_theta|) - 0.05 effort`` (in
-(0, 1]: staying on the task always pays more than getting lost), SB3's
-``VecNormalize`` of observations and rewards, PyTorch on one thread.
+16 robots, 60 s episodes, each action held for 5 control periods (10 Hz),
+the ``"inverse"`` reward ``1 / (1 + 10 e_d + 0.3 |e_theta| + 3 |v - v_r|) -
+0.05 effort`` (positive: staying on the task always pays more than getting
+lost), SB3's ``VecNormalize`` of observations and rewards, starts widened
+from near the path to the protocol's over the first half of the steps,
+PyTorch on one thread.  Measured (docs/rl.md): 800,000 steps in 936 s on a
+shared 2-core machine, median e_d 3.7 mm over 50 draws, none lost.
 
 Evaluation: the deterministic policy over the protocol's 150 s from the
 protocol's first ``--eval-draws`` drawn starts (`bsrtrack.experiments.protocol`,
