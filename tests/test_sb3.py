@@ -33,6 +33,15 @@ def test_sb3_check_env_and_make_vec_env_without_a_warning(action):
         venv.close()
 
 
+def test_sb3_check_env_with_the_training_options():
+    # The options the PPO example trains with: SB3's checker (which also resets twice with
+    # one seed and compares) passes without a warning, drawn starts included.
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(TrackEnv("adrc-plus-circle", reward="inverse", velocity_weight=3.0,
+                           start="drawn", repeat=5), warn=True)
+
+
 def _same_info(ref, got):
     """Every key the adapter gives equals DummyVecEnv's (which has pose, reference, t too)."""
     for key, val in got.items():
