@@ -101,10 +101,26 @@ def _same_metrics(metrics, got):
             assert value == pytest.approx(want, rel=1e-6), key
 
 
-def test_a_folder_without_a_policy_is_one_line(tmp_path):
+def test_a_folder_without_a_policy_or_with_a_bad_one_is_one_line(tmp_path, trained):
+    import json
+    import shutil
     with pytest.raises(ConfigError, match=r"no policy\.json") as err:
         load_policy(tmp_path)
     assert "\n" not in str(err.value)
+    shutil.copy(trained[3] / "policy.zip", tmp_path / "policy.zip")
+    good = json.loads((trained[3] / "policy.json").read_text())
+    for change, msg in (({"algorithm": "DQN"}, r"algorithm must be one of SAC, PPO"),
+                        ({"options": {**good["options"], "repeat": 0}}, r"repeat must be"),
+                        ({"options": {**good["options"], "colour": 1}}, r"unknown key"),
+                        ({"obs_var": None}, None)):
+        bad = {**good, **change}
+        if msg is None:
+            del bad["obs_var"]
+            msg = r"no 'obs_var'"
+        (tmp_path / "policy.json").write_text(json.dumps(bad))
+        with pytest.raises(ConfigError, match=msg) as err:
+            load_policy(tmp_path)
+        assert "\n" not in str(err.value)
 
 
 @pytest.mark.slow

@@ -107,14 +107,21 @@ def load_policy(folder):
     if algo not in ALGORITHMS:
         raise ConfigError(f"{folder / POLICY_JSON}: algorithm must be one of "
                           f"{', '.join(ALGORITHMS)}, got {algo!r}")
+    keys = ("options", "obs_mean", "obs_var", "clip_obs", "epsilon")
+    missing = [k for k in keys if k not in meta]
+    if missing:
+        raise ConfigError(f"{folder / POLICY_JSON}: no {missing[0]!r} (save_policy writes "
+                          f"{', '.join(keys)})")
+    from ..gym.env import env_options
+    given = dict(meta["options"])
+    if "lookahead" in given:
+        given["lookahead"] = tuple(given["lookahead"])
+    opts = env_options(**given)  # one line naming a wrong option
     import stable_baselines3
     model = getattr(stable_baselines3, algo).load(folder / POLICY_ZIP, device="cpu")
-    rest = {k: v for k, v in meta.items() if k not in (
-        "algorithm", "options", "obs_mean", "obs_var", "clip_obs", "epsilon")}
-    opts = meta["options"]
-    opts["lookahead"] = tuple(opts["lookahead"])
-    return Policy(model, opts, meta["obs_mean"], meta["obs_var"], meta["clip_obs"],
-                  meta["epsilon"], {"algorithm": algo, **rest})
+    rest = {k: v for k, v in meta.items() if k not in ("algorithm", *keys)}
+    return Policy(model, {k: getattr(opts, k) for k in given}, meta["obs_mean"],
+                  meta["obs_var"], meta["clip_obs"], meta["epsilon"], {"algorithm": algo, **rest})
 
 
 def run_episodes(policy, scenarios, seeds, lost_distance=EVAL_LOST_DISTANCE):
