@@ -1,7 +1,7 @@
 """Train a Stable-Baselines3 PPO agent to track the protocol's circle, then evaluate it.
 
     python examples/train_ppo_circle.py [--steps 800000] [--envs 16] [--out ppo-circle]
-        [--eval-draws 50]
+        [--eval-draws 50] [--overwrite]
 
 Needs ``pip install "bsrtrack[rl]"``.  The task is the comparison protocol's
 R = 1 m circle at 0.1 rad/s on the as-printed robot (``adrc-plus-circle``'s
@@ -29,6 +29,7 @@ learning curve) and ``learning-curve.png``.
 
 import argparse
 import math
+import sys
 import time
 from pathlib import Path
 
@@ -151,6 +152,7 @@ def main():
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--eval-draws", type=int, default=50)
     p.add_argument("--out", default="ppo-circle")
+    p.add_argument("--overwrite", action="store_true", help="replace a policy in --out")
     args = p.parse_args()
 
     from bsrtrack.experiments import protocol as P
@@ -158,12 +160,16 @@ def main():
     from bsrtrack.gym.env import env_options
     from bsrtrack.io import atomic_write_json
     out = Path(args.out)
+    if not args.overwrite and (out / "policy.json").exists():
+        print(f"error: {out} already holds a policy; choose another --out or pass "
+              "--overwrite", file=sys.stderr)
+        return 2
     print(f"training PPO for {args.steps:,} steps on {args.envs} robots")
     model, venv, rows, wall = train(args.steps, args.envs, args.seed)
     opts = env_options(**{k: v for k, v in ENV.items() if k != "scenario"})
     budget = {"algorithm": "PPO", "steps": args.steps, "periods": args.steps * opts.repeat,
               "envs": args.envs, "seed": args.seed, "wall_s": wall, "torch_threads": 1}
-    save_policy(out, model, venv, vars(opts), {"training": budget})
+    save_policy(out, model, venv, vars(opts), {"training": budget}, overwrite=args.overwrite)
 
     n = args.eval_draws
     t0 = time.perf_counter()
@@ -186,4 +192,4 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

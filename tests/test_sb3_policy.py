@@ -50,6 +50,8 @@ def test_training_example_runs_and_its_policy_loads_as_sb3_saved_it(trained):
     assert model.num_timesteps == 4096
     # Episodes of 60 agent steps ended in every rollout after the first: the curve has rows.
     assert len(rows) >= 2 and all(np.isfinite(r[2]) for r in rows)
+    with pytest.raises(ConfigError, match="already holds a policy"):
+        save_policy(folder, model, venv, {})  # never silently replaced
     policy = load_policy(folder)
     assert policy.meta["training"] == {"steps": 4096} and policy.options["repeat"] == 5
     obs = np.random.default_rng(0).normal(0.0, 2.0, (32, 13)).astype(np.float32)

@@ -79,9 +79,13 @@ class Policy:
         return self.model.predict(self.normalize(obs), deterministic=True)[0]
 
 
-def save_policy(folder, model, vecnormalize, options, meta=None):
-    """Write ``policy.zip`` and ``policy.json`` into ``folder`` (created)."""
+def save_policy(folder, model, vecnormalize, options, meta=None, overwrite=False):
+    """Write ``policy.zip`` and ``policy.json`` into ``folder`` (created); a policy
+    already there is refused unless ``overwrite``."""
     folder = Path(folder)
+    if not overwrite and any((folder / n).exists() for n in (POLICY_JSON, POLICY_ZIP)):
+        raise ConfigError(f"{folder} already holds a policy; choose another folder or "
+                          "pass overwrite=True (--overwrite)")
     folder.mkdir(parents=True, exist_ok=True)
     algo = type(model).__name__
     if algo not in ALGORITHMS:
