@@ -73,7 +73,8 @@ def child(name, steps, path):
     with tempfile.TemporaryDirectory() as tmp:
         scen, sets = overrides(name, steps, tmp)
         sc = bt.load_scenario(scen, sets)
-        est = check_memory(sc, 1, writing=path != "simulate")
+        from bsrtrack.results import TRACE_ROW_GROUP
+        est = check_memory(sc, 1, write_rows=0 if path == "simulate" else TRACE_ROW_GROUP)
         # The short run is long enough to shape the mission (its imports are made).
         for i, s in enumerate((sets[:-1] + ["simulation.duration=300"], sets)):
             before = _vm("VmRSS")  # of the long run: after the short one

@@ -57,7 +57,7 @@ def cmd_list(args):
 
 def cmd_run(args):
     from .io import results_dir
-    from .results import write_run
+    from .results import TRACE_ROW_GROUP, write_run
     from .scenario import load_scenario
     from .simulation import check_memory, simulate
 
@@ -68,7 +68,7 @@ def cmd_run(args):
     scenario = load_scenario(args.scenario, args.set)
     if args.seed is not None:  # recorded in scenario.toml: the folder re-runs as it ran
         scenario = load_scenario(args.scenario, [*args.set, f"simulation.seed={args.seed}"])
-    check_memory(scenario, 1, writing=True)  # before anything is written
+    check_memory(scenario, 1, write_rows=TRACE_ROW_GROUP)  # before anything is written
     with results_dir(args.out, label=scenario.name, overwrite=args.overwrite) as staging:
         _compile_notice()
         t0 = time.perf_counter()

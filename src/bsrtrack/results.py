@@ -28,13 +28,14 @@ import numpy as np
 from .errors import BsrtrackError
 from .io import atomic_write_json, atomic_write_text, provenance, read_json
 
-__all__ = ["load_results", "ExperimentResults", "write_run", "write_trace", "TRACE_FILE"]
+__all__ = ["load_results", "ExperimentResults", "write_run", "write_trace", "TRACE_FILE",
+           "TRACE_ROW_GROUP"]
 
 TRACE_FILE = "trace.parquet"
 #: Rows per Parquet row group and per progress step.  Each group's columns are
 #: copied out of the row-major trace (8 bytes x 52 columns a row): 65,536 rows
 #: keep the copy at 27 MB, where a group of 2^20 rows doubled a run's peak memory.
-_ROW_GROUP = 1 << 16
+TRACE_ROW_GROUP = 1 << 16
 _BAR_ROWS = 1 << 20  # a bar only for traces longer than this
 
 
@@ -52,13 +53,13 @@ def write_trace(path, res, progress=True):
     with pq.ParquetWriter(path, schema, compression="zstd") as writer, \
             callback(progress and n > _BAR_ROWS, n, f"writing {Path(path).name}",
                      unit="row") as report:
-        for lo in range(0, max(n, 1), _ROW_GROUP):
-            chunk = trace[lo:lo + _ROW_GROUP]
+        for lo in range(0, max(n, 1), TRACE_ROW_GROUP):
+            chunk = trace[lo:lo + TRACE_ROW_GROUP]
             writer.write_table(pa.Table.from_arrays(
                 [pa.array(np.ascontiguousarray(chunk[:, j])) for j in range(trace.shape[1])],
                 schema=schema))
             if report:
-                report(min(lo + _ROW_GROUP, n), n)
+                report(min(lo + TRACE_ROW_GROUP, n), n)
 
 
 def _write_csv(path, res):

@@ -79,14 +79,15 @@ REFERENCE_BYTES_PER_STEP = 400
 RUN_BYTES_PER_STEP = 120
 
 
-def check_memory(scenario, record_every, runs=1, columns=None, writing=False):
+def check_memory(scenario, record_every, runs=1, columns=None, write_rows=0):
     """Refuse a run whose trace and reference table would not fit in memory.
 
     The estimate is the larger of building the reference
     (`REFERENCE_BYTES_PER_STEP` a period) and running with it
     (`RUN_BYTES_PER_STEP` a period beside the trace of ``runs`` x recorded
-    rows x ``columns`` float64); ``writing`` (``bsrtrack run``) adds the
-    columns of one Parquet row group that writing the trace copies out.
+    rows x ``columns`` float64); ``write_rows`` adds the rows of the trace
+    that writing it copies out at once (``bsrtrack run``: one Parquet row
+    group, `bsrtrack.results.TRACE_ROW_GROUP`).
     Measured against the peak resident set of `simulate` and of
     ``bsrtrack run`` (``bench/memory.py``), a full trace's estimate is
     within 20% from 2e5 periods up, on straight, circular, shaped mission
@@ -109,9 +110,7 @@ def check_memory(scenario, record_every, runs=1, columns=None, writing=False):
     n_ref = n + _preview_rows(scenario)
     need = max(REFERENCE_BYTES_PER_STEP * n_ref,
                8 * runs * n_rec * columns + RUN_BYTES_PER_STEP * n_ref)
-    if writing:
-        from .results import _ROW_GROUP
-        need += 8 * columns * min(n_rec, _ROW_GROUP)
+    need += 8 * columns * min(n_rec, write_rows)
     avail = free_bytes()
     if need > avail:
         raise ConfigError(
