@@ -38,7 +38,7 @@ def cmd_identify(args):
         result = identify(args.logs, scenario, scenario_given=args.scenario is not None,
                           segment=args.segment, latency=args.latency, holdout=args.holdout,
                           bootstrap=args.bootstrap, fit_current=args.current, seed=args.seed,
-                          figures=not args.no_figures, progress=_print)
+                          figures=not args.no_figures, method=args.method, progress=_print)
         write_outputs(staging, result, scenario)
     for name, e in result["estimates"].items():
         _print(f"  {name:4s} {e['value']:10.5g} +- {e['se']:.3g}  (95%: {e['ci95'][0]:.5g} .. "
@@ -85,7 +85,11 @@ def register(sub):
     s.add_argument("--holdout", type=int, default=5, help="hold out every N-th segment for "
                                                           "validation (0: none)")
     s.add_argument("--bootstrap", type=int, default=0, help="block-bootstrap resamples")
-    s.add_argument("--current", action="store_true", help="also fit a constant current")
+    s.add_argument("--method", choices=("pem", "oe"), default="pem",
+                   help="pem: prediction error with the noise model, started from the output "
+                        "error fit (default); oe: the output-error fit alone")
+    s.add_argument("--current", action="store_true", help="also fit a constant current "
+                                                          "(--method oe)")
     s.add_argument("--seed", type=int, default=0, help="bootstrap seed")
     s.add_argument("--no-figures", action="store_true", help="skip fit.png and residuals.png")
     s.add_argument("--overwrite", action="store_true", help="replace the results in --out")

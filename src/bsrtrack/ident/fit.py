@@ -482,13 +482,15 @@ def check_identifiable(data, p0, a, substeps, sigma=SIGMA0, fit_current=False, s
 
 
 def fit(data, p0, a, substeps=2, fit_current=False, sigma=None, states=None, check=True,
-        max_nfev=100, precheck=None):
+        max_nfev=100, precheck=None, reweight=True):
     """Fit the plant to ``data`` from the prior ``p0`` (see the module docstring).
 
     The residual weights start at ``sigma`` (default `SIGMA0`) for a first,
     loosely converged fit; they are then re-estimated from the residuals of
     each channel and the fit repeated from its result until they agree to
-    5% (at most three fits).
+    5% (at most three fits).  Without ``reweight``, the first fit is the result
+    (its weights ``sigma``, the residuals' RMS reported in ``sigma``): a start for
+    `bsrtrack.ident.pem.refine`.
 
     Raises
     ------
@@ -508,6 +510,8 @@ def fit(data, p0, a, substeps=2, fit_current=False, sigma=None, states=None, che
         z, states = res.x, prob.states
         raw = res.fun.reshape(-1, 3) / prob.w
         new = np.maximum(np.sqrt(np.mean(raw * raw, axis=0)), 1e-9)
+        if not reweight:
+            break
         if (i and np.allclose(new, sigma, rtol=0.05)) or i == 2:
             break
         sigma = new
@@ -519,6 +523,8 @@ def fit(data, p0, a, substeps=2, fit_current=False, sigma=None, states=None, che
     if check:
         refuse(bad)
     cov = inv * s2
+    if not reweight:
+        sigma = new
     meat = np.zeros_like(inv)
     for a0, b0 in prob.segment_rows():
         g = jac[a0:b0].T @ r[a0:b0]

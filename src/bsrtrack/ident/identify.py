@@ -27,6 +27,7 @@ import numpy as np
 
 from ..errors import ConfigError
 from . import fit as F
+from . import pem as P
 from .logs import check_log, read_log_file
 
 __all__ = ["identify", "interval"]
@@ -51,7 +52,7 @@ def _thrusters_of(logs, scenario, given):
 
 def identify(paths, scenario, *, scenario_given=True, segment=10.0, latency=None,
              max_latency=4, holdout=5, bootstrap=0, fit_current=False, seed=0,
-             figures=True, progress=print):
+             figures=True, method="pem", progress=print):
     """Identify the plant from the logs at ``paths``; returns the result dict.
 
     Parameters
@@ -69,6 +70,10 @@ def identify(paths, scenario, *, scenario_given=True, segment=10.0, latency=None
         Every ``holdout``-th segment is held out for validation (0: none).
     bootstrap : int
         Block-bootstrap resamples (0: none).
+    method : {"pem", "oe"}
+        "pem": the output-error fit starts a prediction-error fit with the noise
+        model (`bsrtrack.ident.pem`), whose estimates are reported; "oe": the
+        output-error fit alone (the only one that fits a current).
 
     Raises
     ------
@@ -76,6 +81,11 @@ def identify(paths, scenario, *, scenario_given=True, segment=10.0, latency=None
     """
     if not (math.isfinite(segment) and segment > 0):
         raise ConfigError(f"--segment must be > 0 s, got {segment}")
+    if method not in ("pem", "oe"):
+        raise ConfigError(f"--method must be pem or oe, got {method!r}")
+    if fit_current and method == "pem":
+        raise ConfigError("--current is fitted by --method oe only (the prediction-error fit "
+                          "has no current)")
     if holdout == 1 or holdout < 0:
         raise ConfigError(f"--holdout must be 0 (none) or >= 2, got {holdout}")
     t_start, cpu_start = time.perf_counter(), time.process_time()
@@ -102,35 +112,59 @@ def identify(paths, scenario, *, scenario_given=True, segment=10.0, latency=None
     keep = np.setdiff1d(np.arange(S), held)
 
     # The latency search and the fit see only the training segments.
-    fitres, data, lat, lat_costs = _fit_training(logs, h, segment, p0, a, substeps, latency,
-                                                max_latency, fit_current, keep)
-    progress(f"fit: {data.n_segments} segments of {segment:g} s, latency {lat} samples, "
-             f"{fitres.nfev} evaluations, {time.perf_counter() - t_start:.1f} s")
-    lo, hi = interval(fitres.p, fitres.se_log_robust[:6])
+    if method == "pem":
+        fitres, data, lat, lat_costs, pres, pdata = _pem_training(
+            logs, h, segment, p0, a, substeps, latency, max_latency, keep)
+        est, se, se_w, corr = pres.p, pres.se_log_robust, pres.se_log, pres.corr
+        sigma = pres.s
+        solver = {"method": "extended Kalman filter prediction error: scipy.optimize."
+                            "least_squares (trf) on the plant, L-BFGS-B on the noise levels",
+                  "status": 1, "message": f"{pres.rounds} plant steps", "nfev": pres.nfev,
+                  "start": "output error (variable projection), nfev "
+                           f"{fitres.nfev}"}
+        progress(f"fit: {data.n_segments} segments of {segment:g} s, latency {lat} samples, "
+                 f"{pres.nfev} filter runs, {time.perf_counter() - t_start:.1f} s")
+    else:
+        fitres, data, lat, lat_costs = _fit_training(logs, h, segment, p0, a, substeps, latency,
+                                                    max_latency, fit_current, keep)
+        pres = None
+        est, se, se_w, corr = fitres.p, fitres.se_log_robust[:6], fitres.se_log[:6], fitres.corr
+        sigma = fitres.sigma
+        solver = {"method": "scipy.optimize.least_squares (trf, variable projection)",
+                  "status": fitres.status, "message": fitres.message, "nfev": fitres.nfev}
+        progress(f"fit: {data.n_segments} segments of {segment:g} s, latency {lat} samples, "
+                 f"{fitres.nfev} evaluations, {time.perf_counter() - t_start:.1f} s")
+    lo, hi = interval(est, se)
     result = {
-        "status": "identified", "logs": [str(p) for p in paths], "period": h,
-        "segment": segment, "segments_fit": int(data.n_segments), "segments_held_out":
-        int(held.size), "latency_samples": lat, "latency_costs": lat_costs,
-        "sigma": fitres.sigma.tolist(), "rms": fitres.rms.tolist(),
-        "solver": {"method": "scipy.optimize.least_squares (trf, variable projection)",
-                   "status": fitres.status, "message": fitres.message, "nfev": fitres.nfev},
+        "status": "identified", "method": method, "logs": [str(p) for p in paths],
+        "period": h, "segment": segment, "segments_fit": int(data.n_segments),
+        "segments_held_out": int(held.size), "latency_samples": lat,
+        "latency_costs": lat_costs, "sigma": sigma.tolist(), "rms": fitres.rms.tolist(),
+        "solver": solver,
         "prior": dict(zip(F.PARAMS, p0.tolist(), strict=True)),
         "estimates": {}, "correlation": {"names": list(F.PARAMS),
-                                         "matrix": np.round(fitres.corr, 4).tolist()},
+                                         "matrix": np.round(corr, 4).tolist()},
         "thrusters": {"a": a, "f_min": thrusters.f_min, "f_max": thrusters.f_max},
     }
+    if pres is not None:
+        result["process_noise"] = pres.q.tolist()
+        result["innovation_lag1_correlation"] = pres.whiteness
+        result["output_error"] = dict(zip(F.PARAMS, fitres.p.tolist(), strict=True))
     for i, name in enumerate(F.PARAMS):
         result["estimates"][name] = {
-            "value": float(fitres.p[i]), "se": float(fitres.p[i] * fitres.se_log_robust[i]),
-            "rel_se": float(fitres.se_log_robust[i]), "rel_se_white": float(fitres.se_log[i]),
-            "ci95": [float(lo[i]), float(hi[i])]}
+            "value": float(est[i]), "se": float(est[i] * se[i]), "rel_se": float(se[i]),
+            "rel_se_white": float(se_w[i]), "ci95": [float(lo[i]), float(hi[i])]}
     if fit_current:
         result["current"] = {"value": list(fitres.current),
                              "se": np.sqrt(np.diag(fitres.cov_robust))[6:8].tolist()}
     if bootstrap:
         t0 = time.perf_counter()
-        samples, failed = F.bootstrap(data, fitres, a, substeps, n=bootstrap, seed=seed,
-                                      fit_current=fit_current)
+        if pres is not None:
+            samples, failed = P.bootstrap(pdata, keep, pres, a, substeps, n=bootstrap,
+                                          seed=seed)
+        else:
+            samples, failed = F.bootstrap(data, fitres, a, substeps, n=bootstrap, seed=seed,
+                                          fit_current=fit_current)
         if len(samples) < 2:
             raise F.IdentError(f"the bootstrap failed: {failed} of {bootstrap} refits did not "
                                "converge")
@@ -143,8 +177,8 @@ def identify(paths, scenario, *, scenario_given=True, segment=10.0, latency=None
     if held.size:
         vdata = all_data.subset(held) if lat == (latency or 0) else F.prepare(
             logs, h, segment, lat).subset(held)
-        val = F.validate(vdata, fitres.p, a, substeps, fitres.current, sigma=fitres.sigma)
-        val0 = F.validate(vdata, p0, a, substeps, sigma=fitres.sigma)
+        val = F.validate(vdata, est, a, substeps, fitres.current, sigma=sigma)
+        val0 = F.validate(vdata, p0, a, substeps, sigma=sigma)
         result["validation"] = {"held_out_segments": int(held.size), "warmup_s": val["warmup"],
                                 "rms_xy": val["rms_xy"], "rms_psi": val["rms_psi"],
                                 "prior_rms_xy": val0["rms_xy"], "prior_rms_psi": val0["rms_psi"],
@@ -154,8 +188,49 @@ def identify(paths, scenario, *, scenario_given=True, segment=10.0, latency=None
     result["seconds"] = time.perf_counter() - t_start
     # CPU seconds of this process (all threads): the work, whatever else shares the cores.
     result["cpu_seconds"] = time.process_time() - cpu_start
-    result["_figures"] = (fitres, data, val, val0) if figures else None
+    if pres is not None:  # the figure shows the innovations the reported fit minimised
+        fig_res, fig_labels = pres.residuals, _INNOVATION_LABELS
+    else:
+        fig_res, fig_labels = fitres.residuals, _RESIDUAL_LABELS
+    result["_figures"] = (fig_res, fig_labels, data, val, val0) if figures else None
     return result
+
+
+def _pem_training(logs, h, segment, p0, a, substeps, latency, max_latency, keep):
+    """The output-error fit (its checks, its estimate as the start) and the prediction-error
+    fit started from it, with the camera latency given or (``latency=None``) chosen by the
+    prediction-error likelihood.
+
+    The output-error fit runs once (no reweighting) at the given latency or 0.
+    Without a given latency, the latency 0..``max_latency`` whose likelihood is
+    largest (on the same samples for every latency) is picked with that fit's
+    plant and the starting noise levels; the prediction-error fit runs there, and
+    the pick is repeated with its plant and noise levels until it stays (at most
+    three fits).  Returns the output-error fit, its training data, the latency,
+    the costs per latency (negative log-likelihoods; None when given), the
+    prediction-error fit and the data it ran on (all segments).
+    """
+    d = latency or 0
+    data = F.prepare(logs, h, segment, d)
+    oe = F.fit(data.subset(keep), p0, a, substeps, reweight=False)
+    costs = None
+    if latency is not None:
+        pres = P.refine(data, keep, oe.p, a, substeps, oe.sigma)
+    else:
+        # A first pick with the output-error plant and the starting noise levels, then
+        # the pick again with each prediction-error fit until it stays.
+        start = P.PemResult.start(oe.p, P.Q0, oe.sigma)
+        costs = P.latency_costs(logs, h, segment, keep, start, a, substeps, max_latency)
+        d, pres = int(np.argmin(costs)), start
+        for _ in range(3):
+            data = F.prepare(logs, h, segment, d)
+            pres = P.refine(data, keep, pres.p, a, substeps, pres.s, q0=pres.q)
+            costs = P.latency_costs(logs, h, segment, keep, pres, a, substeps, max_latency)
+            if int(np.argmin(costs)) == d:
+                break
+            d = int(np.argmin(costs))
+    train = data.subset(keep)
+    return oe, train, d, costs, pres, data
 
 
 def _fit_training(logs, h, segment, p0, a, substeps, latency, max_latency, fit_current, keep):
@@ -199,17 +274,7 @@ def _fit_training(logs, h, segment, p0, a, substeps, latency, max_latency, fit_c
 def write_outputs(folder, result, scenario, fmt="png"):
     """Write the identification folder's files into ``folder`` (a staging folder)."""
     from ..io import atomic_write_json, atomic_write_text, provenance
-    from ..scenario import scenario_from_dict
-    d = scenario.to_dict()
-    d["name"] = f"identified-{scenario.name}"[:100]
-    d["description"] = (f"{scenario.name} with the plant identified from "
-                        f"{', '.join(result['logs'])} (bsrtrack identify)")
-    d["plant"] = {n: e["value"] for n, e in result["estimates"].items()}
-    d.pop("model", None)
-    if d["trajectory"].get("kind") == "csv":
-        from pathlib import Path
-        d["trajectory"]["path"] = str(Path(d["trajectory"]["path"]).resolve())
-    identified = scenario_from_dict(d)
+    identified = identified_scenario(result, scenario)
     lines = [f"{n} = {e['value']:.6g} +- {e['se']:.3g} (95%: {e['ci95'][0]:.6g} .. "
              f"{e['ci95'][1]:.6g})" for n, e in result["estimates"].items()]
     atomic_write_text(folder / "scenario.toml",
@@ -228,10 +293,25 @@ def write_outputs(folder, result, scenario, fmt="png"):
     return identified
 
 
-def tune_spec(result, identified):
-    """A ``bsrtrack tune`` spec over ``scenario.toml`` with the plant drawn uniformly
-    over each parameter's 95% interval."""
-    from .._toml import dumps
+def identified_scenario(result, scenario):
+    """``scenario`` with ``[plant]`` set to the estimates of ``result`` (validated)."""
+    from ..scenario import scenario_from_dict
+    d = scenario.to_dict()
+    d["name"] = f"identified-{scenario.name}"[:100]
+    d["description"] = (f"{scenario.name} with the plant identified from "
+                        f"{', '.join(result['logs'])} (bsrtrack identify)")
+    d["plant"] = {n: e["value"] for n, e in result["estimates"].items()}
+    d.pop("model", None)
+    if d["trajectory"].get("kind") == "csv":
+        from pathlib import Path
+        d["trajectory"]["path"] = str(Path(d["trajectory"]["path"]).resolve())
+    return scenario_from_dict(d)
+
+
+def tune_table(result, identified):
+    """The ``[tune]`` table of `tune_spec` (a dict): the controller's search space (when
+    known), the protocol's budget and cost, and each plant parameter drawn uniformly
+    over its 95% interval."""
     from ..experiments.equal_budget import SPACES, search_space
     ctype = identified.to_dict()["controller"]["type"]
     tune = {"scenarios": ["scenario.toml"], "sampler": "tpe", "trials": 48, "polish": 24,
@@ -242,6 +322,16 @@ def tune_spec(result, identified):
     tune["randomize"] = {f"plant.{n}": {"low": e["ci95"][0], "high": e["ci95"][1]}
                          for n, e in result["estimates"].items()}
     tune["cost"] = {"statistic": "mean", "metric": "ed_ss", "lost_value": 1.0, "lost": 1.0}
+    return tune
+
+
+def tune_spec(result, identified):
+    """A ``bsrtrack tune`` spec over ``scenario.toml`` with the plant drawn uniformly
+    over each parameter's 95% interval."""
+    from .._toml import dumps
+    from ..experiments.equal_budget import SPACES
+    ctype = identified.to_dict()["controller"]["type"]
+    tune = tune_table(result, identified)
     head = ("# bsrtrack tune spec written by bsrtrack identify: the controller's gains over\n"
             "# the identified plant, each parameter drawn uniformly over its 95% interval.\n"
             "#   bsrtrack tune tune.toml --out tuned\n")
@@ -279,7 +369,15 @@ def report(result):
     return "\n".join(out)
 
 
-def _figures(folder, fitres, data, val, val0, fmt="png"):
+#: Figure labels and scales of the residuals: output error [mm, mrad], or normalised
+#: innovations (dimensionless, unit variance when the noise model fits).
+_RESIDUAL_LABELS = (("x [mm]", "y [mm]", "psi [mrad]"), 1000.0,
+                    "residuals of the fit (simulated - measured)")
+_INNOVATION_LABELS = (("x", "y", "psi"), 1.0,
+                      "normalised innovations of the fit (measured - predicted)")
+
+
+def _figures(folder, r, labels, data, val, val0, fmt="png"):
     from ..io import atomic_savefig
     from ..plots import _plt
     plt = _plt()
@@ -302,16 +400,15 @@ def _figures(folder, fitres, data, val, val0, fmt="png"):
         atomic_savefig(fig, folder / f"fit.{fmt}", dpi=120)
         plt.close(fig)
     fig, axs = plt.subplots(3, 2, figsize=(9, 7), gridspec_kw={"width_ratios": [3, 1]})
-    r = fitres.residuals
+    names, scale, title = labels
     tt = np.concatenate([data.t[i0:i0 + n] for i0, n in zip(data.starts, data.lengths,
                                                               strict=True)])
-    scale = (1000.0, 1000.0, 1000.0)
-    for i, lab in enumerate(("x [mm]", "y [mm]", "psi [mrad]")):
-        axs[i, 0].plot(tt, r[:, i] * scale[i], ",", color="C0")
+    for i, lab in enumerate(names):
+        axs[i, 0].plot(tt, r[:, i] * scale, ",", color="C0")
         axs[i, 0].set_ylabel(lab)
-        axs[i, 1].hist(r[:, i] * scale[i], bins=60, color="C0")
-        axs[i, 1].set_title(f"RMS {fitres.rms[i] * scale[i]:.2f}", fontsize=8)
-    axs[0, 0].set_title("residuals of the fit (simulated - measured)")
+        axs[i, 1].hist(r[:, i] * scale, bins=60, color="C0")
+        axs[i, 1].set_title(f"RMS {np.sqrt(np.mean(r[:, i] ** 2)) * scale:.2f}", fontsize=8)
+    axs[0, 0].set_title(title)
     axs[-1, 0].set_xlabel("t [s]")
     fig.tight_layout()
     atomic_savefig(fig, folder / f"residuals.{fmt}", dpi=120)
