@@ -64,16 +64,18 @@ def test_identifies_a_secret_plant_from_a_short_log(plan, secret_log):
     est = np.array([r["estimates"][n]["value"] for n in F.PARAMS])
     err = est / truth - 1
     assert r["latency_samples"] == 2
-    # 90 s pins the yaw and surge inertia and the sway and yaw damping to 5%; sway
-    # inertia (a 0.2 s lag of the sway velocity here) is the weakest parameter.
+    # 90 s pins the yaw and surge inertia and the sway and yaw damping to 5%, all six to
+    # 10%; sway inertia (a 0.2 s lag of the sway velocity here) is the weakest parameter.
     for name in ("m11", "m33", "d22", "d33"):
         assert abs(err[F.PARAMS.index(name)]) < 0.05, dict(zip(F.PARAMS, err, strict=True))
-    # Each of those and the surge damping is consistent with its reported standard error
-    # (m22's, from seven segments, is not: docs/identify.md).
+    assert np.all(np.abs(err) < 0.1), dict(zip(F.PARAMS, err, strict=True))
+    # Each is consistent with its reported standard error, but the yaw inertia: its
+    # standard error (0.03%) is below the 0.1-0.2% the fit leaves (docs/identify.md).
     rel = np.array([r["estimates"][n]["rel_se"] for n in F.PARAMS])
-    for name in ("m11", "m33", "d11", "d22", "d33"):
+    for name in ("m11", "m22", "d11", "d22", "d33"):
         i = F.PARAMS.index(name)
         assert abs(math.log(est[i] / truth[i])) < 4 * rel[i], (name, err, rel)
+    assert abs(err[F.PARAMS.index("m33")]) < 0.005
     # The fitted noise is the camera's (3 mm, 5 mrad) and held-out segments predict at that level.
     assert r["sigma"] == pytest.approx([0.003, 0.003, 0.005], rel=0.15)
     v = r["validation"]

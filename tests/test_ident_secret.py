@@ -1,4 +1,4 @@
-"""The 20 secret plants of the identification claim (slow: about 25 min on 2 cores)."""
+"""The 20 secret plants of the identification claim (slow: 20-30 min on 2 loaded cores)."""
 
 import numpy as np
 import pytest
@@ -18,10 +18,10 @@ def test_twenty_secret_plants(tmp_path):
                     seed=2026)
     s = summarize(rows)
     print(s)
-    # Met for five parameters; the sway inertia m22 is reported, not asserted (see
-    # docs/identify.md: its information is a sub-second lag of the sway velocity).
-    for name in ("m11", "m33", "d11", "d22", "d33"):
+    # Each parameter within 5% at the median and within 10% for 19 of the 20; the 95%
+    # intervals contain the truth for 80-100% of the 120 estimates.
+    for name in ("m11", "m22", "m33", "d11", "d22", "d33"):
         p = s["per_parameter"][name]
         assert p["median_abs_error"] <= 0.05 and p["within_10pct"] >= 19, (name, p)
-    assert 0.6 <= s["coverage"] <= 1.0
-    assert np.median([r["seconds"] for r in rows]) < 120
+    assert 0.8 <= s["coverage"] <= 1.0
+    assert np.median([r["cpu_seconds"] for r in rows]) < 60
