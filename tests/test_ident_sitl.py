@@ -52,9 +52,11 @@ def test_excite_serve_sitl_identify(tmp_path, capsys):
     est = np.array([res["estimates"][n]["value"] for n in PARAMS])
     err = dict(zip(PARAMS, est / truth - 1, strict=True))
     print(err, res["latency_samples"])
-    # 60 s of flight: surge and yaw inertia, sway and yaw damping to 5%.
+    # 60 s of flight: surge and yaw inertia, sway and yaw damping to 5%, all six to 10%
+    # (measured: within 2.8%, the sway inertia the farthest).
     for name in ("m11", "m33", "d22", "d33"):
         assert abs(err[name]) < 0.05, err
+    assert all(abs(e) < 0.1 for e in err.values()), err
     # serve's log holds the same poses (the forces it sent; the SITL's are those applied).
     from bsrtrack.deploy.mcaplog import read_log
     from bsrtrack.ident.logs import read_log_file
