@@ -1,7 +1,7 @@
 """ADRC+ tuned on the identified plant against ADRC+ tuned on the true one, on secret plants.
 
-    python studies/identify_then_tune.py [--plants 20] [--trials 16] [--polish 8]
-        [--seeds 8] [--eval-seeds 32] [--out results/ident-tune]
+    python studies/identify_then_tune.py [--plants 20] [--first 0] [--trials 16]
+        [--polish 8] [--seeds 8] [--eval-seeds 32] [--out results/ident-tune]
 
 For each secret plant (every parameter of Table I times U[0.5, 1.5], the
 draws of ``studies/identify_secret_plants.py``): 300 s of the ``bsrtrack
@@ -67,6 +67,7 @@ def flown(scenario, overrides, seeds, camera=None):
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--plants", type=int, default=20)
+    ap.add_argument("--first", type=int, default=0, help="first plant of the 20 drawn")
     ap.add_argument("--seed", type=int, default=2026)
     ap.add_argument("--trials", type=int, default=16)
     ap.add_argument("--polish", type=int, default=8)
@@ -87,13 +88,15 @@ def main(argv=None):
     budget = {"trials": args.trials, "polish": args.polish, "seeds": args.seeds,
               "first_seed": 2_000_000, "heldout_seeds": 4, "heldout_first_seed": 1_000_000}
     eval_seeds = 3_000_000 + np.arange(args.eval_seeds)
-    plants = secret_plants(base.plant.as_array(), 20, args.seed)[:args.plants]
+    plants = secret_plants(base.plant.as_array(), 20, args.seed)
+    first = args.first
     rows = []
     with tempfile.TemporaryDirectory() as tmp, open_client(workers=1, quiet=True) as client:
         plan = Plan(duration=300.0)
         write_csv(Path(tmp) / "plan.csv", design_path(plan))
         psc = plan_scenario(base, Path(tmp) / "plan.csv", plan)
-        for i, plant in enumerate(plants):
+        for i in range(first, min(first + args.plants, len(plants))):
+            plant = plants[i]
             t0 = time.perf_counter()
             log = Path(tmp) / f"plant{i:02d}.csv"
             simulated_log(secret_scenario(psc, plant, seed=args.seed + i), log)
@@ -103,7 +106,7 @@ def main(argv=None):
             d["plant"] = dict(zip(PARAMS, map(float, plant), strict=True))
             secret = scenario_from_dict(d)
             table = tune_table(r, ident)
-            row = {"truth": plant.tolist(),
+            row = {"plant": i, "truth": plant.tolist(),
                    "estimate": [r["estimates"][n]["value"] for n in PARAMS]}
             for name, sc, rand in (("identified", ident, True), ("true", secret, False)):
                 res = tune(tune_config(table, sc, budget, rand), Path(tmp) / f"t{i}-{name}",

@@ -119,7 +119,8 @@ def identify(paths, scenario, *, scenario_given=True, segment=10.0, latency=None
         sigma = pres.s
         solver = {"method": "extended Kalman filter prediction error: scipy.optimize."
                             "least_squares (trf) on the plant, L-BFGS-B on the noise levels",
-                  "status": 1, "message": f"{pres.rounds} plant steps", "nfev": pres.nfev,
+                  "status": pres.status, "message": f"{pres.message} ({pres.rounds} plant "
+                                                     "steps)", "nfev": pres.nfev,
                   "start": "output error (variable projection), nfev "
                            f"{fitres.nfev}"}
         progress(f"fit: {data.n_segments} segments of {segment:g} s, latency {lat} samples, "
@@ -139,8 +140,7 @@ def identify(paths, scenario, *, scenario_given=True, segment=10.0, latency=None
         "status": "identified", "method": method, "logs": [str(p) for p in paths],
         "period": h, "segment": segment, "segments_fit": int(data.n_segments),
         "segments_held_out": int(held.size), "latency_samples": lat,
-        "latency_costs": lat_costs, "sigma": sigma.tolist(), "rms": fitres.rms.tolist(),
-        "solver": solver,
+        "latency_costs": lat_costs, "sigma": sigma.tolist(), "solver": solver,
         "prior": dict(zip(F.PARAMS, p0.tolist(), strict=True)),
         "estimates": {}, "correlation": {"names": list(F.PARAMS),
                                          "matrix": np.round(corr, 4).tolist()},
@@ -149,7 +149,11 @@ def identify(paths, scenario, *, scenario_given=True, segment=10.0, latency=None
     if pres is not None:
         result["process_noise"] = pres.q.tolist()
         result["innovation_lag1_correlation"] = pres.whiteness
-        result["output_error"] = dict(zip(F.PARAMS, fitres.p.tolist(), strict=True))
+        result["output_error"] = {"estimates": dict(zip(F.PARAMS, fitres.p.tolist(),
+                                                        strict=True)),
+                                  "latency_samples": latency or 0, "rms": fitres.rms.tolist()}
+    else:
+        result["rms"] = fitres.rms.tolist()
     for i, name in enumerate(F.PARAMS):
         result["estimates"][name] = {
             "value": float(est[i]), "se": float(est[i] * se[i]), "rel_se": float(se[i]),

@@ -379,6 +379,8 @@ class PemResult:
         Negative log-likelihood at the estimate (constants dropped).
     nfev : int
         Filter runs used.
+    status, message :
+        least_squares' report of the last plant step (status > 0: converged).
     rounds : int
         Plant / noise alternations.
     whiteness : float
@@ -398,6 +400,8 @@ class PemResult:
     corr: np.ndarray
     nll: float
     nfev: int
+    status: int
+    message: str
     rounds: int
     whiteness: float
     residuals: np.ndarray = field(repr=False, default=None)
@@ -408,7 +412,8 @@ class PemResult:
         nan = np.full((6, 6), np.nan)
         return cls(p=np.asarray(p, float), q=np.asarray(q, float), s=np.asarray(s, float),
                    cov=nan, cov_robust=nan, se_log=nan[0], se_log_robust=nan[0], corr=nan,
-                   nll=np.nan, nfev=0, rounds=0, whiteness=np.nan)
+                   nll=np.nan, nfev=0, status=0, message="not fitted", rounds=0,
+                   whiteness=np.nan)
 
 
 #: Process-noise standard deviations [N, N, N m] the noise search starts from (the Table I
@@ -499,7 +504,8 @@ def refine(data, train, p0, a, substeps, sigma0, q0=Q0, rounds=4, tol=0.01):
     white = max(abs(float(np.corrcoef(rr[:-1, i], rr[1:, i])[0, 1])) for i in range(3))
     return PemResult(p=p, q=q, s=s, cov=cov, cov_robust=cov_r, se_log=np.sqrt(np.diag(cov)),
                      se_log_robust=se_r, corr=cov_r / np.outer(se_r, se_r),
-                     nll=flt.nll(p, q, s), nfev=nfev, rounds=k, whiteness=white, residuals=rr)
+                     nll=flt.nll(p, q, s), nfev=nfev, status=int(res.status),
+                     message=str(res.message), rounds=k, whiteness=white, residuals=rr)
 
 
 def bootstrap(data, train, result, a, substeps, n=20, seed=0, progress=None):
