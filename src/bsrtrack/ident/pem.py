@@ -6,7 +6,8 @@ robot flown closed loop that is biased: the random forces of eq. (4)
 (``tau_d``) move the robot, the controller answers them, so the logged
 forces are correlated with the unexplained motion, and the output error's
 minimum moves.  The sway inertia m22, seen only through a sub-second lag of
-the sway velocity, moved by 10-40% on the secret plants (docs/identify.md).
+the sway velocity, came out 12.6% off at the median over 20 secret plants
+(docs/identify.md).
 
 The prediction-error method removes that bias: with the noise model in the
 predictor, the one-step prediction errors (innovations) are white at the
@@ -25,12 +26,14 @@ predictor is an extended Kalman filter on the simulator's own model:
   deviations ``s`` [m, m, rad], the camera's latency aligned as in
   `bsrtrack.ident.fit.prepare`.
 
-The transition and noise Jacobians are forward differences of the same RK4
-step.  The six noise levels are estimated with the plant by maximum
-likelihood (`refine` alternates the plant by Gauss-Newton on the normalised
-innovations and the noise levels by the Gaussian likelihood).  Samples of
-held-out segments are predicted through without an update, so they do not
-inform the fit.
+The filter's transition and noise matrices come from forward differences of
+eq. (3)-(4) (`bsr_deriv`) at each sample, to second order in the period;
+the prediction itself is the full RK4 step.  The plant and the six noise
+levels are estimated by maximum likelihood: `refine` alternates the plant,
+by least squares on the normalised innovations plus one log-determinant
+residual (the whole Gaussian likelihood), and the noise levels, by L-BFGS-B
+on the likelihood.  Samples of held-out segments are predicted through
+without an update, so they do not inform the fit.
 """
 
 import math
