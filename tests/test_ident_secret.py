@@ -1,4 +1,4 @@
-"""The 20 secret plants of the identification claim (slow: 20-30 min on 2 loaded cores)."""
+"""The 20 secret plants of the identification claim (slow: 17 min on 2 loaded cores)."""
 
 import numpy as np
 import pytest
