@@ -77,6 +77,9 @@ class Params:
         self.preview = round(sc.controller.yaw_preview / self.h)  # rows ahead
         self.app_d = sc.controller.approach_distance
         self.app_brake, self.app_margin = sc.controller.approach_brake, sc.controller.approach_margin
+        self.app_once = sc.controller.approach_once
+        self.hold_est = sc.controller.hold_estimate
+        self.reverse = sc.controller.reverse
         self.yaw_pd = sc.controller.yaw.feedback == "pd"
         # ADRC+ current observer (only with the LOS reference).
         self.current = self.los and sc.controller.current_gain > 0
@@ -103,14 +106,19 @@ def yaw_ref(P, x, y, xr, yr, vxr, vyr, *_, cur=(0.0, 0.0)):
 
 def yaw_target(P, s, x, y, ref):
     cur = (s[23], s[24]) if P.current else (0.0, 0.0)
+    tail = s[29]  # pi: travelling tail-first
+    if P.hold_est and math.hypot(ref[2], ref[3]) < 0.01:  # at a point: the ESOs' estimates
+        x, y = s[2], s[7]
     if P.hold_radius > 0 and math.hypot(ref[2], ref[3]) < 0.01:  # station keeping
         kb = P.kb if P.los else 1.0
         if math.hypot(kb * (ref[0] - x) - cur[0], kb * (ref[1] - y) - cur[1]) < kb * P.hold_radius:
-            return ref[6]
+            return wrap(ref[6] + tail) if tail else ref[6]
     r = yaw_ref(P, x, y, *ref, cur=cur)
+    if tail:
+        r = wrap(r + tail)
     vx, vy = s[3] - cur[0], s[8] - cur[1]  # the X and Y ESOs' velocity, through the water
     if P.sideslip and vx * vx + vy * vy > 1e-6:
-        slip = min(max(wrap(math.atan2(vy, vx) - s[18]), -0.3), 0.3)
+        slip = min(max(wrap(math.atan2(vy, vx) - s[18] - tail), -0.3), 0.3)
         if P.slip_filter > 0:  # quasi-steady slip -sway_time rr, corrected slowly
             model = -P.sway_time * ref[7]
             s[28] += P.h / (P.slip_filter + P.h) * (slip - model - s[28])
@@ -128,12 +136,17 @@ def controller_reset(P, pose, ref):
     """
     x, y, psi = pose
     r = yaw_ref(P, x, y, *ref)  # ESO velocities are zero at the start: no sideslip
+    tail = math.pi if P.reverse and abs(wrap(r - psi)) > 0.5 * math.pi else 0.0
+    if tail:  # the course lies behind the heading: tail-first for the whole run
+        r = wrap(r + tail)
+    w = 1.0 - ramp(math.hypot(ref[0] - x, ref[1] - y), P.app_d) if P.app_d > 0 else 0.0
     s = []
     for m in (x, y, psi):
         s += [m, 0.0, m, 0.0, 0.0]
-    # ... then the current estimate, its last change per second, the filtered innovation.
+    # ... then the current estimate, its last change per second, the filtered innovation,
+    # the sideslip filter, the travel direction's heading offset, the approach weight.
     return s + [r, psi + wrap(r - psi), psi, psi, 0.0, 0.0, 0.0, ref[7], 0.0, 0.0, 0.0, 0.0, 0.0,
-                0.0]
+                0.0, tail, w]
 
 
 def _current(P, s, psi):
@@ -223,6 +236,9 @@ def controller_step(P, s, pose, ref, yref=None):
     brake, speed_margin = P.yaw_brake, P.speed_margin
     if P.app_d > 0:  # approach phase: 0 within half the distance, 1 beyond it
         w = 1.0 - ramp(math.hypot(ref[0] - x, ref[1] - y), P.app_d)
+        if P.app_once:  # the weight never rises again
+            w = min(w, s[30])
+        s[30] = w
         brake += w * (P.app_brake - brake)
         speed_margin += w * (P.app_margin - speed_margin)
     _observe(P, s, 0, x, s[19])
@@ -255,17 +271,19 @@ def controller_step(P, s, pose, ref, yref=None):
         tr = _channel(P, s, 2, s[16], True)
     s[22] = yref[7]
     c, sn = math.cos(psi), math.sin(psi)
-    tu = tx * c + ty * sn
+    fwd = -1.0 if s[29] else 1.0  # the travel direction's surge sign
+    tu = fwd * (tx * c + ty * sn)
     # ADRC+ surge shaping: gate on the heading error, cap above the reference speed.
     if tu > 0 and P.gate > 0:
         tu *= max(math.cos(wrap(r - s[18])), 0.0) ** P.gate
     if P.speed_gate > 0 and P.speed_margin > 0:  # gated cap, kept by braking on the excess
-        u = s[3] * c + s[8] * sn
+        u = fwd * (s[3] * c + s[8] * sn)
         cap = (math.hypot(ref[2], ref[3]) + speed_margin) * max(math.cos(wrap(r - s[18])), 0.0) ** P.speed_gate
         if u > cap:
             tu = min(tu, P.channels[0][5] * (cap - u) / abs(P.channels[0][6]))
-    elif tu > 0 and P.speed_margin > 0 and s[3] * c + s[8] * sn > math.hypot(ref[2], ref[3]) + speed_margin:
+    elif tu > 0 and P.speed_margin > 0 and fwd * (s[3] * c + s[8] * sn) > math.hypot(ref[2], ref[3]) + speed_margin:
         tu = 0.0
+    tu *= fwd
     if P.yaw_priority:
         tr = min(max(tr, -4 * margin * P.a), 4 * margin * P.a)
         room = 4 * margin - abs(tr) / P.a

@@ -13,7 +13,7 @@ from bsrtrack.errors import ConfigError
 from bsrtrack.kernels import controllers as KC
 from bsrtrack.kernels import outputs as KO
 from bsrtrack.kernels import tracking as K
-from bsrtrack.kernels.reference import AXR, PSIR, RR, VXR, VYR, XR, YR
+from bsrtrack.kernels.reference import AXR, N_REF, PSIR, RR, VXR, VYR, XR, YR
 from bsrtrack.thrusters import ThrusterParams
 from bsrtrack.trajectories import Circle, Straight
 
@@ -114,6 +114,11 @@ def test_yaw_preview_steers_by_the_row_ahead():
     ["controller.yaw_preview=3", "controller.yaw_brake=0.6"],
     ["controller.approach_distance=0.3", "controller.approach_brake=0.9",
      "controller.approach_margin=0.2", "controller.speed_gate=1"],
+    # the start's course lies behind the heading: tail-first, approach handed over once
+    ["initial.pose=[0.3, -0.8, -2.0]", "controller.reverse=true",
+     "controller.approach_distance=0.3",
+     "controller.approach_brake=0.6", "controller.approach_once=true"],
+    ["initial.pose=[0.3, -0.8, -2.0]", "controller.reverse=true", "controller.speed_gate=2"],
 ])
 def test_kernels_match_plain_python_with_the_mission_options(sets):
     sc = load_scenario("adrc-plus-circle", ["simulation.duration=40",
@@ -158,3 +163,82 @@ def test_shipped_adrc_plus_is_the_tuned_one():
     for name in ("adrc-plus-circle", "adrc-plus-straight"):
         assert load_scenario(name).controller == tuned, (
             f"{name} must carry tuned-adrc-plus's [controller] (copy it after re-tuning)")
+
+
+def test_reverse_travels_tail_first_when_the_course_is_behind():
+    # Robot on the line's start, heading pi - 0.2 against a path heading 0: the LOS
+    # course atan2(0, 0.1) is 0 (no offset), |wrap(0 - (pi - 0.2))| > pi/2: tail-first;
+    # the heading target is the course plus pi (+-pi; sideslip off), a turn of 0.2 rad.
+    cfg = ADRCPlusConfig(reverse=True, sideslip=False, current_gain=0.0)
+    cp = cfg.as_array(H)
+    ref = _table(Straight(start=(0.0, 0.0), heading=0.0, speed=0.1))
+    st = np.zeros(KC.N_CTRL_STATE)
+    K.adrc_reset(st, cp, 0.0, 0.0, math.pi - 0.2, ref, 0)
+    assert st[K.S_TAIL] == math.pi
+    assert abs(K._yaw_target(st, cp, 0.0, 0.0, ref, 0)) == pytest.approx(math.pi, abs=1e-12)
+    # within 90 degrees of the course: nose-first, target the course itself
+    K.adrc_reset(st, cp, 0.0, 0.0, 1.5, ref, 0)
+    assert st[K.S_TAIL] == 0.0
+    assert K._yaw_target(st, cp, 0.0, 0.0, ref, 0) == pytest.approx(0.0, abs=1e-12)
+    # off by default: never tail-first
+    st2 = np.zeros(KC.N_CTRL_STATE)
+    K.adrc_reset(st2, _params(sideslip=False), 0.0, 0.0, math.pi - 0.2, ref, 0)
+    assert st2[K.S_TAIL] == 0.0
+
+
+def test_reverse_shapes_surge_along_the_travel_direction():
+    # Tail-first, heading error 0: a backward push (-1 N) is "forward" and passes the
+    # surge gate; the robot already moves backward at 0.25 m/s > v_ref + margin = 0.2,
+    # so the speed margin cuts it to 0.  A forward push (+1 N) is braking: untouched.
+    cfg = ADRCPlusConfig(surge_gate=2.0, speed_margin=0.1)
+    cp = cfg.as_array(H)
+    q = ThrusterParams().as_array()
+    st = np.zeros(KC.N_CTRL_STATE)
+    st[K.S_TAIL] = math.pi
+    st[K.SX + K.Z2] = -0.1  # heading 0 (c = 1, s = 0): 0.1 m/s backward, below the cap
+    assert K._shape_demand(st, cp, q, -1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.1)[0] == -1.0
+    st[K.SX + K.Z2] = -0.25
+    assert K._shape_demand(st, cp, q, -1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.1)[0] == 0.0
+    assert K._shape_demand(st, cp, q, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.1)[0] == 1.0
+    # heading error pi/3 to the (reversed) target: gate cos^2 = 1/4 on the backward push
+    st[K.SX + K.Z2] = 0.0
+    tu = K._shape_demand(st, cp, q, -1.0, 0.0, math.pi / 3, 0.0, 1.0, 0.0, 0.1)[0]
+    assert tu == pytest.approx(-0.25, rel=1e-12)
+
+
+def test_approach_once_never_returns():
+    # D = 0.2: 0.3 m away -> weight 1; 0.05 m -> 0; 0.3 m again -> stays 0 with
+    # approach_once, back to 1 without.
+    ref = _table(Straight(start=(0.0, 0.0), heading=0.0, speed=0.1))
+    for once, last in ((True, 0.0), (False, 1.0)):
+        cp = _params(approach_distance=0.2, approach_once=once)
+        st = np.zeros(KC.N_CTRL_STATE)
+        K.adrc_reset(st, cp, ref[0, XR], ref[0, YR] + 0.3, 0.0, ref, 0)
+        assert st[K.S_APPROACH] == 1.0
+        K._approach(st, cp, ref[5, XR], ref[5, YR] + 0.05, ref, 5)
+        assert st[K.S_APPROACH] == 0.0
+        K._approach(st, cp, ref[6, XR], ref[6, YR] + 0.3, ref, 6)
+        assert st[K.S_APPROACH] == last
+
+
+def test_hold_estimate_steers_by_the_observers_position():
+    # Reference at rest at the origin, heading 0.4.  Measured 1 cm east of it (within
+    # the 1.5 cm radius: hold heading 0.4), but the ESOs put the robot 3 cm north:
+    # with hold_estimate the course is atan2(kb (0 - 0.03), kb (0 - 0)) = -pi/2.
+    ref = np.zeros((3, N_REF))
+    ref[:, PSIR] = 0.4
+    for est, want in ((False, 0.4), (True, -math.pi / 2)):
+        cp = _params(hold_radius=0.015, hold_estimate=est, sideslip=False, current_gain=0.0)
+        st = np.zeros(KC.N_CTRL_STATE)
+        st[K.SX + K.Z1], st[K.SY + K.Z1] = 0.0, 0.03
+        assert K._yaw_target(st, cp, 0.01, 0.0, ref, 1) == pytest.approx(want, abs=1e-12)
+
+
+def test_kernels_match_plain_python_holding_a_point_by_the_estimates():
+    # a line at speed 0: the reference rests at (-2, -2) with heading 0
+    sc = load_scenario("adrc-plus-straight", [
+        "simulation.duration=30", "trajectory.speed=0.0", "initial.pose=[-1.95, -1.9, 0.3]",
+        "controller.hold_estimate=true", "controller.hold_radius=0.01"])
+    states = np.array(baseline.simulate(sc, seed=2))
+    res = simulate(sc, seed=2, progress=None)
+    assert np.max(np.abs(states - res.trace[:, 1:7])) < 1e-9

@@ -163,6 +163,27 @@ class ADRCConfig:
         ``yaw_brake`` (0 to 1) of the approach phase.
     approach_margin : float
         ``speed_margin`` [m/s] of the approach phase.
+    approach_once : bool
+        With ``approach_distance``: the approach phase starts with the run
+        and ends for good (a bumpless handover along the same linear blend)
+        once the robot is within half the distance; later excursions are
+        met with the tracking values.  False: the phase returns whenever
+        the robot is that far from the reference point.
+    hold_estimate : bool
+        While the reference is at rest (slower than 0.01 m/s): the hold test
+        of ``hold_radius`` and the course to the point use the X/Y ESOs'
+        position estimates instead of the measured position.  At a point the
+        course is the direction to it, which a camera's millimetres of noise
+        swing round; the estimates are the measurement filtered by the
+        observers (bandwidth ``x.wo``, ``y.wo``).
+    reverse : bool
+        Tail-first travel: when the course at the start lies more than 90
+        degrees from the heading, the robot travels tail-first for the whole
+        run (heading target = course + pi, "forward" surge = negative surge
+        for the surge gate, the speed cap and the speed gate, the sideslip
+        measured from the reversed heading), so no initial turn exceeds
+        90 degrees.  The model of eq. (1)-(4) and the allocator of eq. (5)-(8)
+        are symmetric under that flip; ``e_theta`` is then about pi.
     speed_gate : float
         With ``speed_margin``: exponent ``m`` of a gate on that speed cap,
         ``(v_ref + speed_margin) max(cos(e_psi), 0)^m`` with ``e_psi`` the
@@ -284,6 +305,9 @@ class ADRCConfig:
     approach_distance: float = 0.0
     approach_brake: float = 0.6
     approach_margin: float = 0.1
+    approach_once: bool = False
+    hold_estimate: bool = False
+    reverse: bool = False
 
     compiled = True
 
@@ -352,7 +376,9 @@ class ADRCConfig:
                   "progress_catchup": self.progress_catchup, "progress_max": self.progress_max,
                   "speed_gate": self.speed_gate, "yaw_preview": self.yaw_preview,
                   "approach_distance": self.approach_distance,
-                  "approach_brake": self.approach_brake, "approach_margin": self.approach_margin}
+                  "approach_brake": self.approach_brake, "approach_margin": self.approach_margin,
+                  "approach_once": float(self.approach_once),
+                  "hold_estimate": float(self.hold_estimate), "reverse": float(self.reverse)}
         for name in ("x", "y", "yaw"):
             for f, v in getattr(self, name).as_fields(period).items():
                 values[f"{name}_{f}"] = v

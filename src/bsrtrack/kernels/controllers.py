@@ -46,10 +46,10 @@ TYPE_ADRC, TYPE_PID, TYPE_SMC, TYPE_NMPC = 0, 1, 2, 3
 #: Parameter table of each type code.
 PARAMS = {TYPE_ADRC: ADRC_PARAMS, TYPE_PID: PID_PARAMS, TYPE_SMC: SMC_PARAMS,
           TYPE_NMPC: NMPC_PARAMS}
-N_CTRL_PARAMS = 80
+N_CTRL_PARAMS = 96
 # The NMPC's state (plan, EKF covariance) and work space are larger: they go
 # after these slots (`controller_scratch`), so the others' vectors stay small.
-N_CTRL_STATE = 43
+N_CTRL_STATE = 48
 CP_TYPE = 0
 for _layout in PARAMS.values():
     require(_layout["type"] == CP_TYPE, f"{_layout.name}: 'type' must be the first field")

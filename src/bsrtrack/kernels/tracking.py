@@ -71,6 +71,9 @@ ADRC_PARAMS = Layout("ADRC parameters", [
     "approach_distance",  # [m] > 0: farther than this from the reference, approach gains
     "approach_brake",  # yaw_brake while approaching
     "approach_margin",  # [m/s] speed_margin while approaching
+    "approach_once",  # 1: the approach phase ends for good once the robot is within D / 2
+    "hold_estimate",  # 1: at a reference at rest, steer by the ESOs' position estimates
+    "reverse",  # 1: travel tail-first when the start's course is behind the heading
 ])
 CH_X, CH_Y, CH_YAW = ADRC_PARAMS.at("x y yaw")
 (G_H, G_ESO_METHOD, G_ESO_INPUT, G_YAW_MODE, G_LOS_GAIN, G_TD_INIT, G_FEEDFORWARD, G_SIDESLIP,
@@ -87,12 +90,15 @@ G_PROGRESS_DISTANCE, G_PROGRESS_HEADING, G_PROGRESS_CATCHUP, G_PROGRESS_MAX = AD
 G_SPEED_GATE, G_YAW_PREVIEW = ADRC_PARAMS.at("speed_gate yaw_preview")
 G_APPROACH_DISTANCE, G_APPROACH_BRAKE, G_APPROACH_MARGIN = ADRC_PARAMS.at(
     "approach_distance approach_brake approach_margin")
+G_APPROACH_ONCE, G_HOLD_ESTIMATE, G_REVERSE = ADRC_PARAMS.at(
+    "approach_once hold_estimate reverse")
 N_ADRC_PARAMS = ADRC_PARAMS.size
 
 INPUT_APPLIED, INPUT_COMMANDED = 0, 1
 MAX_SLIP = 0.3  # [rad] largest sideslip the compensation believes
 BRAKE_MIN_SPEED = 0.01  # [m/s] reference speed below which the yaw braking curve is off
 TD_INIT_MEASURED, TD_INIT_REFERENCE = 0, 1
+HALF_PI = 0.5 * math.pi
 
 # State: per channel the TD outputs and ESO estimates, then the unwrapping
 # of the yaw reference and of the heading, and the last inputs to the ESOs.
@@ -111,6 +117,7 @@ ADRC_STATE = Layout("ADRC state", [
     "prog_rate",  # the path parameter's rate against the clock
     ("prog_row", N_REF),  # the reference row at the path parameter (`progress_row`)
     "approach",  # how far into the approach phase: 0 on track .. 1 far (`_approach`)
+    "tail",  # heading offset of the travel direction [rad]: 0 nose-first, pi tail-first
 ])
 SX, SY, SYAW = ADRC_STATE.at("x y yaw")
 S_REF_LAST, S_REF_UNWRAP, S_PSI_LAST, S_PSI_UNWRAP = ADRC_STATE.at(
@@ -120,8 +127,8 @@ S_DEV_LAST, S_DEV_RATE = ADRC_STATE.at("dev_last dev_rate")
 S_RR_LAST, S_RR_ACC = ADRC_STATE.at("rr_last rr_acc")
 S_CUR_X, S_CUR_Y, S_CUR_DX, S_CUR_DY, S_CUR_E, S_SLIP_CORR = ADRC_STATE.at(
     "cur_x cur_y cur_dx cur_dy cur_e slip_corr")
-S_PROG_LAG, S_PROG_RATE, S_PROG_ROW, S_APPROACH = ADRC_STATE.at(
-    "prog_lag prog_rate prog_row approach")
+S_PROG_LAG, S_PROG_RATE, S_PROG_ROW, S_APPROACH, S_TAIL = ADRC_STATE.at(
+    "prog_lag prog_rate prog_row approach tail")
 N_ADRC_STATE = ADRC_STATE.size
 #: [s] time constant of the low-pass on the path parameter's rate (keeps its rate of
 #: change, which the acceleration feed-forward carries, bounded)
@@ -171,16 +178,28 @@ def _yaw_target(st, cp, x, y, ref, k):
     the water, ``v_r + kb e - v_c``, is shorter than ``kb R`` (with no current,
     the robot is within ``R`` of the point; in a current it is held by the
     current and keeps facing upstream); with the azimuth, ``|e| < R``.
+
+    Travelling tail-first (``st[S_TAIL] = pi``, `adrc_reset`) the heading
+    target is the course plus pi and the sideslip is measured from the
+    reversed heading (the model is symmetric under that flip: ``u, v`` and
+    ``tau_u`` change sign, the yaw row does not).
     """
-    if cp[G_HOLD_RADIUS] > 0.0 and (ref[k, VXR] ** 2 + ref[k, VYR] ** 2
-                                    < BRAKE_MIN_SPEED ** 2):
+    tail = st[S_TAIL]
+    at_rest = ref[k, VXR] ** 2 + ref[k, VYR] ** 2 < BRAKE_MIN_SPEED ** 2
+    if at_rest and cp[G_HOLD_ESTIMATE] == 1.0:
+        # At a point the course is the direction to it, atan2(kb e): a camera's noise
+        # of a few millimetres swings it round; the ESOs' estimates are filtered.
+        x, y = st[SX + Z1], st[SY + Z1]
+    if cp[G_HOLD_RADIUS] > 0.0 and at_rest:
         kb = cp[G_LOS_GAIN] if cp[G_YAW_MODE] == YAW_LOS else 1.0
         wx, wy = kb * (ref[k, XR] - x), kb * (ref[k, YR] - y)
         if _current_on(cp):
             wx, wy = wx - st[S_CUR_X], wy - st[S_CUR_Y]
         if wx * wx + wy * wy < (kb * cp[G_HOLD_RADIUS]) ** 2:
-            return ref[k, PSIR]
+            return wrap_angle(ref[k, PSIR] + tail) if tail != 0.0 else ref[k, PSIR]
     target = _course(st, cp, x, y, ref, k)
+    if tail != 0.0:
+        target = wrap_angle(target + tail)
     if cp[G_SIDESLIP] == 1.0:
         # Steer the course: heading = desired course - sideslip, with the
         # sideslip from the ESO velocity estimates (course minus heading),
@@ -190,7 +209,7 @@ def _yaw_target(st, cp, x, y, ref, k):
             vx, vy = vx - st[S_CUR_X], vy - st[S_CUR_Y]
         if vx * vx + vy * vy > 1e-6:
             # Only a physical sideslip: moving backwards is not a slip of pi.
-            slip = min(max(wrap_angle(math.atan2(vy, vx) - st[S_PSI_UNWRAP]), -MAX_SLIP),
+            slip = min(max(wrap_angle(math.atan2(vy, vx) - st[S_PSI_UNWRAP] - tail), -MAX_SLIP),
                        MAX_SLIP)
             if cp[G_SLIP_FILTER] > 0.0:
                 # Complementary filter: the quasi-steady slip of the path's turn (eq. 4,
@@ -218,6 +237,13 @@ def adrc_reset(st, cp, x, y, psi, ref, k):
     st[S_PSI_LAST] = psi
     st[S_PSI_UNWRAP] = psi
     st[S_PROG_RATE] = 1.0
+    if cp[G_APPROACH_DISTANCE] > 0.0:
+        st[S_APPROACH] = 1.0  # `_approach` with approach_once keeps the smaller weight
+        _approach(st, cp, x, y, ref, k)
+    if cp[G_REVERSE] == 1.0 and abs(wrap_angle(_course(st, cp, x, y, ref, k) - psi)) > HALF_PI:
+        # The course lies behind: travel tail-first for the whole run (one decision,
+        # so no turn of pi later), and the heading turns at most pi/2 to it.
+        st[S_TAIL] = math.pi
     target = _yaw_target(st, cp, x, y, ref, k)
     unwrap_reset(st, S_REF_LAST, S_REF_UNWRAP, target, psi)
     st[S_DEV_LAST] = wrap_angle(target - _course_base(st, cp, x, y, ref, k))
@@ -343,7 +369,12 @@ def _approach(st, cp, x, y, ref, k):
     of seconds.
     """
     d = math.sqrt((ref[k, XR] - x) ** 2 + (ref[k, YR] - y) ** 2)
-    st[S_APPROACH] = 1.0 - _ramp(d, cp[G_APPROACH_DISTANCE])
+    w = 1.0 - _ramp(d, cp[G_APPROACH_DISTANCE])
+    if cp[G_APPROACH_ONCE] == 1.0:
+        # Hand over once: the weight never rises again, so a later excursion (a corner,
+        # a gust) is met with the tracking gains, not the approach's large brake.
+        w = min(w, st[S_APPROACH])
+    st[S_APPROACH] = w
 
 
 @njit(cache=True, error_model="numpy")
@@ -363,21 +394,25 @@ def _shape_demand(st, cp, q, tau_u, tau_r, target, psi_c, c, s, v_ref):
     moment takes the allocator's margin first (eq. 8's proportional scaling
     shrinks it together with surge) and surge gets what is left.
     """
+    # "Forward" is the travel direction: tail-first (st[S_TAIL] = pi) it is -surge.
+    fwd = -1.0 if st[S_TAIL] != 0.0 else 1.0
+    tau_u *= fwd
     if tau_u > 0.0 and cp[G_SURGE_GATE] > 0.0:
         g = max(math.cos(wrap_angle(target - psi_c)), 0.0)
         tau_u *= g ** cp[G_SURGE_GATE]
     if cp[G_SPEED_GATE] > 0.0 and cp[G_SPEED_MARGIN] > 0.0:
         # Gated cap, enforced by braking (the X channel's velocity gain kd / b0 on
         # the excess): coasting alone takes m11/d11 = 29 s to shed speed.
-        u_est = st[SX + Z2] * c + st[SY + Z2] * s
+        u_est = fwd * (st[SX + Z2] * c + st[SY + Z2] * s)
         cap = (v_ref + _speed_margin(st, cp)) * max(math.cos(wrap_angle(target - psi_c)),
                                                     0.0) ** cp[G_SPEED_GATE]
         if u_est > cap:
             tau_u = min(tau_u, cp[CH_X + AC_KD] * (cap - u_est) / abs(cp[CH_X + AC_B0]))
     elif tau_u > 0.0 and cp[G_SPEED_MARGIN] > 0.0:
-        u_est = st[SX + Z2] * c + st[SY + Z2] * s
+        u_est = fwd * (st[SX + Z2] * c + st[SY + Z2] * s)
         if u_est > v_ref + _speed_margin(st, cp):
             tau_u = 0.0
+    tau_u *= fwd
     if cp[G_YAW_PRIORITY] == 1.0:
         margin = 4.0 * min(q[F_MAX] - q[F_STATIC], q[F_STATIC] - q[F_MIN])  # eq. 8: |tu| + |tr|/a
         r_lim = margin * q[A_ARM]
@@ -393,8 +428,8 @@ def _course_base(st, cp, x, y, ref, k):
     observer the course through the water on the path, ``atan2(v_r - v_c)``
     (`guidance.water_course_rate`), else the path heading."""
     if _current_on(cp):
-        return math.atan2(ref[k, VYR] - st[S_CUR_Y], ref[k, VXR] - st[S_CUR_X])
-    return ref[k, PSIR]
+        return math.atan2(ref[k, VYR] - st[S_CUR_Y], ref[k, VXR] - st[S_CUR_X]) + st[S_TAIL]
+    return ref[k, PSIR] + st[S_TAIL]
 
 
 @njit(cache=True, error_model="numpy")
