@@ -80,6 +80,7 @@ class Params:
         self.app_once = sc.controller.approach_once
         self.hold_est = sc.controller.hold_estimate
         self.reverse = sc.controller.reverse
+        self.app_e = sc.controller.approach_heading
         self.yaw_pd = sc.controller.yaw.feedback == "pd"
         # ADRC+ current observer (only with the LOS reference).
         self.current = self.los and sc.controller.current_gain > 0
@@ -136,10 +137,11 @@ def controller_reset(P, pose, ref):
     """
     x, y, psi = pose
     r = yaw_ref(P, x, y, *ref)  # ESO velocities are zero at the start: no sideslip
-    tail = math.pi if P.reverse and abs(wrap(r - psi)) > 0.5 * math.pi else 0.0
+    course = r if math.hypot(ref[2], ref[3]) >= 0.01 else ref[6]  # at rest: the path heading
+    tail = math.pi if P.reverse and abs(wrap(course - psi)) > 0.5 * math.pi else 0.0
     if tail:  # the course lies behind the heading: tail-first for the whole run
         r = wrap(r + tail)
-    w = 1.0 - ramp(math.hypot(ref[0] - x, ref[1] - y), P.app_d) if P.app_d > 0 else 0.0
+    w = approach_weight(P, math.hypot(ref[0] - x, ref[1] - y), wrap(r - psi)) if P.app_d else 0.0
     s = []
     for m in (x, y, psi):
         s += [m, 0.0, m, 0.0, 0.0]
@@ -235,7 +237,7 @@ def controller_step(P, s, pose, ref, yref=None):
     s[17] = psi
     brake, speed_margin = P.yaw_brake, P.speed_margin
     if P.app_d > 0:  # approach phase: 0 within half the distance, 1 beyond it
-        w = 1.0 - ramp(math.hypot(ref[0] - x, ref[1] - y), P.app_d)
+        w = approach_weight(P, math.hypot(ref[0] - x, ref[1] - y), wrap(s[16] - s[18]))
         if P.app_once:  # the weight never rises again
             w = min(w, s[30])
         s[30] = w
@@ -344,6 +346,12 @@ def reference(sc, t):
 
 def ramp(v, limit):
     return min(max(2.0 - 2.0 * v / limit, 0.0), 1.0)
+
+
+def approach_weight(P, dist, heading_error):
+    """0 on track .. 1 far (distance), or pointing away (heading error to the target)."""
+    w = 1.0 - ramp(dist, P.app_d)
+    return max(w, 1.0 - ramp(abs(heading_error), P.app_e)) if P.app_e > 0 else w
 
 
 def progress_reference(P, g, sc, k, n, pose, s):

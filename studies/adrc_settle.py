@@ -98,8 +98,8 @@ def main(argv=None):
         rows["adrc-plus"] = dataclasses.replace(ctrls["adrc-plus"], **_sets(a.set))
     for v in a.variant:
         label, _, kvs = v.partition(":")
-        rows[label] = dataclasses.replace(ctrls["adrc-plus"], **_sets(a.set),
-                                          **_sets(kvs.split(",")))
+        rows[label] = dataclasses.replace(ctrls["adrc-plus"], **{**_sets(a.set),
+                                                                 **_sets(kvs.split(","))})
     if "nmpc" in names:
         rows["nmpc"] = ctrls["nmpc"]
     paths = []

@@ -116,7 +116,7 @@ def test_yaw_preview_steers_by_the_row_ahead():
      "controller.approach_margin=0.2", "controller.speed_gate=1"],
     # the start's course lies behind the heading: tail-first, approach handed over once
     ["initial.pose=[0.3, -0.8, -2.0]", "controller.reverse=true",
-     "controller.approach_distance=0.3",
+     "controller.approach_distance=0.3", "controller.approach_heading=0.5",
      "controller.approach_brake=0.6", "controller.approach_once=true"],
     ["initial.pose=[0.3, -0.8, -2.0]", "controller.reverse=true", "controller.speed_gate=2"],
 ])
@@ -140,10 +140,10 @@ def test_approach_phase_blends_the_braking_share_and_the_speed_margin():
                  yaw_brake=0.1, speed_margin=0.1)
     ref = _table(Straight(start=(0.0, 0.0), heading=0.0, speed=0.1))
     st = np.zeros(KC.N_CTRL_STATE)
-    K._approach(st, cp, ref[5, XR], ref[5, YR] + 0.15, ref, 5)
+    K._approach(st, cp, ref[5, XR], ref[5, YR] + 0.15, 0.0, ref, 5)
     assert st[K.S_APPROACH] == pytest.approx(0.5, abs=1e-12)
     assert K._speed_margin(st, cp) == pytest.approx(0.2, abs=1e-12)
-    K._approach(st, cp, ref[5, XR], ref[5, YR] + 0.09, ref, 5)
+    K._approach(st, cp, ref[5, XR], ref[5, YR] + 0.09, 0.0, ref, 5)
     assert st[K.S_APPROACH] == 0.0 and K._speed_margin(st, cp) == 0.1
 
 
@@ -215,9 +215,9 @@ def test_approach_once_never_returns():
         st = np.zeros(KC.N_CTRL_STATE)
         K.adrc_reset(st, cp, ref[0, XR], ref[0, YR] + 0.3, 0.0, ref, 0)
         assert st[K.S_APPROACH] == 1.0
-        K._approach(st, cp, ref[5, XR], ref[5, YR] + 0.05, ref, 5)
+        K._approach(st, cp, ref[5, XR], ref[5, YR] + 0.05, 0.0, ref, 5)
         assert st[K.S_APPROACH] == 0.0
-        K._approach(st, cp, ref[6, XR], ref[6, YR] + 0.3, ref, 6)
+        K._approach(st, cp, ref[6, XR], ref[6, YR] + 0.3, 0.0, ref, 6)
         assert st[K.S_APPROACH] == last
 
 
@@ -242,3 +242,16 @@ def test_kernels_match_plain_python_holding_a_point_by_the_estimates():
     states = np.array(baseline.simulate(sc, seed=2))
     res = simulate(sc, seed=2, progress=None)
     assert np.max(np.abs(states - res.trace[:, 1:7])) < 1e-9
+
+
+def test_approach_heading_counts_a_robot_pointing_away():
+    # On the reference point (d = 0) but 0.45 rad off the last target with E = 0.6:
+    # weight 1 - ramp(0.45, 0.6) = 1 - (2 - 1.5) = 0.5; 0.2 rad: 0.
+    cp = _params(approach_distance=0.2, approach_heading=0.6)
+    ref = _table(Straight(start=(0.0, 0.0), heading=0.0, speed=0.1))
+    st = np.zeros(KC.N_CTRL_STATE)
+    st[K.S_REF_UNWRAP] = 0.45
+    K._approach(st, cp, ref[5, XR], ref[5, YR], 0.0, ref, 5)
+    assert st[K.S_APPROACH] == pytest.approx(0.5, abs=1e-12)
+    K._approach(st, cp, ref[5, XR], ref[5, YR], 0.25, ref, 5)
+    assert st[K.S_APPROACH] == 0.0

@@ -169,6 +169,12 @@ class ADRCConfig:
         once the robot is within half the distance; later excursions are
         met with the tracking values.  False: the phase returns whenever
         the robot is that far from the reference point.
+    approach_heading : float
+        With ``approach_distance``: a heading error [rad] to the yaw target
+        from which the robot approaches as well (weight 0 up to half of it,
+        1 from it, linear between; the larger of this and the distance's
+        weight counts), so a start on the path but pointing away gets the
+        approach's braking share too (0: distance only).
     hold_estimate : bool
         While the reference is at rest (slower than 0.01 m/s): the hold test
         of ``hold_radius`` and the course to the point use the X/Y ESOs'
@@ -177,8 +183,9 @@ class ADRCConfig:
         swing round; the estimates are the measurement filtered by the
         observers (bandwidth ``x.wo``, ``y.wo``).
     reverse : bool
-        Tail-first travel: when the course at the start lies more than 90
-        degrees from the heading, the robot travels tail-first for the whole
+        Tail-first travel: when the course at the start (the path heading if
+        the reference starts at rest) lies more than 90 degrees from the
+        heading, the robot travels tail-first for the whole
         run (heading target = course + pi, "forward" surge = negative surge
         for the surge gate, the speed cap and the speed gate, the sideslip
         measured from the reversed heading), so no initial turn exceeds
@@ -307,6 +314,7 @@ class ADRCConfig:
     approach_margin: float = 0.1
     approach_once: bool = False
     hold_estimate: bool = False
+    approach_heading: float = 0.0
     reverse: bool = False
 
     compiled = True
@@ -331,7 +339,8 @@ class ADRCConfig:
         nonnegative(self, "los_gain", "surge_gate", "speed_margin", "target_rate",
                     "current_gain", "sway_time", "current_filter", "slip_filter",
                     "hold_radius", "progress_distance", "progress_heading", "progress_catchup",
-                    "speed_gate", "yaw_preview", "approach_distance", "approach_margin")
+                    "speed_gate", "yaw_preview", "approach_distance", "approach_margin",
+                    "approach_heading")
         if not 0.0 <= self.approach_brake <= 1.0:
             fail(self, "approach_brake", "must be a share of the yaw authority from 0 to 1",
                  self.approach_brake)
@@ -378,7 +387,8 @@ class ADRCConfig:
                   "approach_distance": self.approach_distance,
                   "approach_brake": self.approach_brake, "approach_margin": self.approach_margin,
                   "approach_once": float(self.approach_once),
-                  "hold_estimate": float(self.hold_estimate), "reverse": float(self.reverse)}
+                  "hold_estimate": float(self.hold_estimate), "reverse": float(self.reverse),
+                  "approach_heading": self.approach_heading}
         for name in ("x", "y", "yaw"):
             for f, v in getattr(self, name).as_fields(period).items():
                 values[f"{name}_{f}"] = v

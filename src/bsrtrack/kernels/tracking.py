@@ -74,6 +74,7 @@ ADRC_PARAMS = Layout("ADRC parameters", [
     "approach_once",  # 1: the approach phase ends for good once the robot is within D / 2
     "hold_estimate",  # 1: at a reference at rest, steer by the ESOs' position estimates
     "reverse",  # 1: travel tail-first when the start's course is behind the heading
+    "approach_heading",  # [rad] > 0: a heading error from half of this also approaches
 ])
 CH_X, CH_Y, CH_YAW = ADRC_PARAMS.at("x y yaw")
 (G_H, G_ESO_METHOD, G_ESO_INPUT, G_YAW_MODE, G_LOS_GAIN, G_TD_INIT, G_FEEDFORWARD, G_SIDESLIP,
@@ -90,8 +91,8 @@ G_PROGRESS_DISTANCE, G_PROGRESS_HEADING, G_PROGRESS_CATCHUP, G_PROGRESS_MAX = AD
 G_SPEED_GATE, G_YAW_PREVIEW = ADRC_PARAMS.at("speed_gate yaw_preview")
 G_APPROACH_DISTANCE, G_APPROACH_BRAKE, G_APPROACH_MARGIN = ADRC_PARAMS.at(
     "approach_distance approach_brake approach_margin")
-G_APPROACH_ONCE, G_HOLD_ESTIMATE, G_REVERSE = ADRC_PARAMS.at(
-    "approach_once hold_estimate reverse")
+G_APPROACH_ONCE, G_HOLD_ESTIMATE, G_REVERSE, G_APPROACH_HEADING = ADRC_PARAMS.at(
+    "approach_once hold_estimate reverse approach_heading")
 N_ADRC_PARAMS = ADRC_PARAMS.size
 
 INPUT_APPLIED, INPUT_COMMANDED = 0, 1
@@ -237,15 +238,20 @@ def adrc_reset(st, cp, x, y, psi, ref, k):
     st[S_PSI_LAST] = psi
     st[S_PSI_UNWRAP] = psi
     st[S_PROG_RATE] = 1.0
-    if cp[G_APPROACH_DISTANCE] > 0.0:
-        st[S_APPROACH] = 1.0  # `_approach` with approach_once keeps the smaller weight
-        _approach(st, cp, x, y, ref, k)
-    if cp[G_REVERSE] == 1.0 and abs(wrap_angle(_course(st, cp, x, y, ref, k) - psi)) > HALF_PI:
+    if cp[G_REVERSE] == 1.0:
         # The course lies behind: travel tail-first for the whole run (one decision,
-        # so no turn of pi later), and the heading turns at most pi/2 to it.
-        st[S_TAIL] = math.pi
+        # so no turn of pi later), and the heading turns at most pi/2 to it.  A
+        # reference at rest has no course but the direction to it (a point a few
+        # millimetres away, any direction): the path heading it will leave along.
+        moving = ref[k, VXR] ** 2 + ref[k, VYR] ** 2 >= BRAKE_MIN_SPEED ** 2
+        course = _course(st, cp, x, y, ref, k) if moving else ref[k, PSIR]
+        if abs(wrap_angle(course - psi)) > HALF_PI:
+            st[S_TAIL] = math.pi
     target = _yaw_target(st, cp, x, y, ref, k)
     unwrap_reset(st, S_REF_LAST, S_REF_UNWRAP, target, psi)
+    if cp[G_APPROACH_DISTANCE] > 0.0:
+        st[S_APPROACH] = 1.0  # `_approach` with approach_once keeps the smaller weight
+        _approach(st, cp, x, y, psi, ref, k)
     st[S_DEV_LAST] = wrap_angle(target - _course_base(st, cp, x, y, ref, k))
     st[S_RR_LAST] = ref[k, RR]
     measured = (x, y, psi)
@@ -356,7 +362,7 @@ def _speed_margin(st, cp):
 
 
 @njit(cache=True, error_model="numpy")
-def _approach(st, cp, x, y, ref, k):
+def _approach(st, cp, x, y, psi_c, ref, k):
     """Approach phase (``G_APPROACH_DISTANCE = D > 0``): ``st[S_APPROACH] = 1 - ramp(d, D)``.
 
     ``d`` [m] is the distance to the reference point: 0 up to ``D / 2``
@@ -366,10 +372,17 @@ def _approach(st, cp, x, y, ref, k):
     linearly in between).  Far from the path a heading error closes at
     ``sqrt(2 beta A |e|)``; with a share sized for tracking (0.11) a 0.6 rad
     error closes at 0.06 rad/s and the robot runs beside the path for tens
-    of seconds.
+    of seconds.  With ``G_APPROACH_HEADING = E > 0`` the weight is at least
+    ``1 - ramp(|e_psi|, E)``, ``e_psi`` the heading error to the last yaw
+    target (the unwrapped heading ``psi_c`` [rad]): a robot that starts on
+    the path but pointing away approaches too.  With ``G_APPROACH_ONCE``
+    the weight never rises (the phase ends for good at the first handover).
     """
     d = math.sqrt((ref[k, XR] - x) ** 2 + (ref[k, YR] - y) ** 2)
     w = 1.0 - _ramp(d, cp[G_APPROACH_DISTANCE])
+    if cp[G_APPROACH_HEADING] > 0.0:
+        w = max(w, 1.0 - _ramp(abs(wrap_angle(st[S_REF_UNWRAP] - psi_c)),
+                               cp[G_APPROACH_HEADING]))
     if cp[G_APPROACH_ONCE] == 1.0:
         # Hand over once: the weight never rises again, so a later excursion (a corner,
         # a gust) is met with the tracking gains, not the approach's large brake.
@@ -604,7 +617,7 @@ def adrc_track(st, cp, q, x, y, psi, ref, k, out):
     """
     psi_c = unwrap(st, S_PSI_LAST, S_PSI_UNWRAP, psi)
     if cp[G_APPROACH_DISTANCE] > 0.0:
-        _approach(st, cp, x, y, ref, k)
+        _approach(st, cp, x, y, psi_c, ref, k)
     textbook = cp[G_ESO_METHOD] == ESO_TEXTBOOK
     if not textbook:
         _observe(st, SX, cp, CH_X, x, st[S_UX])  # eq. 9-10
