@@ -275,13 +275,13 @@ def test_closed_loop_linearises_stable_at_the_end_of_a_converged_run():
     lin = ct.linearize(cl, resp.states[:, -1], np.zeros(3), t=(n - 1) * 0.02, copy_names=True)
     assert lin.dt == 0.02 and lin.state_labels[:3] == ["x", "y", "psi"]
     # The ADRC+ target-rate, yaw-acceleration, current observer, sideslip filter,
-    # path parameter and approach states (adrc_dev_*, adrc_rr_*, adrc_cur_*,
-    # adrc_slip_corr, adrc_prog_*, adrc_approach) are off in this preset: nothing
-    # writes them, so each is a mode at 1 of its own; leave them out.
+    # path parameter, approach and travel-direction states (adrc_dev_*, adrc_rr_*,
+    # adrc_cur_*, adrc_slip_corr, adrc_prog_*, adrc_approach, adrc_tail) are off in
+    # this preset: nothing writes them, so each is a mode at 1 of its own; leave them out.
     keep = [i for i, name in enumerate(lin.state_labels)
             if not name.startswith(("adrc_dev_", "adrc_rr_", "adrc_cur_", "adrc_slip_",
-                                    "adrc_prog_", "adrc_approach"))]
-    assert len(keep) == len(lin.state_labels) - 21
+                                    "adrc_prog_", "adrc_approach", "adrc_tail"))]
+    assert len(keep) == len(lin.state_labels) - 22
     mags = np.sort(np.abs(np.linalg.eigvals(lin.A[np.ix_(keep, keep)])))
     # Two modes at exactly 1: each angle unwrapper (heading, yaw reference) carries its
     # branch offset (unwrapped - last), which nothing feeds back on.  The rest decay.
