@@ -22,7 +22,7 @@ cell ``circle/nominal``), e_d the mean over the final 30 s, a draw lost by the
 protocol's rule (e_d above 0.15 m at any instant of the final window).
 
 Writes into ``OUT``: ``policy.zip`` and ``policy.json`` (the policy and the
-observation scaling, `bsrtrack.experiments.sb3_policy`), ``result.json``
+observation scaling, `bsrtrack.gym.sb3_policy`), ``result.json``
 (budget, wall time, the evaluation's distribution and per-draw e_d, the
 learning curve) and ``learning-curve.png``.
 """
@@ -156,8 +156,8 @@ def main():
     args = p.parse_args()
 
     from bsrtrack.experiments import protocol as P
-    from bsrtrack.experiments.sb3_policy import load_policy, policy_cell, save_policy
     from bsrtrack.gym.env import env_options
+    from bsrtrack.gym.sb3_policy import load_policy, policy_cell, save_policy
     from bsrtrack.io import atomic_write_json
     out = Path(args.out)
     if not args.overwrite and (out / "policy.json").exists():

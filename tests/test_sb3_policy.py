@@ -13,14 +13,14 @@ pytest.importorskip("stable_baselines3")
 
 from bsrtrack.errors import ConfigError  # noqa: E402
 from bsrtrack.experiments import protocol as P  # noqa: E402
-from bsrtrack.experiments.sb3_policy import (  # noqa: E402
+from bsrtrack.gym import TrackEnv  # noqa: E402
+from bsrtrack.gym.env import env_options  # noqa: E402
+from bsrtrack.gym.sb3_policy import (  # noqa: E402
     load_policy,
     policy_cell,
     run_episodes,
     save_policy,
 )
-from bsrtrack.gym import TrackEnv  # noqa: E402
-from bsrtrack.gym.env import env_options  # noqa: E402
 
 ROOT = Path(__file__).parent.parent
 SHIPPED = ROOT / "examples" / "ppo-circle"

@@ -29,8 +29,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError
+from ..experiments import protocol as P
 from ..io import atomic_write_json, read_json
-from . import protocol as P
 
 __all__ = ["Policy", "save_policy", "load_policy", "run_episodes", "policy_cell",
            "compare_cells", "render_rows", "EVAL_LOST_DISTANCE"]
@@ -116,7 +116,7 @@ def load_policy(folder):
     if missing:
         raise ConfigError(f"{folder / POLICY_JSON}: no {missing[0]!r} (save_policy writes "
                           f"{', '.join(keys)})")
-    from ..gym.env import env_options
+    from .env import env_options
     given = dict(meta["options"])
     if "lookahead" in given:
         given["lookahead"] = tuple(given["lookahead"])
@@ -134,7 +134,7 @@ def run_episodes(policy, scenarios, seeds, lost_distance=EVAL_LOST_DISTANCE):
     The robots step in lockstep so that the policy acts on all of them in one
     call.  Returns ``[(status, metrics)]`` as `bsrtrack.simulate` reports them.
     """
-    from ..gym import TrackEnv
+    from . import TrackEnv
     envs = [TrackEnv(sc, lost_distance=lost_distance, **policy.options) for sc in scenarios]
     obs = np.stack([env.reset(seed=int(s))[0] for env, s in zip(envs, seeds, strict=True)])
     out = [None] * len(envs)
@@ -221,14 +221,14 @@ def render_rows(results):
 
 
 def main(argv=None):
-    """``python -m bsrtrack.experiments.sb3_policy FOLDER [--draws N] [--paths circle]
+    """``python -m bsrtrack.gym.sb3_policy FOLDER [--draws N] [--paths circle]
     [--out FILE]``: the policy beside ADRC+ and the compiled NMPC on the protocol's cells
     of those paths, same draws; a Markdown table (and ``--out``: strict JSON)."""
     import argparse
     import sys
 
     from ..errors import BsrtrackError
-    ap = argparse.ArgumentParser(prog="python -m bsrtrack.experiments.sb3_policy",
+    ap = argparse.ArgumentParser(prog="python -m bsrtrack.gym.sb3_policy",
                                  description=main.__doc__.splitlines()[0])
     ap.add_argument("folder", help="a policy folder (policy.json and policy.zip)")
     ap.add_argument("--draws", type=int, default=20)
