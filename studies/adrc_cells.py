@@ -41,7 +41,7 @@ def main(argv):
     for path, cond in P.cells(paths):
         sc = P.base_scenario(path, paths[path], cond, ctrl)
         b = simulate_batch(sc, idx, P.cell_overrides(sc, path, cond, d, idx))
-        s = P.distribution(b.metrics["ed_ss"], P.completed(b.status))
+        s = P.batch_distribution(b)
         tag = "design  " if path in P.DESIGN else "held-out"
         print(f"{tag} {path:18s} {cond:19s} med {1e3 * s['median']:6.1f} "
               f"p95 {1e3 * s['p95']:6.1f} p99 {1e3 * s['p99']:6.1f} max {1e3 * s['max']:7.1f} "

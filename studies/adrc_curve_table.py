@@ -25,7 +25,7 @@ VARIANTS = {"before": {"yaw_brake": 0.0, "yaw_accel_feedforward": False},
 def cell(ctrl, path, traj, cond, d, idx):
     sc = P.base_scenario(path, traj, cond, ctrl)
     b = simulate_batch(sc, idx, P.cell_overrides(sc, path, cond, d, idx), progress=None)
-    return P.distribution(b.metrics["ed_ss"], P.completed(b.status))
+    return P.batch_distribution(b)
 
 
 def _fmt(s):

@@ -34,7 +34,7 @@ def main(n=300, radii=(0.0, 0.01, 0.015, 0.02)):
                 sc = P.base_scenario(name, traj, cond, dataclasses.replace(base, hold_radius=r))
                 b = simulate_batch(sc, idx, P.cell_overrides(sc, name, cond, d, idx),
                                    progress=None)
-                s = P.distribution(b.metrics["ed_ss"], P.completed(b.status))
+                s = P.batch_distribution(b)
                 print(f"{name} {cond:9s} R={r:.3f} m: " + ", ".join(
                     f"{k} {1e3 * s[k]:.2f}" for k in ("median", "p95", "p99", "max"))
                     + f" mm, lost {100 * s['lost']:.1f}%", flush=True)
